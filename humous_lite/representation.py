@@ -33,6 +33,10 @@ Choices where HumanML3D (or the paper) is ambiguous, all made to reproduce Human
 * **Retargeting.** HumanML3D retargets every clip to its target skeleton before this step. We do
   not: joints are expected to have the target skeleton's bone lengths already (the synthetic data
   does by construction).
+* **Heading sign.** HumanML3D leaves the sign of its heading quaternions free, which corrupts the
+  yaw velocity of the frame where a clip's heading passes +-180 degrees relative to its start; we
+  fix the sign (``humanml3d_sign_bug=True`` restores the original behaviour). Found by this
+  package's round-trip property test on synthetic clips that walk in circles.
 * **Contacts.** HumanML3D's foot detector takes a height threshold too, but never uses it; the
   velocity threshold 0.002 m^2/frame^2 is the whole rule.
 
@@ -165,6 +169,7 @@ def joints_to_features(
     heading_quirk: bool = True,
     contact_threshold: float = CONTACT_THRESHOLD,
     heading: np.ndarray | None = None,
+    humanml3d_sign_bug: bool = False,
 ) -> np.ndarray:
     """Global joints to HumanML3D features, ``(N, 22, 3) -> (N - 1, 263)`` (float32).
 
@@ -177,6 +182,8 @@ def joints_to_features(
         heading: optional per-frame heading angles ``(N,)`` (radians, world -> body about +y, the
             convention of :func:`root_heading_and_position`) to use instead of the rule; the
             conformance tests use it to check every other channel against real files on its own.
+        humanml3d_sign_bug: reproduce HumanML3D's missing quaternion sign fix (see the comment in the
+            code); off by default, so that T(joints_to_features(j)) == j for clips that turn around.
     """
     joints = _check_joints(joints, "joints")
     if joints.shape[0] < 2:
@@ -196,6 +203,15 @@ def joints_to_features(
     rot6d = quat_to_cont6d(local_rotations(joints, r_rot))[:, 1:].reshape(n, -1)  # (N, 126)
 
     root_vel = qrot(r_rot[1:], joints[1:, 0] - joints[:-1, 0])  # next frame's heading
+    # Keep consecutive heading quaternions in one hemisphere. HumanML3D does not (its shortest-arc
+    # quaternions always have w >= 0, so q flips sign when the heading passes +-180 degrees), and then
+    # asin(y) of the relative rotation has the wrong sign for that one frame: T of such features turns
+    # the rest of the clip by twice that frame's yaw step. Only the yaw channel changes; the rotation
+    # of every other channel does not depend on the quaternion's sign.
+    if not humanml3d_sign_bug:
+        flips = np.cumprod(np.where((r_rot[1:] * r_rot[:-1]).sum(-1) < 0, -1.0, 1.0))
+        r_rot = r_rot.copy()
+        r_rot[1:] *= flips[:, None]
     r_vel = qmul(r_rot[1:], qinv(r_rot[:-1]))
     yaw_vel = np.arcsin(np.clip(r_vel[:, 2:3], -1.0, 1.0))
 
