@@ -134,12 +134,7 @@ def test_skeleton_tables_consistent():
 
 def test_heading_sign_fix_matters_for_clips_that_turn_around():
     """A clip whose heading passes 180 degrees: HumanML3D's unfixed quaternion sign breaks the round trip."""
-    from humous_lite.data.builder import MotionBuilder
-    b = MotionBuilder(np.random.default_rng(0))
-    b.stand(0.3)
-    b.turn(np.pi * 1.5, duration=3.0)
-    b.stand(0.5)
-    joints = canonicalize(b.build())[0]
+    joints = generate_motion(123, 3328).joints  # walks in a circle: the heading passes 180 degrees
     fixed = features_to_joints_np(joints_to_features(joints))
     buggy = features_to_joints_np(joints_to_features(joints, humanml3d_sign_bug=True))
     assert np.abs(fixed - joints[:-1]).max() < 1e-4

@@ -1,0 +1,85 @@
+"""The ``humous`` command.
+
+    humous data --out data/synthetic --num 2000 --seed 1   build a synthetic HumanML3D folder
+    humous stub                                            regenerate data_stubs/humanml3d from its recipe
+    humous notebooks [--profile smoke|full] [--out build]  execute the notebook sequence with papermill
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _data(args):
+    from .data.synthetic import build_dataset
+    fractions = tuple(float(x) for x in args.split.split(","))
+    root = build_dataset(args.out, args.num, seed=args.seed, split_fractions=fractions, overwrite=args.overwrite)
+    print(f"wrote {args.num} motions to {root}")
+
+
+def _stub(args):
+    from .data.synthetic import STUB_CONFIG, build_dataset
+    c = STUB_CONFIG
+    root = build_dataset(REPO / "data_stubs" / "humanml3d", c["num_motions"], c["seed"], c["split_fractions"], overwrite=True)
+    print(f"regenerated {root}")
+
+
+def notebook_paths(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.glob("[0-9][0-9]_*.ipynb"))
+
+
+def _notebooks(args):
+    import os
+
+    import papermill as pm
+    import yaml
+
+    nb_dir = REPO / "notebooks"
+    out = Path(args.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    os.environ.setdefault("TQDM_DISABLE", "1" if args.profile == "smoke" else "0")
+    done = []
+    for nb in notebook_paths(nb_dir):
+        params = {"PROFILE": args.profile}
+        param_file = nb_dir / "params" / f"{nb.stem}.{args.profile}.yaml"
+        if param_file.is_file():
+            params.update(yaml.safe_load(param_file.read_text()) or {})
+        target = out / nb.name
+        t0 = time.time()
+        print(f"running {nb.name} ({args.profile}) ...", flush=True)
+        pm.execute_notebook(str(nb), str(target), parameters=params, kernel_name="python3", cwd=str(nb_dir),
+                            progress_bar=False, execution_timeout=args.timeout)
+        done.append((target, time.time() - t0))
+    print("\nexecuted notebooks:")
+    for target, seconds in done:
+        print(f"  {target}  ({seconds:.1f} s)")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="humous", description="humous_lite: data, stubs and notebooks")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("data", help="build a synthetic HumanML3D folder")
+    p.add_argument("--out", default=str(REPO / "data" / "synthetic"))
+    p.add_argument("--num", type=int, default=2000)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--split", default="0.8,0.05,0.15", help="train,val,test fractions")
+    p.add_argument("--overwrite", action="store_true")
+    p.set_defaults(func=_data)
+    p = sub.add_parser("stub", help="regenerate data_stubs/humanml3d from its recorded recipe")
+    p.set_defaults(func=_stub)
+    p = sub.add_parser("notebooks", help="execute notebooks/ with papermill")
+    p.add_argument("--profile", choices=("smoke", "full"), default="full")
+    p.add_argument("--out", default=str(REPO / "build" / "notebooks"))
+    p.add_argument("--timeout", type=int, default=1800, help="per-cell timeout in seconds")
+    p.set_defaults(func=_notebooks)
+    args = parser.parse_args(argv)
+    args.func(args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
