@@ -13,3 +13,31 @@ def conformance_dir() -> Path:
         pytest.skip(f"real HumanML3D conformance files not found at {CONFORMANCE} "
                     "(set HUMOUS_CONFORMANCE to the folder that holds official/, reproduction/ and stats/)")
     return CONFORMANCE
+
+
+NOTEBOOKS = ROOT / "notebooks"
+EXECUTED = ROOT / "build" / "test-notebooks"
+
+
+def notebook_paths():
+    return sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
+
+
+def execute_smoke(nb: Path) -> Path:
+    """Run a notebook with its smoke parameters into build/test-notebooks/ (kept as a test artifact)."""
+    import papermill as pm
+    import yaml
+
+    params = yaml.safe_load((NOTEBOOKS / "params" / f"{nb.stem}.smoke.yaml").read_text())
+    EXECUTED.mkdir(parents=True, exist_ok=True)
+    out = EXECUTED / nb.name
+    os.environ.setdefault("TQDM_DISABLE", "1")
+    pm.execute_notebook(str(nb), str(out), parameters=params, kernel_name="python3", cwd=str(NOTEBOOKS),
+                        progress_bar=False, execution_timeout=600)
+    return out
+
+
+@pytest.fixture(scope="session")
+def executed_notebooks():
+    """Smoke runs of every notebook, executed once per test session."""
+    return {nb.stem: execute_smoke(nb) for nb in notebook_paths()}

@@ -17,7 +17,7 @@ def _check(joints):
 
 
 def plot_frame_strip(joints, frames=None, n=6, ax=None, spacing=None, title=None, hints=None):
-    """Side view (x-y after turning the clip to face the camera) of ``n`` frames laid out left to right.
+    """Side view of ``n`` frames laid out left to right (forward to the right, each frame turned to its own heading).
 
     joints: ``(N, 22, 3)``; frames: explicit frame indices; hints: optional ``(N, 22, 3)`` positions with a
     ``(N, 22)`` mask given as a tuple ``(positions, mask)``, drawn as crosses on the shown frames.
@@ -29,8 +29,15 @@ def plot_frame_strip(joints, frames=None, n=6, ax=None, spacing=None, title=None
     if ax is None:
         _, ax = plt.subplots(figsize=(2.0 * len(frames), 3.2))
     spacing = 0.9 if spacing is None else spacing
+    from ..representation import facing_direction
+    from ..rotations import yaw_matrix
+
     for k, f in enumerate(frames):
-        pose = j[f] - np.array([j[f, 0, 0], 0.0, j[f, 0, 2]])
+        # each frame in its own heading frame, so the strip always shows the body's side profile
+        fwd = facing_direction(j[f])
+        turn = yaw_matrix(np.arctan2(fwd[0], fwd[2]))
+        origin = np.array([j[f, 0, 0], 0.0, j[f, 0, 2]])
+        pose = (j[f] - origin) @ turn
         # project on the plane facing the camera: x to the right, y up, using z as depth
         for chain, color in zip(KINEMATIC_CHAINS, CHAIN_COLORS):
             ax.plot(pose[list(chain), 2] + k * spacing, pose[list(chain), 1], color=color, lw=2)
@@ -39,7 +46,7 @@ def plot_frame_strip(joints, frames=None, n=6, ax=None, spacing=None, title=None
             pos, mask = hints
             sel = np.asarray(mask)[f]
             if sel.any():
-                hp = np.asarray(pos)[f][sel] - np.array([j[f, 0, 0], 0.0, j[f, 0, 2]])
+                hp = (np.asarray(pos)[f][sel] - origin) @ turn
                 ax.scatter(hp[:, 2] + k * spacing, hp[:, 1], marker="x", s=60, color="m", zorder=4)
         ax.text(k * spacing, -0.12, f"t={f / 20:.1f}s", ha="center", fontsize=8)
     ax.axhline(0.0, color="0.6", lw=1)

@@ -1,0 +1,51 @@
+# humous_lite: one command to set up and run everything, one to test.
+#   make            create .venv, install, execute every notebook into build/notebooks/
+#   make test       the full test suite (unit, conformance, notebooks, browser)
+#   make lab        open JupyterLab on notebooks/
+PYTHON ?= python3.11
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+PROFILE ?= full
+STAMP  := $(VENV)/.installed
+
+.PHONY: all install notebooks test lab data stub bench browser-deps clean
+
+all: notebooks
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	# CI's install path: exactly this CPU build (any other version or range pulls a multi-GB CUDA build)
+	$(BIN)/pip install --quiet torch==2.13.0
+	$(BIN)/pip install --quiet -e '.[notebooks,test]'
+	$(BIN)/python -m ipykernel install --sys-prefix --name python3 --display-name "Python 3 (humous_lite)" >/dev/null
+	touch $(STAMP)
+
+install: $(STAMP)
+
+notebooks: $(STAMP)
+	$(BIN)/humous notebooks --profile $(PROFILE) --out build/notebooks
+
+# Debian's Chromium for the browser test (playwright's own browser download cannot work offline)
+browser-deps:
+	@if [ ! -x /usr/bin/chromium ]; then \
+	  if [ "$$(id -u)" = "0" ]; then apt-get update -qq && apt-get install -y -qq chromium >/dev/null; \
+	  else echo "note: /usr/bin/chromium missing and not root: the browser test will be skipped"; fi; fi
+
+test: $(STAMP) browser-deps
+	TQDM_DISABLE=1 MPLBACKEND=Agg $(BIN)/python -m pytest -q -ra
+
+lab: $(STAMP)
+	$(BIN)/jupyter lab notebooks/
+
+data: $(STAMP)
+	$(BIN)/humous data --out data/synthetic --num 2000 --seed 1
+
+stub: $(STAMP)
+	$(BIN)/humous stub
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_data.py
+
+clean:
+	rm -rf build .pytest_cache

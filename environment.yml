@@ -1,0 +1,25 @@
+# Conda users: conda env create -f environment.yml && conda activate humous-lite
+# (CI and the Makefile use pip with torch==2.13.0 instead; pyproject.toml is the source of truth.)
+name: humous-lite
+channels:
+  - conda-forge
+  - nodefaults
+dependencies:
+  - python=3.11
+  - pip
+  - numpy>=1.24
+  - scipy>=1.10
+  - pytorch-cpu>=2.2      # swap for pytorch (CUDA if available)
+  - trimesh>=4
+  - tqdm>=4.66
+  - matplotlib>=3.7
+  - pyyaml>=6
+  - ipywidgets>=8.1.1,<9
+  - pythreejs=2.4.2
+  - jupyterlab>=4,<5
+  - jupyterlab_widgets>=3.0.9
+  - ipykernel>=6
+  - papermill>=2.6
+  - nbformat>=5
+  - pip:
+      - -e .[notebooks,test]

@@ -1,0 +1,4 @@
+PROFILE: full
+SEED: 0
+N_MOTIONS: 48
+SHOW_SOLUTION: true

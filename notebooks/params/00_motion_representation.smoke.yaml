@@ -1,0 +1,4 @@
+PROFILE: smoke
+SEED: 0
+N_MOTIONS: 12
+SHOW_SOLUTION: true

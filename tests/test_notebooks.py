@@ -1,0 +1,56 @@
+"""Notebooks: committed clean, parameterised, and every one runs alone with its smoke profile."""
+import json
+import time
+
+import nbformat
+import papermill as pm
+import pytest
+import yaml
+
+from conftest import NOTEBOOKS, execute_smoke, notebook_paths
+
+NBS = notebook_paths()
+
+
+def test_there_are_notebooks():
+    assert [p.name for p in NBS][:1] == ["00_motion_representation.ipynb"]
+
+
+@pytest.mark.parametrize("nb", NBS, ids=lambda p: p.stem)
+def test_clean_and_parameterised(nb):
+    data = json.loads(nb.read_text())
+    outputs = sum(len(c.get("outputs", [])) for c in data["cells"] if c["cell_type"] == "code")
+    assert outputs == 0, f"{nb.name} is committed with {outputs} outputs: clear them before committing"
+    counts = [c.get("execution_count") for c in data["cells"] if c["cell_type"] == "code"]
+    assert all(c is None for c in counts), f"{nb.name} has execution counts"
+    tagged = [c for c in data["cells"] if "parameters" in c.get("metadata", {}).get("tags", [])]
+    assert len(tagged) == 1, f"{nb.name} needs exactly one cell tagged 'parameters', found {len(tagged)}"
+    assert data["metadata"]["kernelspec"]["name"] == "python3"
+    declared = pm.inspect_notebook(str(nb))
+    assert "PROFILE" in declared and declared["PROFILE"]["default"] == '"full"'
+    for profile in ("smoke", "full"):
+        path = NOTEBOOKS / "params" / f"{nb.stem}.{profile}.yaml"
+        assert path.is_file(), f"missing {path}"
+        keys = set(yaml.safe_load(path.read_text()))
+        assert keys <= set(declared), f"{path.name} sets unknown parameters {keys - set(declared)}"
+
+
+def test_cleanliness_check_can_fail(tmp_path):
+    nb = nbformat.read(NBS[0], as_version=4)
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    code[1].outputs = [nbformat.v4.new_output("stream", text="hi")]
+    path = tmp_path / NBS[0].name
+    nbformat.write(nb, path)
+    with pytest.raises(AssertionError, match="committed with 1 outputs"):
+        test_clean_and_parameterised(path)
+
+
+@pytest.mark.parametrize("nb", NBS, ids=lambda p: p.stem)
+def test_smoke_run(nb, executed_notebooks):
+    out = nbformat.read(executed_notebooks[nb.stem], as_version=4)
+    errors = [o for c in out.cells for o in c.get("outputs", []) if o.get("output_type") == "error"]
+    assert not errors, errors[:1]
+    ran = [c for c in out.cells if c.cell_type == "code" and c.get("execution_count")]
+    assert len(ran) == sum(c.cell_type == "code" for c in out.cells)
+    injected = [c for c in out.cells if "injected-parameters" in c.metadata.get("tags", [])]
+    assert injected and "PROFILE = \"smoke\"" in injected[0].source
