@@ -236,17 +236,17 @@ def root_heading_and_position(features: torch.Tensor) -> tuple[torch.Tensor, tor
     maps body to global. The root xz position is the running sum of the previous rows' velocities,
     each turned back into global coordinates with its own frame's heading.
     """
-    half = torch.cumsum(features[..., 0], dim=-1) - features[..., 0]  # shifted cumulative sum
+    root_ch = features[..., :4]
+    half = torch.cumsum(root_ch[..., 0], dim=-1) - root_ch[..., 0]  # shifted cumulative sum
     heading = 2.0 * half
     c, s = torch.cos(heading), torch.sin(heading)
-    vx = torch.zeros_like(features[..., 1])
-    vz = torch.zeros_like(features[..., 2])
-    vx = torch.cat([vx[..., :1], features[..., :-1, 1]], dim=-1)
-    vz = torch.cat([vz[..., :1], features[..., :-1, 2]], dim=-1)
+    # the velocity stored in row t-1 moves the root into frame t
+    vel = torch.nn.functional.pad(root_ch[..., :-1, 1:3], (0, 0, 1, 0))
+    vx, vz = vel[..., 0], vel[..., 1]
     # rotation about y by -heading: x' = c x - s z, z' = s x + c z
     gx = torch.cumsum(c * vx - s * vz, dim=-1)
     gz = torch.cumsum(s * vx + c * vz, dim=-1)
-    root = torch.stack([gx, features[..., 3], gz], dim=-1)
+    root = torch.stack([gx, root_ch[..., 3], gz], dim=-1)
     return heading, root
 
 
@@ -271,6 +271,8 @@ def features_to_joints(
         raise TypeError(f"features: expected a torch.Tensor (use features_to_joints_np for arrays), got {type(features).__name__}")
     if features.ndim not in (2, 3) or features.shape[-1] != FEATURE_DIM:
         raise ValueError(f"features: expected shape (B, N, {FEATURE_DIM}) or (N, {FEATURE_DIM}), got {tuple(features.shape)}")
+    # one narrow slice first: every further slice's backward then fills a (..., 67) buffer, not (..., 263)
+    features = features[..., :67]
     heading, root = root_heading_and_position(features)
     c, s = torch.cos(heading)[..., None], torch.sin(heading)[..., None]
     ric = features[..., 4:67].reshape(*features.shape[:-1], 21, 3)
