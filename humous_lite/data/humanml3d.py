@@ -1,0 +1,251 @@
+"""Read and write the HumanML3D folder layout; a torch ``Dataset`` that works on the real folder too.
+
+Layout (as in HumanML3D and every MDM-family repository)::
+
+    <root>/new_joint_vecs/<id>.npy   (N, 263) float32 features
+    <root>/new_joints/<id>.npy       (N, 22, 3) float32 global joints (T of the features)
+    <root>/texts/<id>.txt            one line per annotation: caption#word/POS ...#start#end
+    <root>/Mean.npy, <root>/Std.npy  (263,) float32
+    <root>/train.txt, val.txt, test.txt, all.txt   one id per line
+
+Loader rules follow MDM / OmniControl's ``Text2MotionDatasetV2`` (HumanML3D options): clips with
+40 <= N < 200 frames; an annotation with ``start``/``end`` (seconds) cuts ``motion[int(start*20):
+int(end*20)]`` into a sub-clip of its own (dropped if outside the length range); every sample is
+cropped to a multiple of ``unit_length = 4`` frames (with probability 1/3 one more unit is removed),
+from a random start, z-normalised with Mean/Std, and zero-padded to ``max_motion_length = 196``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ..representation import FEATURE_DIM, Normalizer, block_mean_std, features_to_joints_np, joints_to_features
+
+SPLITS = ("train", "val", "test")
+FPS = 20
+
+
+# ------------------------------------------------------------------------------------------ writing
+def _save_npy(path: Path, array: np.ndarray):
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        np.save(f, array)
+    os.replace(tmp, path)
+
+
+def write_humanml3d(root, motions, splits: dict, config: dict | None = None, overwrite: bool = False) -> Path:
+    """Write synthetic motions (``synthetic.SyntheticMotion``) as a HumanML3D folder at ``root``.
+
+    ``splits`` maps "train", "val", "test" to lists of motion names. Mean/Std are computed on the
+    train split only (HumanML3D's script uses every clip; keeping test clips out of the statistics is
+    the safer choice for a benchmark). ``new_joints`` holds T(features), exactly like HumanML3D's
+    ``recover_from_ric`` output. The folder is written next to ``root`` under a temporary name and
+    renamed at the end, so an interrupted write never leaves a half-written dataset behind.
+    """
+    root = Path(root)
+    if root.exists() and not overwrite:
+        raise FileExistsError(f"root: {root} already exists (pass overwrite=True to replace it)")
+    names = {m.name for m in motions}
+    for split in SPLITS:
+        if split not in splits:
+            raise ValueError(f"splits: missing the {split!r} list (expected keys {SPLITS})")
+        unknown = set(splits[split]) - names
+        if unknown:
+            raise ValueError(f"splits[{split!r}]: names not among the motions: {sorted(unknown)[:5]}")
+    root.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
+    try:
+        for sub in ("new_joint_vecs", "new_joints", "texts"):
+            (tmp / sub).mkdir()
+        feats = {}
+        for m in motions:
+            f = joints_to_features(m.joints)
+            feats[m.name] = f
+            _save_npy(tmp / "new_joint_vecs" / f"{m.name}.npy", f)
+            _save_npy(tmp / "new_joints" / f"{m.name}.npy", features_to_joints_np(f).astype(np.float32))
+            (tmp / "texts" / f"{m.name}.txt").write_text("\n".join(c.line() for c in m.captions) + "\n")
+        mean, std = block_mean_std([feats[n] for n in splits["train"]])
+        _save_npy(tmp / "Mean.npy", mean)
+        _save_npy(tmp / "Std.npy", std)
+        for split in SPLITS:
+            (tmp / f"{split}.txt").write_text("".join(f"{n}\n" for n in splits[split]))
+        (tmp / "all.txt").write_text("".join(f"{m.name}\n" for m in motions))
+        if config is not None:
+            (tmp / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+        if root.exists():
+            shutil.rmtree(root)
+        os.replace(tmp, root)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return root
+
+
+# ------------------------------------------------------------------------------------------ reading
+class DatasetFormatError(ValueError):
+    """A HumanML3D folder or one of its files is missing or malformed."""
+
+
+@dataclass
+class Annotation:
+    caption: str
+    tokens: list
+    start: float
+    end: float
+
+
+@dataclass
+class Entry:
+    """One loadable clip: a whole motion or a sub-clip cut by an annotation's start/end."""
+
+    name: str
+    source: str
+    features: np.ndarray
+    annotations: list = field(default_factory=list)
+
+
+def parse_text_file(path) -> list[Annotation]:
+    """Annotations of a ``texts/<id>.txt`` file; NaN times become 0 (HumanML3D's rule)."""
+    path = Path(path)
+    out = []
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        parts = line.strip().split("#")
+        if len(parts) != 4:
+            raise DatasetFormatError(f"{path}:{lineno}: expected 'caption#tokens#start#end' (4 fields), got {len(parts)} fields: {line!r}")
+        caption, tokens, start, end = parts
+        try:
+            s, e = float(start), float(end)
+        except ValueError:
+            raise DatasetFormatError(f"{path}:{lineno}: start/end must be numbers, got {start!r} and {end!r}") from None
+        s, e = (0.0 if np.isnan(s) else s), (0.0 if np.isnan(e) else e)
+        out.append(Annotation(caption, tokens.split(" ") if tokens else [], s, e))
+    if not out:
+        raise DatasetFormatError(f"{path}: no annotation lines")
+    return out
+
+
+def read_split(root, split: str) -> list[str]:
+    root = Path(root)
+    path = root / f"{split}.txt"
+    if not path.is_file():
+        raise DatasetFormatError(f"{path}: split file not found (expected one of train.txt, val.txt, test.txt, all.txt in {root})")
+    return [line.strip() for line in path.read_text().splitlines() if line.strip()]
+
+
+def load_mean_std(root) -> tuple[np.ndarray, np.ndarray]:
+    root = Path(root)
+    out = []
+    for name in ("Mean.npy", "Std.npy"):
+        path = root / name
+        if not path.is_file():
+            raise DatasetFormatError(f"{path}: not found (every HumanML3D folder has Mean.npy and Std.npy)")
+        arr = np.load(path)
+        if arr.shape != (FEATURE_DIM,):
+            raise DatasetFormatError(f"{path}: expected shape ({FEATURE_DIM},), got {arr.shape}")
+        out.append(arr.astype(np.float32))
+    return out[0], out[1]
+
+
+def load_entries(root, split: str, min_length: int = 40, max_length: int = 200) -> list[Entry]:
+    """Every clip of a split, sub-clips included, within ``[min_length, max_length)`` frames."""
+    root = Path(root)
+    if not root.is_dir():
+        raise DatasetFormatError(f"root: {root} is not a folder (expected a HumanML3D folder with new_joint_vecs/ and texts/)")
+    entries: list[Entry] = []
+    for name in read_split(root, split):
+        vec_path = root / "new_joint_vecs" / f"{name}.npy"
+        txt_path = root / "texts" / f"{name}.txt"
+        if not vec_path.is_file():
+            raise DatasetFormatError(f"{vec_path}: listed in {split}.txt but not found")
+        if not txt_path.is_file():
+            raise DatasetFormatError(f"{txt_path}: listed in {split}.txt but not found")
+        feats = np.load(vec_path)
+        if feats.ndim != 2 or feats.shape[1] != FEATURE_DIM:
+            raise DatasetFormatError(f"{vec_path}: expected shape (frames, {FEATURE_DIM}), got {feats.shape}")
+        if not np.all(np.isfinite(feats)):
+            raise DatasetFormatError(f"{vec_path}: contains NaN or infinite values")
+        whole = []
+        for k, ann in enumerate(parse_text_file(txt_path)):
+            if ann.start == 0.0 and ann.end == 0.0:
+                whole.append(ann)
+                continue
+            sub = feats[int(ann.start * FPS):int(ann.end * FPS)]
+            if min_length <= len(sub) < max_length:
+                # HumanML3D names sub-clips with a random capital letter; we use a deterministic suffix
+                entries.append(Entry(f"{name}_{k}", name, sub, [ann]))
+        if whole and min_length <= len(feats) < max_length:
+            entries.append(Entry(name, name, feats, whole))
+    return entries
+
+
+class HumanML3D(Dataset):
+    """Text-motion pairs from a HumanML3D folder (real or synthetic), for training and evaluation.
+
+    Each item is a dict: ``motion (max_motion_length, 263)`` float32, normalised and zero-padded;
+    ``length`` (real frames); ``mask (max_motion_length,)`` bool, True on real frames; ``caption``;
+    ``tokens``; ``name``. Randomness (caption choice, crop) comes from a generator seeded with
+    ``(seed, epoch, index)``: the same seed and epoch give the same items (see :meth:`set_epoch`).
+    """
+
+    def __init__(self, root, split: str = "train", max_motion_length: int = 196, unit_length: int = 4,
+                 min_length: int = 40, max_length: int = 200, seed: int = 0, normalize: bool = True,
+                 random_crop: bool = True):
+        if split not in ("train", "val", "test", "all"):
+            raise ValueError(f"split: expected 'train', 'val', 'test' or 'all', got {split!r}")
+        self.root = Path(root)
+        self.entries = load_entries(self.root, split, min_length, max_length)
+        if not self.entries:
+            raise DatasetFormatError(f"{self.root}/{split}.txt: no clip of {min_length} to {max_length - 1} frames")
+        mean, std = load_mean_std(self.root)
+        self.normalizer = Normalizer(mean, std)
+        self.max_motion_length, self.unit_length = max_motion_length, unit_length
+        self.seed, self.epoch, self.normalize, self.random_crop = seed, 0, normalize, random_crop
+
+    def set_epoch(self, epoch: int):
+        self.epoch = int(epoch)
+
+    def __len__(self):
+        return len(self.entries)
+
+    def __getitem__(self, index: int) -> dict:
+        e = self.entries[index]
+        rng = np.random.default_rng([self.seed, self.epoch, index])
+        ann = e.annotations[int(rng.integers(len(e.annotations)))] if self.random_crop else e.annotations[0]
+        feats = e.features
+        n = min(len(feats), self.max_motion_length)
+        units = n // self.unit_length
+        if self.random_crop and rng.integers(3) == 2 and units > 1:  # HumanML3D: single, single, double
+            units -= 1
+        n = units * self.unit_length
+        start = int(rng.integers(len(feats) - n + 1)) if self.random_crop else 0
+        clip = feats[start:start + n]
+        if self.normalize:
+            clip = self.normalizer.normalize(clip)
+        motion = np.zeros((self.max_motion_length, FEATURE_DIM), dtype=np.float32)
+        motion[:n] = clip
+        mask = np.zeros(self.max_motion_length, dtype=bool)
+        mask[:n] = True
+        return {"motion": torch.from_numpy(motion), "length": n, "mask": torch.from_numpy(mask),
+                "caption": ann.caption, "tokens": ann.tokens, "name": e.name}
+
+
+def collate(batch: list[dict]) -> dict:
+    """Batch items of :class:`HumanML3D` (tokens stay a list of lists)."""
+    return {
+        "motion": torch.stack([b["motion"] for b in batch]),
+        "length": torch.tensor([b["length"] for b in batch]),
+        "mask": torch.stack([b["mask"] for b in batch]),
+        "caption": [b["caption"] for b in batch],
+        "tokens": [b["tokens"] for b in batch],
+        "name": [b["name"] for b in batch],
+    }
