@@ -72,6 +72,17 @@ def lab(executed_notebooks, tmp_path_factory):
     log.close()
 
 
+def _wait_for_idle_kernel(url, token, timeout=120):
+    import json
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        sessions = json.load(urllib.request.urlopen(f"{url}/api/sessions?token={token}", timeout=5))
+        if sessions and sessions[0]["kernel"]["execution_state"] == "idle":
+            return
+        time.sleep(0.5)
+    raise RuntimeError(f"no idle kernel after {timeout} s (sessions: {sessions})")
+
+
 def test_player_renders_and_plays(lab):
     from playwright.sync_api import sync_playwright
 
@@ -84,7 +95,12 @@ def test_player_renders_and_plays(lab):
         page.on("console", lambda m: console.append(f"{m.type}: {m.text}"))
         page.goto(f"{url}/lab/tree/player.ipynb?token={token}", timeout=90_000)
         page.wait_for_selector(".jp-Notebook", timeout=90_000)
-        page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=90_000)
+        # a server may ask which kernel to start (as it would ask a person): take the proposed one
+        try:
+            page.locator(".jp-Dialog button", has_text="Select").first.click(timeout=8_000)
+        except Exception:
+            pass
+        _wait_for_idle_kernel(url, token)
         # Run > Run All Cells, through the menu a person would use
         page.locator(".lm-MenuBar-item").filter(has_text="Run").first.click()
         try:
@@ -93,7 +109,12 @@ def test_player_renders_and_plays(lab):
             page.screenshot(path=str(ARTIFACTS / "menu.png"))
             raise
         canvas = page.locator(".jp-OutputArea-output canvas").first
-        canvas.wait_for(state="visible", timeout=180_000)
+        try:
+            canvas.wait_for(state="visible", timeout=180_000)
+        except Exception:
+            page.screenshot(path=str(ARTIFACTS / "no_canvas.png"), full_page=True)
+            (ARTIFACTS / "console.log").write_text("\n".join(console))
+            raise
         page.wait_for_timeout(2000)
         canvas.scroll_into_view_if_needed()
         text = page.locator(".jp-Notebook").inner_text()
