@@ -114,3 +114,11 @@ def test_canonical_start(conformance_dir):
         feats_raw = joints_to_features(joints, canonical=False)
         # real clips are already on the floor and facing +Z at frame 0 (up to HumanML3D's own rounding)
         assert np.abs(feats_ours[:, 4:67] - feats_raw[:, 4:67]).max() < 0.02
+
+
+def test_foot_skating_reference_value(conformance_dir):
+    """OmniControl's foot-skating ratio of the official 012314 joints (170 frames, unpadded): 0.136095,
+    the figure an independent re-implementation reports (shared/conformance/humanml3d/README.md)."""
+    from humous_lite.metrics import foot_skating_ratio
+    joints = np.load(conformance_dir / "official" / "new_joints" / "012314.npy")
+    assert foot_skating_ratio(joints) == pytest.approx(0.136095, abs=5e-7)

@@ -79,7 +79,7 @@ def test_clear_errors(folder, tmp_path):
     shutil.copy(folder / "Mean.npy", broken / "Std.npy")
     np.save(broken / "Mean.npy", np.zeros(10, dtype=np.float32))
     with pytest.raises(DatasetFormatError, match=r"Mean.npy: expected shape \(263,\)"):
-        HumanML3D(folder.parent / "broken" if False else broken, "val")
+        HumanML3D(broken, "val")
     with pytest.raises(ValueError, match="split: expected"):
         HumanML3D(folder, "training")
     with pytest.raises(FileExistsError, match="already exists"):

@@ -185,7 +185,7 @@ class MotionBuilder:
         phase = 2 * np.pi * (tt - self.t) / cycle
         bob = (-0.015 * np.cos(2 * phase) if gait == "walk" else 0.035 * np.cos(2 * phase) - 0.06) * (v / max(speed, 1e-6))
         lean = {"walk": 0.03, "run": 0.16}[gait] * (v / max(speed, 1e-6)) * (1 if direction == "forward" else 0.3)
-        sway = 0.015 * np.sin(phase) * (v / max(speed, 1e-6)) if gait == "walk" else 0.0 * phase
+        sway = 0.015 * np.sin(phase) * (v / max(speed, 1e-6)) * (gait == "walk")  # runners do not sway
         side_vec = np.stack([np.cos(yaw), -np.sin(yaw)], -1)  # the body's left in the xz plane
         xz_sway = xz + side_vec * sway[:, None]
         for k in range(n):
