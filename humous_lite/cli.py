@@ -17,8 +17,9 @@ REPO = Path(__file__).resolve().parents[1]
 def _data(args):
     from .data.synthetic import build_dataset
     fractions = tuple(float(x) for x in args.split.split(","))
-    root = build_dataset(args.out, args.num, seed=args.seed, split_fractions=fractions, overwrite=args.overwrite)
-    print(f"wrote {args.num} motions to {root}")
+    root = build_dataset(args.out, args.num, seed=args.seed, split_fractions=fractions, overwrite=args.overwrite,
+                         mirror=args.mirror)
+    print(f"wrote {args.num * (2 if args.mirror else 1)} motions to {root}")
 
 
 def _stub(args):
@@ -68,6 +69,7 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--split", default="0.8,0.05,0.15", help="train,val,test fractions")
     p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--mirror", action="store_true", help="add HumanML3D's mirrored copies (M-prefixed)")
     p.set_defaults(func=_data)
     p = sub.add_parser("stub", help="regenerate data_stubs/humanml3d from its recorded recipe")
     p.set_defaults(func=_stub)

@@ -101,3 +101,18 @@ def bone_lengths(joints: np.ndarray) -> np.ndarray:
 def children(joint: int) -> list[int]:
     """Direct children of ``joint``."""
     return [j for j, p in enumerate(PARENTS) if p == joint]
+
+
+def retarget(joints: np.ndarray) -> np.ndarray:
+    """Give joints ``(N, 22, 3)`` the target skeleton's bone lengths, keeping the root and every bone's
+    direction (forward kinematics along the chains). HumanML3D retargets through IK and FK with the
+    target offsets, which keeps the same directions; it also rescales the root path by the ratio of leg
+    lengths, which is not needed here since the input's legs are the target's up to left/right."""
+    j = np.asarray(joints, dtype=np.float64)
+    out = np.empty_like(j)
+    out[:, 0] = j[:, 0]
+    for child in range(1, NUM_JOINTS):  # parents always come before their children
+        parent = PARENTS[child]
+        d = j[:, child] - j[:, parent]
+        out[:, child] = out[:, parent] + BONE_LENGTHS[child] * d / np.linalg.norm(d, axis=-1, keepdims=True)
+    return out

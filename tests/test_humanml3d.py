@@ -115,3 +115,13 @@ def test_reads_real_humanml3d_files(conformance_dir, tmp_path):
     item = ds[0]
     assert item["motion"].shape == (196, 263) and np.isfinite(item["motion"].numpy()).all()
     assert abs(float(item["motion"][: item["length"]].mean())) < 1.0  # normalised by real statistics
+
+
+def test_mirrored_dataset(tmp_path):
+    root = build_dataset(tmp_path / "m", 6, seed=2, split_fractions=(0.5, 0.0, 0.5), progress=False, mirror=True)
+    names = (root / "all.txt").read_text().split()
+    assert len(names) == 12 and sum(n.startswith("M") for n in names) == 6
+    for split in ("train", "test"):
+        listed = (root / f"{split}.txt").read_text().split()
+        assert {n for n in listed if not n.startswith("M")} == {n[1:] for n in listed if n.startswith("M")}
+    assert len(HumanML3D(root, "train")) >= 6

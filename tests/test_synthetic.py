@@ -138,3 +138,20 @@ def test_stub_loads():
     assert item["mask"].sum() == item["length"]
     assert not item["motion"][item["length"]:].any()
     assert len(PROGRAMS) >= 10
+
+
+def test_mirror_copies():
+    from humous_lite.data.synthetic import mirror_motion
+    m = generate_motion(0, 0, program="wave")
+    while "both_hands" in m.labels:
+        m = generate_motion(0, m.joints.shape[0], program="wave")
+    mm = mirror_motion(m)
+    assert mm.name == "M" + m.name
+    np.testing.assert_allclose(mm.joints[:, 20, 0], -m.joints[:, 21, 0], atol=0.02)  # up to retargeting
+    np.testing.assert_allclose(sk.bone_lengths(mm.joints)[:, 1:], np.broadcast_to(sk.BONE_LENGTHS[1:], (len(mm.joints), 21)), atol=1e-9)
+    side = "left" if "left_hand" in m.labels else "right"
+    other = {"left": "right", "right": "left"}[side]
+    assert f"{other}_hand" in mm.labels and f"{side}_hand" not in mm.labels
+    for a, b in zip(m.captions, mm.captions):
+        assert a.text.replace(side, other) == b.text
+    assert foot_skating_ratio(mm.joints) < 0.02

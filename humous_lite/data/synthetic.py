@@ -350,13 +350,40 @@ def split_names(names: list[str], fractions, seed: int) -> dict:
             "test": pick_(order[n_train + n_val:])}
 
 
+_SWAP = {"left": "right", "right": "left", "leftward": "rightward", "rightward": "leftward",
+         "counterclockwise": "clockwise", "clockwise": "counterclockwise"}
+
+
+def _swap_sides(text: str) -> str:
+    return " ".join(_SWAP.get(w.rstrip("."), w.rstrip(".")) + ("." if w.endswith(".") else "") for w in text.split(" "))
+
+
+def mirror_motion(m: SyntheticMotion) -> SyntheticMotion:
+    """HumanML3D's mirror augmentation: x -> -x, left and right joints swapped, and left/right swapped in
+    the captions and labels; the copy is named ``M<name>`` and goes into the same split. As in HumanML3D
+    the mirrored joints are retargeted to the target skeleton, whose left and right bones differ by up
+    to 7 mm."""
+    from ..representation import canonicalize
+    from ..skeleton import mirror_permutation, retarget
+    joints = canonicalize(retarget(m.joints[:, mirror_permutation()] * np.array([-1.0, 1.0, 1.0])))[0]
+    swap_label = lambda label: "_".join(_SWAP.get(part, part) for part in label.split("_"))
+    captions = [Caption(_swap_sides(c.text), frozenset(map(swap_label, c.labels)), c.start, c.end) for c in m.captions]
+    return SyntheticMotion(f"M{m.name}", joints, captions, frozenset(map(swap_label, m.labels)), m.program)
+
+
 def build_dataset(root, num_motions: int, seed: int = 0, split_fractions=(0.8, 0.05, 0.15),
-                  overwrite: bool = False, progress: bool = True):
-    """Generate ``num_motions`` motions and write them as a HumanML3D folder (with ``config.json``)."""
+                  overwrite: bool = False, progress: bool = True, mirror: bool = False):
+    """Generate ``num_motions`` motions and write them as a HumanML3D folder (with ``config.json``).
+
+    ``mirror=True`` adds HumanML3D's mirrored copy of every motion (``M``-prefixed, same split).
+    """
     from .humanml3d import write_humanml3d
 
     motions = generate_dataset(num_motions, seed=seed, progress=progress)
     splits = split_names([m.name for m in motions], split_fractions, seed)
+    if mirror:
+        motions = motions + [mirror_motion(m) for m in motions]
+        splits = {k: sorted(v + [f"M{n}" for n in v]) for k, v in splits.items()}
     config = {"seed": seed, "num_motions": num_motions, "split_fractions": list(split_fractions),
-              "generator_version": GENERATOR_VERSION}
+              "generator_version": GENERATOR_VERSION, "mirror": mirror}
     return write_humanml3d(root, motions, splits, config=config, overwrite=overwrite)
