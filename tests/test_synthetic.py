@@ -43,7 +43,7 @@ def test_locomotion_does_not_skate(motions):
     loco = [m for m in motions if m.labels & {"walk", "run"}]
     assert len(loco) > 60
     ratios = [foot_skating_ratio(m.joints) for m in loco]
-    assert np.mean(ratios) < 0.02 and max(ratios) < 0.05, (np.mean(ratios), max(ratios))
+    assert np.mean(ratios) < 0.005 and max(ratios) < 0.02, (np.mean(ratios), max(ratios))
 
 
 def test_skating_metric_can_fail():

@@ -425,7 +425,8 @@ class MotionBuilder:
         return rig.pose(controls)
 
     def _feet(self, tt):
-        """Ankle targets ``(n, 2, 3)``, foot yaw and pitch ``(n, 2)``, and a planted flag ``(n, 2)``.
+        """Ankle targets ``(n, 2, 3)``, foot yaw and pitch ``(n, 2)``, and a flag ``(n, 2)`` that is True where
+        the ankle must be reached exactly (planted, or about to leave or touch the floor).
 
         A plant that ends in a step rolls onto its toe over its last ``ROLL`` seconds (heel off): the toe
         joint stays exactly where it is while the ankle rises, which lets the trailing leg reach further.
@@ -480,6 +481,11 @@ class MotionBuilder:
                     continue
                 delay = 0.12 if ev.kind == "step" else 0.0
                 s = smoothstep((phi - delay) / (1 - 2 * delay))
+                # near lift-off and touch-down the foot must be reachable too, or the leg would fall short
+                # of its target just before landing and the toe would jump onto its plant
+                near_floor = np.zeros(n, dtype=bool)
+                near_floor[m] = (phi < 0.2) | (phi > 0.75)
+                planted[:, side] |= near_floor
                 lift = np.sin(np.pi * phi)
                 ankles[m, side] = a_ank + s[:, None] * (b_ank - a_ank)
                 if ev.kind == "jump":

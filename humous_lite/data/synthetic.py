@@ -333,8 +333,8 @@ def generate_dataset(num_motions: int, seed: int = 0, start: int = 0, progress: 
 
 
 # ---------------------------------------------------------------------------------------- datasets on disk
-STUB_CONFIG = {"seed": 0, "num_motions": 32, "split_fractions": [0.625, 0.125, 0.25], "generator_version": 1}
-GENERATOR_VERSION = 1
+STUB_CONFIG = {"seed": 0, "num_motions": 32, "split_fractions": [0.625, 0.125, 0.25], "generator_version": 2}
+GENERATOR_VERSION = 2  # bump whenever the motions or captions change (and rebuild data_stubs)
 
 
 def split_names(names: list[str], fractions, seed: int) -> dict:
