@@ -1,0 +1,285 @@
+"""Diffusion maths: noise schedules, the forward process, the posterior (Eq. 1-2), the x0 loss (Eq. 3),
+and the DDPM, DDIM and DDIM-inversion samplers, with classifier-free guidance.
+
+The model predicts the clean motion x0 (as MDM and the paper do), so every scheduler's ``step`` takes
+``model_output = x0_hat``. The names and the arithmetic follow diffusers' schedulers with
+``prediction_type="sample"`` and ``clip_sample=False`` (``set_timesteps``, ``timesteps``, ``step``,
+``prev_sample``, ``pred_original_sample``), and ``tests/test_diffusion.py`` checks them against diffusers
+to 1e-6. With an epsilon-predicting model you would convert first: ``x0 = (x_t - sqrt(1 - abar_t) eps)
+/ sqrt(abar_t)``.
+
+Conventions: ``abar_t = prod_{s<=t} (1 - beta_s)`` (the paper's alpha-bar; the paper writes the forward
+process with alpha_t where it means abar_t), t in 0 .. T-1 with T = 1000.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from tqdm.auto import tqdm
+
+NUM_TRAIN_TIMESTEPS = 1000
+
+
+def make_betas(schedule: str = "cosine", num_train_timesteps: int = NUM_TRAIN_TIMESTEPS) -> torch.Tensor:
+    """Noise schedule ``(T,)`` float64.
+
+    "cosine": Nichol & Dhariwal (2021), abar(t) = cos^2(((t/T) + 0.008) / 1.008 * pi/2), betas capped at
+    0.999, as MDM uses (diffusers calls it "squaredcos_cap_v2"). "linear": Ho et al. (2020), 1e-4 to 0.02
+    for T = 1000 (scaled by 1000 / T for other T, as improved DDPM does).
+    """
+    if schedule == "cosine":
+        f = lambda t: math.cos((t + 0.008) / 1.008 * math.pi / 2) ** 2
+        betas = [min(1 - f((i + 1) / num_train_timesteps) / f(i / num_train_timesteps), 0.999) for i in range(num_train_timesteps)]
+        return torch.tensor(betas, dtype=torch.float64)
+    if schedule == "linear":
+        scale = 1000 / num_train_timesteps
+        return torch.linspace(scale * 1e-4, scale * 0.02, num_train_timesteps, dtype=torch.float64)
+    raise ValueError(f"schedule: expected 'cosine' or 'linear', got {schedule!r}")
+
+
+def _at(values: torch.Tensor, t, like: torch.Tensor) -> torch.Tensor:
+    """``values[t]`` shaped to broadcast against ``like`` (batch first), in ``like``'s dtype."""
+    t = torch.as_tensor(t, device=values.device)
+    out = values[t].to(like.dtype).to(like.device)
+    return out.reshape(out.shape + (1,) * (like.ndim - out.ndim))
+
+
+class GaussianDiffusion:
+    """The forward process and what training needs (Eq. 1-3)."""
+
+    def __init__(self, schedule: str = "cosine", num_train_timesteps: int = NUM_TRAIN_TIMESTEPS):
+        self.schedule = schedule
+        self.num_train_timesteps = num_train_timesteps
+        self.betas = make_betas(schedule, num_train_timesteps)
+        self.alphas = 1.0 - self.betas
+        self.alphas_cumprod = torch.cumprod(self.alphas, 0)
+        self.alphas_cumprod_prev = torch.cat([torch.ones(1, dtype=torch.float64), self.alphas_cumprod[:-1]])
+
+    def q_sample(self, x0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """Forward process q(x_t | x0) = N(sqrt(abar_t) x0, (1 - abar_t) I): one draw, ``(B, N, D)``."""
+        ab = _at(self.alphas_cumprod, t, x0)
+        return ab.sqrt() * x0 + (1 - ab).sqrt() * noise
+
+    def posterior_mean_variance(self, x0: torch.Tensor, xt: torch.Tensor, t: torch.Tensor):
+        """Mean and variance of q(x_{t-1} | x_t, x0), Eq. 2:
+
+        mu_t = sqrt(abar_{t-1}) beta_t / (1 - abar_t) x0 + sqrt(alpha_t) (1 - abar_{t-1}) / (1 - abar_t) x_t,
+        var_t = (1 - abar_{t-1}) / (1 - abar_t) beta_t.
+
+        The paper prints sqrt(abar_t) in the second coefficient; the posterior has sqrt(alpha_t) (the
+        one-step factor, as in Ho et al. 2020, Eq. 7), which is what is computed here.
+        """
+        ab, ab_prev = _at(self.alphas_cumprod, t, x0), _at(self.alphas_cumprod_prev, t, x0)
+        beta, alpha = _at(self.betas, t, x0), _at(self.alphas, t, x0)
+        mean = ab_prev.sqrt() * beta / (1 - ab) * x0 + alpha.sqrt() * (1 - ab_prev) / (1 - ab) * xt
+        var = (1 - ab_prev) / (1 - ab) * beta
+        return mean, var
+
+    def eps_from_x0(self, xt, t, x0):
+        ab = _at(self.alphas_cumprod, t, xt)
+        return (xt - ab.sqrt() * x0) / (1 - ab).sqrt()
+
+    @staticmethod
+    def x0_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Eq. 3, ||x0_hat - x0||^2, averaged over valid frames and channels only.
+
+        ``mask (B, N)`` is True on real frames; padded frames contribute nothing (MDM's masked MSE).
+        """
+        err = (pred - target) ** 2
+        if mask is None:
+            return err.mean()
+        m = mask[..., None].to(err.dtype)
+        return (err * m).sum() / (m.sum() * err.shape[-1]).clamp_min(1.0)
+
+
+@dataclass
+class SchedulerOutput:
+    prev_sample: torch.Tensor
+    pred_original_sample: torch.Tensor
+
+
+class DDPMScheduler:
+    """Ancestral sampling (Ho et al. 2020) with the posterior variance ("fixed_small"), x0-prediction.
+
+    ``set_timesteps(K)`` with K < T skips levels with diffusers' "leading" spacing; then beta_t is
+    replaced by ``1 - abar_t / abar_prev`` so that each jump is still a proper posterior.
+    """
+
+    def __init__(self, diffusion: GaussianDiffusion):
+        self.diffusion = diffusion
+        self.set_timesteps(diffusion.num_train_timesteps)
+
+    def set_timesteps(self, num_inference_steps: int):
+        T = self.diffusion.num_train_timesteps
+        _check_steps(num_inference_steps, T)
+        self.num_inference_steps = num_inference_steps
+        ratio = T // num_inference_steps
+        self.timesteps = torch.arange(0, num_inference_steps).flip(0) * ratio
+
+    def previous_timestep(self, t: int) -> int:
+        return t - self.diffusion.num_train_timesteps // self.num_inference_steps
+
+    def step(self, model_output, timestep: int, sample, generator: torch.Generator | None = None) -> SchedulerOutput:
+        ac = self.diffusion.alphas_cumprod
+        t, prev = int(timestep), self.previous_timestep(int(timestep))
+        ab = ac[t].item()
+        ab_prev = ac[prev].item() if prev >= 0 else 1.0
+        beta_t = 1 - ab / ab_prev
+        x0 = model_output
+        mean = (ab_prev ** 0.5 * beta_t / (1 - ab)) * x0 + ((1 - beta_t) ** 0.5 * (1 - ab_prev) / (1 - ab)) * sample
+        if t > 0:
+            var = max((1 - ab_prev) / (1 - ab) * beta_t, 1e-20)
+            noise = torch.randn(sample.shape, generator=generator, dtype=sample.dtype, device=sample.device)
+            mean = mean + var ** 0.5 * noise
+        return SchedulerOutput(mean, x0)
+
+
+class DDIMScheduler:
+    """DDIM (Song et al. 2021, Eq. 12) on a grid of K timesteps; ``eta = 0`` is deterministic.
+
+    x_prev = sqrt(abar_prev) x0_hat + sqrt(1 - abar_prev - sigma^2) eps_hat + sigma z, with
+    eps_hat = (x_t - sqrt(abar_t) x0_hat) / sqrt(1 - abar_t) and
+    sigma = eta sqrt((1 - abar_prev) / (1 - abar_t)) sqrt(1 - abar_t / abar_prev).
+
+    ``timestep_spacing``: "trailing" (default here) gives 999, 899, ..., 99 for K = 10, so sampling starts
+    at the noisiest level the model was trained on (Lin et al. 2024); "leading" (diffusers' default) gives
+    900, ..., 0. The last step goes to abar = 1 (``set_alpha_to_one``), i.e. it returns x0_hat.
+    """
+
+    def __init__(self, diffusion: GaussianDiffusion, timestep_spacing: str = "trailing", set_alpha_to_one: bool = True):
+        if timestep_spacing not in ("leading", "trailing"):
+            raise ValueError(f"timestep_spacing: expected 'leading' or 'trailing', got {timestep_spacing!r}")
+        self.diffusion = diffusion
+        self.timestep_spacing = timestep_spacing
+        ac = diffusion.alphas_cumprod
+        self.final_alpha_cumprod = 1.0 if set_alpha_to_one else ac[0].item()
+        self.set_timesteps(50)
+
+    def set_timesteps(self, num_inference_steps: int):
+        T = self.diffusion.num_train_timesteps
+        _check_steps(num_inference_steps, T)
+        self.num_inference_steps = num_inference_steps
+        self.timesteps = _grid(num_inference_steps, T, self.timestep_spacing).flip(0)
+
+    def previous_timestep(self, t: int) -> int:
+        return t - self.diffusion.num_train_timesteps // self.num_inference_steps
+
+    def step(self, model_output, timestep: int, sample, eta: float = 0.0, generator: torch.Generator | None = None,
+             variance_noise: torch.Tensor | None = None) -> SchedulerOutput:
+        ac = self.diffusion.alphas_cumprod
+        t, prev = int(timestep), self.previous_timestep(int(timestep))
+        ab = ac[t].item()
+        ab_prev = ac[prev].item() if prev >= 0 else self.final_alpha_cumprod
+        x0 = model_output
+        eps = (sample - ab ** 0.5 * x0) / (1 - ab) ** 0.5
+        sigma = eta * (((1 - ab_prev) / (1 - ab)) * (1 - ab / ab_prev)) ** 0.5
+        prev_sample = ab_prev ** 0.5 * x0 + (1 - ab_prev - sigma ** 2) ** 0.5 * eps
+        if eta > 0:
+            if variance_noise is None:
+                variance_noise = torch.randn(sample.shape, generator=generator, dtype=sample.dtype, device=sample.device)
+            prev_sample = prev_sample + sigma * variance_noise
+        return SchedulerOutput(prev_sample, x0)
+
+
+class DDIMInverseScheduler:
+    """DDIM inversion: the deterministic DDIM update run upwards, from a clean motion to its noise.
+
+    ``step(x0_hat, timestep, sample)`` takes ``sample`` at the level before ``timestep`` on the grid (the
+    clean level ``abar = abar_0`` for the first one) to the level of ``timestep``, with diffusers'
+    arithmetic. ``initial_alpha_cumprod = abar_0`` rather than 1 (diffusers' ``set_alpha_to_one=False``)
+    so that eps_hat is defined on the first step. Which timestep the *model* is evaluated at is the
+    caller's choice: :func:`ddim_invert` evaluates it at the sample's current level (as MDM's
+    ``ddim_reverse_sample`` does), whereas diffusers' pipelines use the target timestep.
+    """
+
+    def __init__(self, diffusion: GaussianDiffusion, timestep_spacing: str = "trailing"):
+        if timestep_spacing not in ("leading", "trailing"):
+            raise ValueError(f"timestep_spacing: expected 'leading' or 'trailing', got {timestep_spacing!r}")
+        self.diffusion = diffusion
+        self.timestep_spacing = timestep_spacing
+        self.initial_alpha_cumprod = diffusion.alphas_cumprod[0].item()
+        self.set_timesteps(50)
+
+    def set_timesteps(self, num_inference_steps: int):
+        T = self.diffusion.num_train_timesteps
+        _check_steps(num_inference_steps, T)
+        self.num_inference_steps = num_inference_steps
+        self.timesteps = _grid(num_inference_steps, T, self.timestep_spacing)
+
+    def current_timestep(self, t: int) -> int:
+        """The level the sample is at before the step to ``t`` (-1 = clean)."""
+        T = self.diffusion.num_train_timesteps
+        return min(t - T // self.num_inference_steps, T - 1)
+
+    def step(self, model_output, timestep: int, sample) -> SchedulerOutput:
+        ac = self.diffusion.alphas_cumprod
+        cur = self.current_timestep(int(timestep))
+        ab = ac[cur].item() if cur >= 0 else self.initial_alpha_cumprod
+        ab_next = ac[int(timestep)].item()
+        x0 = model_output
+        eps = (sample - ab ** 0.5 * x0) / (1 - ab) ** 0.5
+        return SchedulerOutput(ab_next ** 0.5 * x0 + (1 - ab_next) ** 0.5 * eps, x0)
+
+
+def _check_steps(k, T):
+    if not isinstance(k, int) or not 1 <= k <= T:
+        raise ValueError(f"num_inference_steps: expected an integer in 1..{T} (the training steps), got {k!r}")
+
+
+def _grid(k: int, T: int, spacing: str) -> torch.Tensor:
+    """Ascending grid of k timesteps (diffusers' "leading" or "trailing" spacing)."""
+    if spacing == "leading":
+        return torch.arange(0, k) * (T // k)
+    return torch.round(torch.arange(T, 0, -T / k, dtype=torch.float64)).flip(0).long() - 1
+
+
+# ------------------------------------------------------------------------------------------ loops
+def guided(denoise, scale: float):
+    """Classifier-free guidance on x0 predictions: x0 = x0_uncond + s (x0_cond - x0_uncond).
+
+    ``denoise(x, t, uncond: bool)`` evaluates the model with the text condition or with the null
+    condition; scale 1 is the conditional model alone, 0 the unconditional one.
+    """
+    if scale == 1.0:
+        return lambda x, t: denoise(x, t, False)
+
+    def f(x, t):
+        cond, uncond = denoise(x, t, False), denoise(x, t, True)
+        return uncond + scale * (cond - uncond)
+    return f
+
+
+def ddim_sample(denoise, x_T: torch.Tensor, scheduler: DDIMScheduler, eta: float = 0.0,
+                generator: torch.Generator | None = None, progress: bool = True) -> torch.Tensor:
+    """Run DDIM from ``x_T`` down the scheduler's grid; ``denoise(x_t, t (B,)) -> x0_hat``."""
+    x = x_T
+    for t in tqdm(scheduler.timesteps.tolist(), desc=f"DDIM-{scheduler.num_inference_steps}", disable=not progress, leave=False):
+        tt = torch.full((x.shape[0],), t, dtype=torch.long, device=x.device)
+        x = scheduler.step(denoise(x, tt), t, x, eta=eta, generator=generator).prev_sample
+    return x
+
+
+def ddpm_sample(denoise, x_T: torch.Tensor, scheduler: DDPMScheduler, generator: torch.Generator | None = None,
+                progress: bool = True) -> torch.Tensor:
+    """Ancestral sampling down every level of the scheduler (1000 model calls by default)."""
+    x = x_T
+    for t in tqdm(scheduler.timesteps.tolist(), desc="DDPM", disable=not progress, leave=False):
+        tt = torch.full((x.shape[0],), t, dtype=torch.long, device=x.device)
+        x = scheduler.step(denoise(x, tt), t, x, generator=generator).prev_sample
+    return x
+
+
+def ddim_invert(denoise, x0: torch.Tensor, scheduler: DDIMInverseScheduler, progress: bool = True) -> torch.Tensor:
+    """DDIM inversion of a clean motion to the noise that DDIM would decode back into it.
+
+    The model is evaluated at the level the sample is at (timestep 0 for the clean input).
+    """
+    x = x0
+    for t in tqdm(scheduler.timesteps.tolist(), desc=f"DDIM inversion-{scheduler.num_inference_steps}",
+                  disable=not progress, leave=False):
+        cur = max(scheduler.current_timestep(t), 0)
+        tt = torch.full((x.shape[0],), cur, dtype=torch.long, device=x.device)
+        x = scheduler.step(denoise(x, tt), t, x).prev_sample
+    return x
