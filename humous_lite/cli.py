@@ -3,6 +3,7 @@
     humous data --out data/synthetic --num 2000 --seed 1   build a synthetic HumanML3D folder
     humous stub                                            regenerate data_stubs/humanml3d from its recipe
     humous notebooks [--profile smoke|full] [--out build]  execute the notebook sequence with papermill
+    humous zoo-train mdm_t2m --profile full --export      retrain a shipped checkpoint from its recipe
 """
 from __future__ import annotations
 
@@ -60,6 +61,15 @@ def _notebooks(args):
         print(f"  {target}  ({seconds:.1f} s)")
 
 
+def _zoo_train(args):
+    from . import zoo
+    out = Path(args.out or REPO / "build" / "zoo" / f"{args.name}-{args.profile}.pt")
+    payload = zoo.train(args.name, args.profile, out=out, resume=out if args.resume and out.is_file() else None)
+    print(f"trained {args.name} ({args.profile}): {payload['step']} steps, final loss {payload['history'][-1]['loss']:.4f}; {out}")
+    if args.export:
+        print("exported", zoo.export(args.name, payload, where=args.where))
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="humous", description="humous_lite: data, stubs and notebooks")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -78,6 +88,14 @@ def main(argv=None):
     p.add_argument("--out", default=str(REPO / "build" / "notebooks"))
     p.add_argument("--timeout", type=int, default=1800, help="per-cell timeout in seconds")
     p.set_defaults(func=_notebooks)
+    p = sub.add_parser("zoo-train", help="retrain a zoo checkpoint with its recorded recipe")
+    p.add_argument("name")
+    p.add_argument("--profile", choices=("smoke", "full"), default="full")
+    p.add_argument("--out", default=None, help="training checkpoint (default build/zoo/<name>-<profile>.pt)")
+    p.add_argument("--resume", action="store_true", help="continue from --out if it exists")
+    p.add_argument("--export", action="store_true", help="write the float16 weights into humous_lite/checkpoints/")
+    p.add_argument("--where", default=None, help="where it was trained, for the manifest")
+    p.set_defaults(func=_zoo_train)
     args = parser.parse_args(argv)
     args.func(args)
     return 0

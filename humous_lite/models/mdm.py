@@ -1,0 +1,123 @@
+"""An MDM-style transformer encoder that predicts the clean motion x0 (Tevet et al. 2023; paper Sec. 3.1).
+
+    x_t (B, N, 263) --Linear--> (B, N, d)
+    t --sinusoid--> MLP --+--> one condition token (B, 1, d)      text (B, d_text) --Linear--> +
+    [cond token; frames] + positional encoding --> L encoder layers (padding masked) --> Linear --> x0_hat
+
+Condition dropout: during training the text embedding of a random ``cond_drop_prob`` of the samples is
+replaced by the null condition (zeros), so the same network is also the unconditional model that
+classifier-free guidance needs.
+
+Sizing (the default ``MDMConfig``, measured on a 2-core CPU in ``benchmarks/bench_mdm.py``): d = 128,
+4 layers, 4 heads, feed-forward 512: 0.94 M parameters, about 0.42 GFLOP per forward pass of a 196-frame
+clip (2 x parameters x tokens for the linear layers plus 4 N^2 d per layer for attention), so about 1.3
+GFLOP per training sample. MDM itself uses d = 512 and 8 layers (17.9 M parameters, about 20x the cost);
+every later stage multiplies this cost (the spatial branch doubles it, refinement back-propagates through
+10 DDIM steps 400 times), so the small size is deliberate. Training crops each batch to its longest clip
+(see ``train``), which removes most of the padding cost.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from ..representation import FEATURE_DIM
+
+
+@dataclass
+class MDMConfig:
+    d_model: int = 128
+    num_layers: int = 4
+    num_heads: int = 4
+    ff_size: int = 512
+    dropout: float = 0.1
+    text_dim: int = 384
+    cond_drop_prob: float = 0.1
+    max_frames: int = 196
+    feature_dim: int = FEATURE_DIM
+
+    def to_dict(self):
+        return asdict(self)
+
+
+def sinusoidal_table(length: int, dim: int) -> torch.Tensor:
+    """Transformer positional encodings ``(length, dim)`` (Vaswani et al. 2017)."""
+    pos = torch.arange(length, dtype=torch.float32)[:, None]
+    div = torch.exp(torch.arange(0, dim, 2, dtype=torch.float32) * (-math.log(10000.0) / dim))
+    pe = torch.zeros(length, dim)
+    pe[:, 0::2] = torch.sin(pos * div)
+    pe[:, 1::2] = torch.cos(pos * div)
+    return pe
+
+
+class MDM(nn.Module):
+    def __init__(self, config: MDMConfig = MDMConfig(), num_train_timesteps: int = 1000):
+        super().__init__()
+        c = self.config = config
+        self.input_proj = nn.Linear(c.feature_dim, c.d_model)
+        self.register_buffer("pos_table", sinusoidal_table(c.max_frames + 1, c.d_model), persistent=False)
+        self.register_buffer("time_table", sinusoidal_table(num_train_timesteps, c.d_model), persistent=False)
+        self.time_mlp = nn.Sequential(nn.Linear(c.d_model, c.d_model), nn.SiLU(), nn.Linear(c.d_model, c.d_model))
+        self.text_proj = nn.Linear(c.text_dim, c.d_model)
+        self.dropout = nn.Dropout(c.dropout)
+        # a list (not nn.TransformerEncoder) so that the spatial branch can act between layers
+        self.layers = nn.ModuleList(
+            nn.TransformerEncoderLayer(c.d_model, c.num_heads, c.ff_size, c.dropout, activation="gelu", batch_first=True)
+            for _ in range(c.num_layers))
+        self.output_proj = nn.Linear(c.d_model, c.feature_dim)
+
+    def embed_condition(self, t: torch.Tensor, text: torch.Tensor, uncond=False,
+                        generator: torch.Generator | None = None) -> torch.Tensor:
+        """The condition token ``(B, 1, d)``: timestep embedding + projected text (zeros where dropped)."""
+        b = t.shape[0]
+        if text.shape != (b, self.config.text_dim):
+            raise ValueError(f"text: expected shape ({b}, {self.config.text_dim}) (batch, text_dim), got {tuple(text.shape)}")
+        keep = torch.ones(b, 1, dtype=text.dtype, device=text.device)
+        if isinstance(uncond, torch.Tensor):
+            keep = (~uncond.bool()).to(text.dtype)[:, None]
+        elif uncond:
+            keep = torch.zeros_like(keep)
+        if self.training and self.config.cond_drop_prob > 0:
+            drop = torch.rand(b, 1, generator=generator, device=text.device) < self.config.cond_drop_prob
+            keep = keep * (~drop).to(text.dtype)
+        emb = self.time_mlp(self.time_table[t]) + self.text_proj(text * keep)
+        return emb[:, None]
+
+    def embed_motion(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        h = torch.cat([cond, self.input_proj(x)], dim=1)
+        return self.dropout(h + self.pos_table[: h.shape[1]])
+
+    @staticmethod
+    def key_padding(mask: torch.Tensor | None, b: int, n: int, device) -> torch.Tensor | None:
+        if mask is None:
+            return None
+        pad = torch.zeros(b, n + 1, dtype=torch.bool, device=device)
+        pad[:, 1:] = ~mask.bool()
+        return pad
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, text: torch.Tensor, mask: torch.Tensor | None = None,
+                uncond=False, generator: torch.Generator | None = None) -> torch.Tensor:
+        """x0_hat ``(B, N, 263)`` from x_t ``(B, N, 263)``, timesteps ``(B,)``, text ``(B, text_dim)`` and
+        ``mask (B, N)`` (True on real frames). ``uncond`` (bool or ``(B,)``) selects the null condition."""
+        b, n, d = x.shape
+        if d != self.config.feature_dim or n > self.config.max_frames:
+            raise ValueError(f"x: expected shape (B, N <= {self.config.max_frames}, {self.config.feature_dim}), got {tuple(x.shape)}")
+        h = self.embed_motion(x, self.embed_condition(t, text, uncond, generator))
+        pad = self.key_padding(mask, b, n, x.device)
+        for layer in self.layers:
+            h = layer(h, src_key_padding_mask=pad)
+        return self.output_proj(h[:, 1:])
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+    def flops_per_forward(self, n_frames: int | None = None) -> int:
+        """Approximate FLOPs of one forward pass of one clip (multiply-adds count 2)."""
+        c = self.config
+        n = (n_frames or c.max_frames) + 1
+        per_layer = 2 * n * (4 * c.d_model ** 2 + 2 * c.d_model * c.ff_size) + 4 * n * n * c.d_model
+        io = 2 * (n - 1) * 2 * c.feature_dim * c.d_model
+        return int(c.num_layers * per_layer + io)

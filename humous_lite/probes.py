@@ -1,0 +1,86 @@
+"""Physical probes: does a motion show its action's signature? Used to check text adherence.
+
+Each probe reads global joints ``(N, 22, 3)`` (the real frames only) and answers True or False:
+
+=============  ========================================================================================
+walk           the pelvis travels at 0.3 .. 2.2 m/s on average and covers at least 0.5 m
+run            the pelvis travels at more than 1.8 m/s on average
+jump           the pelvis rises at least 8 cm above its median height, with both toes above 8 cm at once
+sit            the pelvis goes below 0.65 m
+crouch         the pelvis goes below 0.75 m
+wave / raise   the named wrist (or both) is above its shoulder by 5 cm for at least 10 frames
+kick           the named toe rises above 0.2 m
+turn           the heading changes by at least 60 degrees between the first and last second
+spin           the accumulated heading change exceeds 270 degrees
+=============  ========================================================================================
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .representation import facing_direction
+
+FPS = 20
+
+
+def _heading(j):
+    f = facing_direction(j)
+    return np.unwrap(np.arctan2(f[:, 0], f[:, 2]))
+
+
+def _path_speed(j):
+    root = j[:, 0, [0, 2]]
+    length = np.linalg.norm(np.diff(root, axis=0), axis=-1).sum()
+    return length / max((len(j) - 1) / FPS, 1e-6), length
+
+
+def _wrists_up(j, labels):
+    sides = [20, 21] if "both_hands" in labels else [20] if "left_hand" in labels else [21] if "right_hand" in labels else [20, 21]
+    shoulders = {20: 16, 21: 17}
+    ups = [(j[:, w, 1] > j[:, shoulders[w], 1] + 0.05).sum() >= 10 for w in sides]
+    return all(ups) if "both_hands" in labels else any(ups)
+
+
+def probe(family: str, joints: np.ndarray, labels=frozenset()) -> bool:
+    """True when ``joints`` show the signature of ``family`` (see the module table)."""
+    j = np.asarray(joints, dtype=np.float64)
+    if family == "walk":
+        speed, length = _path_speed(j)
+        return bool(0.3 <= speed <= 2.2 and length >= 0.5)
+    if family == "run":
+        return bool(_path_speed(j)[0] > 1.8)
+    if family == "jump":
+        rise = j[:, 0, 1].max() - np.median(j[:, 0, 1])
+        return bool(rise > 0.08 and (j[:, [10, 11], 1].min(axis=1) > 0.08).any())
+    if family == "sit":
+        return bool(j[:, 0, 1].min() < 0.65)
+    if family == "crouch":
+        return bool(j[:, 0, 1].min() < 0.75)
+    if family in ("wave", "raise_arms"):
+        return bool(_wrists_up(j, labels))
+    if family == "kick":
+        toes = [10] if "left_foot" in labels else [11] if "right_foot" in labels else [10, 11]
+        return bool(j[:, toes, 1].max() > 0.2)
+    if family == "turn":
+        h = _heading(j)
+        s = min(FPS, len(j) // 3)
+        return bool(abs(np.mean(h[-s:]) - np.mean(h[:s])) > np.radians(60))
+    if family == "spin":
+        h = _heading(j)
+        return bool(np.abs(np.diff(h)).sum() > np.radians(270) and abs(h[-1] - h[0]) > np.radians(200))
+    raise ValueError(f"family: expected one of {FAMILIES}, got {family!r}")
+
+
+FAMILIES = ("walk", "run", "jump", "sit", "crouch", "wave", "raise_arms", "kick", "turn", "spin")
+
+
+def family_of(labels, program: str) -> str | None:
+    """The probe family of a single-action synthetic motion (None for dances, reaches and chains)."""
+    if "+" in program:
+        return None
+    for fam in ("run", "walk", "jump", "sit", "crouch", "kick", "spin", "turn", "wave", "raise_arms"):
+        if fam in labels:
+            if fam == "walk" and program == "walk_gesture":
+                return "walk"
+            return fam
+    return None

@@ -1,0 +1,221 @@
+"""Training the text-to-motion denoiser with the x0 loss (Eq. 3); checkpoints that resume exactly.
+
+Every random draw of the loop (batch indices, timesteps, noise, condition dropout, the dataset's crops
+and captions, dropout masks) comes from generators whose state is saved in the checkpoint, so
+``train(resume=ckpt)`` continues bit for bit where the run stopped (on CPU).
+
+Batch layout: with ``length_buckets`` a batch is a random window of the training clips sorted by length,
+and it is cropped to its longest clip (rounded up to a multiple of 4) instead of the full 196 frames. The
+synthetic clips average 5.5 s, so this roughly halves the cost of a step compared with random batches,
+whose longest clip is almost always near 196 frames.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from .data.humanml3d import HumanML3D, collate
+from .diffusion import GaussianDiffusion
+from .models.mdm import MDM, MDMConfig
+from .text import get_text_encoder
+
+
+@dataclass
+class TrainConfig:
+    data: str = "synthetic:2000:1"   # a HumanML3D folder, or "synthetic:<num motions>:<seed>" (built on demand)
+    steps: int = 6000
+    batch_size: int = 64
+    lr: float = 2e-4
+    warmup: int = 200
+    weight_decay: float = 0.0
+    grad_clip: float = 1.0
+    ema_decay: float = 0.999
+    schedule: str = "cosine"
+    text_encoder: str = "minilm"
+    seed: int = 0
+    log_every: int = 50
+    length_buckets: bool = True      # batches of clips of similar length (see the module docstring)
+
+    def to_dict(self):
+        return asdict(self)
+
+
+class CheckpointMismatch(ValueError):
+    """A checkpoint does not fit the model it is loaded into."""
+
+
+def config_differences(a: dict, b: dict) -> list[str]:
+    keys = sorted(set(a) | set(b))
+    return [f"{k}: checkpoint {a.get(k, '<missing>')!r} != expected {b.get(k, '<missing>')!r}" for k in keys if a.get(k) != b.get(k)]
+
+
+def save_checkpoint(path, payload: dict):
+    """Write atomically: a temporary file in the same folder, then a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path, expect_config: MDMConfig | None = None) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint: {path} not found")
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    if expect_config is not None:
+        diff = config_differences(ckpt["model_config"], expect_config.to_dict())
+        if diff:
+            raise CheckpointMismatch(f"checkpoint {path} does not match the model config:\n  " + "\n  ".join(diff))
+    return ckpt
+
+
+def resolve_data(spec: str, cache_root: Path | None = None) -> Path:
+    """A HumanML3D folder for ``spec``; "synthetic:N:S" is generated once into ``data/`` of the checkout."""
+    if spec.startswith("synthetic:"):
+        _, n, seed = spec.split(":")
+        from .data.synthetic import GENERATOR_VERSION, build_dataset
+        root = (cache_root or Path(__file__).resolve().parents[1] / "data") / f"synthetic-v{GENERATOR_VERSION}-n{n}-s{seed}"
+        if not (root / "all.txt").is_file():
+            build_dataset(root, int(n), seed=int(seed), overwrite=True)
+        return root
+    root = Path(spec)
+    if not root.is_dir():
+        raise FileNotFoundError(f"data: {spec!r} is neither a folder nor 'synthetic:<num>:<seed>'")
+    return root
+
+
+def lr_at(step: int, cfg: TrainConfig) -> float:
+    """Linear warm-up, then cosine decay to 10 % of the peak."""
+    if step < cfg.warmup:
+        return cfg.lr * (step + 1) / cfg.warmup
+    u = (step - cfg.warmup) / max(cfg.steps - cfg.warmup, 1)
+    return cfg.lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(u, 1.0))))
+
+
+@dataclass
+class TrainState:
+    model: MDM
+    ema: MDM
+    optimizer: torch.optim.Optimizer
+    step: int = 0
+    history: list = field(default_factory=list)
+
+
+def _text_table(dataset: HumanML3D, encoder) -> dict:
+    captions = sorted({a.caption for e in dataset.entries for a in e.annotations})
+    emb = encoder.encode(captions)
+    return {c: e for c, e in zip(captions, emb)}
+
+
+def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConfig(), out: str | os.PathLike | None = None,
+          resume: str | os.PathLike | None = None, progress: bool = True, data_cache: Path | None = None,
+          save_every: int = 1000, stop_after: int | None = None) -> dict:
+    """Train (or resume) a text-to-motion MDM. Returns the final checkpoint payload (also written to ``out``).
+
+    ``stop_after`` ends the run early after that many total steps (the schedule still follows
+    ``config.steps``), which is how a run is interrupted and resumed in the tests.
+    """
+    root = resolve_data(config.data, data_cache)
+    dataset = HumanML3D(root, "train", seed=config.seed)
+    encoder = get_text_encoder(config.text_encoder) if config.text_encoder != "bow" else \
+        get_text_encoder("bow", captions=[a.caption for e in dataset.entries for a in e.annotations])
+    if encoder.dim != model_config.text_dim:
+        model_config = MDMConfig(**{**model_config.to_dict(), "text_dim": encoder.dim})
+    diffusion = GaussianDiffusion(config.schedule)
+
+    torch.manual_seed(config.seed)  # parameter initialisation and dropout
+    model = MDM(model_config)
+    params = list(model.parameters()) + (list(encoder.parameters()) if encoder.trainable else [])
+    optimizer = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
+    gen = torch.Generator().manual_seed(config.seed)
+    ema = copy.deepcopy(model).eval()
+    for p in ema.parameters():
+        p.requires_grad_(False)
+    state = TrainState(model, ema, optimizer)
+    if resume is not None:
+        ckpt = load_checkpoint(resume, model_config)
+        if ckpt["train_config"] != config.to_dict():
+            raise CheckpointMismatch("resume: the training recipe differs:\n  " + "\n  ".join(
+                config_differences(ckpt["train_config"], config.to_dict())))
+        model.load_state_dict(ckpt["model"])
+        ema.load_state_dict(ckpt["ema"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        if encoder.trainable:
+            encoder.load_state_dict(ckpt["text_encoder_state"])
+        gen.set_state(ckpt["generator"])
+        torch.set_rng_state(ckpt["torch_rng"])
+        state.step, state.history = ckpt["step"], list(ckpt["history"])
+    texts = _text_table(dataset, encoder) if not encoder.trainable else None
+
+    last = min(config.steps, stop_after or config.steps)
+    n = len(dataset)
+    by_length = sorted(range(n), key=lambda i: (len(dataset.entries[i].features), i))
+    model.train()
+    bar = tqdm(total=last, initial=state.step, desc="training MDM", disable=not progress)
+    t0, seen, running = time.perf_counter(), 0, []
+    while state.step < last:
+        step = state.step
+        dataset.set_epoch(step)  # each step's crops and captions are a pure function of (seed, step)
+        if config.length_buckets:
+            # a random window of the clips sorted by length: little padding in a batch
+            start = int(torch.randint(0, max(n - config.batch_size, 0) + 1, (1,), generator=gen))
+            idx = by_length[start:start + config.batch_size]
+            idx = (idx * (config.batch_size // len(idx) + 1))[: config.batch_size]
+        else:
+            idx = torch.randint(0, n, (config.batch_size,), generator=gen).tolist()
+        batch = collate([dataset[i] for i in idx])
+        frames = int(math.ceil(int(batch["length"].max()) / 4) * 4)
+        x0, mask = batch["motion"][:, :frames], batch["mask"][:, :frames]
+        text = encoder.encode(batch["caption"]) if encoder.trainable else torch.stack([texts[c] for c in batch["caption"]])
+        t = torch.randint(0, diffusion.num_train_timesteps, (config.batch_size,), generator=gen)
+        noise = torch.randn(x0.shape, generator=gen)
+        xt = diffusion.q_sample(x0, t, noise)
+        pred = model(xt, t, text, mask, generator=gen)
+        loss = GaussianDiffusion.x0_loss(pred, x0, mask)
+        for g in optimizer.param_groups:
+            g["lr"] = lr_at(step, config)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
+        optimizer.step()
+        with torch.no_grad():
+            for pe, pm in zip(ema.parameters(), model.parameters()):
+                pe.lerp_(pm, 1 - config.ema_decay)
+        state.step += 1
+        seen += config.batch_size
+        running.append(loss.item())
+        if state.step % config.log_every == 0 or state.step == last:
+            state.history.append({"step": state.step, "loss": float(np.mean(running)), "lr": lr_at(step, config),
+                                  "grad_norm": float(grad_norm), "samples_per_s": seen / (time.perf_counter() - t0)})
+            running = []
+            bar.set_postfix(loss=f"{state.history[-1]['loss']:.4f}")
+        bar.update(1)
+        if out is not None and (state.step % save_every == 0 or state.step == last):
+            save_checkpoint(out, _payload(state, config, model_config, dataset, encoder, gen))
+    bar.close()
+    payload = _payload(state, config, model_config, dataset, encoder, gen)
+    if out is not None:
+        save_checkpoint(out, payload)
+    return payload
+
+
+def _payload(state: TrainState, config, model_config, dataset, encoder, gen) -> dict:
+    return {
+        "model": state.model.state_dict(), "ema": state.ema.state_dict(), "optimizer": state.optimizer.state_dict(),
+        "model_config": model_config.to_dict(), "train_config": config.to_dict(),
+        "mean": dataset.normalizer.mean, "std": dataset.normalizer.std,
+        "text_encoder": encoder.identity, "text_encoder_state": encoder.state_dict() if encoder.trainable else None,
+        "text_vocab": getattr(encoder, "vocab", None),
+        "diffusion": {"schedule": config.schedule, "num_train_timesteps": 1000},
+        "data": str(dataset.root.name), "step": state.step, "history": state.history,
+        "generator": gen.get_state(), "torch_rng": torch.get_rng_state(),
+    }

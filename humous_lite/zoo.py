@@ -1,0 +1,184 @@
+"""Pretrained tiny checkpoints: load the shipped ones, or retrain them with their recorded recipe.
+
+    model = zoo.load("mdm_t2m")                 # the shipped text-to-motion model (EMA weights)
+    payload = zoo.train("mdm_t2m", "smoke")     # retrain with the recorded recipe ("smoke" or "full")
+
+Shipped files live in ``humous_lite/checkpoints/`` next to ``manifest.json``, which records for each one
+its recipe, data version, seed, final loss, where it was trained, and the file's sha256 (checked on
+load). Weights are stored in float16 (inference only; training state is not shipped). Rebuild every
+shipped checkpoint with ``humous zoo-train mdm_t2m --profile full --export``.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from .diffusion import GaussianDiffusion
+from .models.mdm import MDM, MDMConfig
+from .representation import Normalizer
+from .train import TrainConfig, load_checkpoint, save_checkpoint
+from .train import train as _train_loop
+
+CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
+MANIFEST = CHECKPOINTS / "manifest.json"
+
+RECIPES: dict[str, dict[str, tuple[TrainConfig, MDMConfig]]] = {
+    "mdm_t2m": {
+        # shipped: 2,000 synthetic motions, MiniLM text, cosine schedule
+        "full": (TrainConfig(data="synthetic:2000:1", steps=2000, batch_size=64, lr=3e-4, warmup=100,
+                             ema_decay=0.995, seed=0), MDMConfig()),
+        # for tests and workshops: seconds on the committed data stub
+        "smoke": (TrainConfig(data="stub", steps=30, batch_size=16, lr=3e-4, warmup=5, ema_decay=0.9,
+                              log_every=5, seed=0), MDMConfig()),
+    },
+}
+
+
+@dataclass
+class TextToMotion:
+    """A loaded text-to-motion model with everything needed to sample from it."""
+
+    model: MDM
+    normalizer: Normalizer
+    diffusion: GaussianDiffusion
+    text_encoder: str
+    meta: dict
+    text_state: dict | None = None
+
+    def encoder(self):
+        """The text encoder this model was trained with."""
+        from .text import BagOfWordsEncoder, get_text_encoder
+        if self.text_encoder.startswith("bow"):
+            enc = BagOfWordsEncoder(self.meta["text_vocab"], self.model.config.text_dim)
+            enc.load_state_dict(self.text_state)
+            return enc.eval()
+        if self.text_encoder.startswith("all-MiniLM"):
+            return get_text_encoder("minilm")
+        return get_text_encoder("clip")
+
+    def denoiser(self, text: torch.Tensor, mask: torch.Tensor | None = None):
+        """``denoise(x_t, t, uncond) -> x0_hat`` for the diffusion loops, with this text batch."""
+        def f(x, t, uncond=False):
+            return self.model(x, t, text, mask, uncond=uncond)
+        return f
+
+    @torch.no_grad()
+    def sample(self, captions: list[str], lengths, steps: int = 50, guidance: float = 2.5, seed: int = 0,
+               sampler: str = "ddim", eta: float = 0.0, progress: bool = False, x_T: torch.Tensor | None = None):
+        """Generate motions for ``captions`` with ``lengths`` (frames): returns normalised features
+        ``(B, max_len, 263)`` and global joints ``(B, max_len, 22, 3)`` (frames past a length are padding)."""
+        from .diffusion import DDIMScheduler, DDPMScheduler, ddim_sample, ddpm_sample, guided
+        from .representation import features_to_joints
+        lengths = torch.as_tensor(lengths, dtype=torch.long)
+        if lengths.ndim != 1 or len(lengths) != len(captions):
+            raise ValueError(f"lengths: expected one length per caption ({len(captions)}), got {lengths.tolist()}")
+        if (lengths < 1).any() or (lengths > self.model.config.max_frames).any():
+            raise ValueError(f"lengths: expected frames in 1..{self.model.config.max_frames}, got {lengths.tolist()}")
+        n = int(lengths.max())
+        mask = torch.arange(n)[None] < lengths[:, None]
+        text = self.encoder().encode(list(captions))
+        g = torch.Generator().manual_seed(seed)
+        if x_T is None:
+            x_T = torch.randn(len(captions), n, self.model.config.feature_dim, generator=g)
+        den = guided(self.denoiser(text, mask), guidance)
+        if sampler == "ddim":
+            sch = DDIMScheduler(self.diffusion)
+            sch.set_timesteps(steps)
+            x0 = ddim_sample(den, x_T, sch, eta=eta, generator=g, progress=progress)
+        elif sampler == "ddpm":
+            sch = DDPMScheduler(self.diffusion)
+            sch.set_timesteps(steps)
+            x0 = ddpm_sample(den, x_T, sch, generator=g, progress=progress)
+        else:
+            raise ValueError(f"sampler: expected 'ddim' or 'ddpm', got {sampler!r}")
+        x0 = x0 * mask[..., None]
+        joints = features_to_joints(self.normalizer.denormalize(x0))
+        return x0, joints
+
+
+def _recipe(name: str, profile: str) -> tuple[TrainConfig, MDMConfig]:
+    if name not in RECIPES:
+        raise KeyError(f"name: expected one of {sorted(RECIPES)}, got {name!r}")
+    if profile not in RECIPES[name]:
+        raise KeyError(f"profile: expected one of {sorted(RECIPES[name])}, got {profile!r}")
+    cfg, mcfg = RECIPES[name][profile]
+    if cfg.data == "stub":
+        from .data import stub_path
+        cfg = TrainConfig(**{**cfg.to_dict(), "data": str(stub_path())})
+    return cfg, mcfg
+
+
+def train_recipe(name: str, profile: str = "smoke", out=None, progress: bool = True, **kwargs) -> dict:
+    """Retrain checkpoint ``name`` with its recorded recipe (``profile`` "smoke" or "full")."""
+    cfg, mcfg = _recipe(name, profile)
+    return _train_loop(cfg, mcfg, out=out, progress=progress, **kwargs)
+
+
+train = train_recipe  # zoo.train(name, profile)
+
+
+def sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def export(name: str, payload: dict, where: str | None = None) -> Path:
+    """Write the inference part of a training payload (float16 EMA weights) and update the manifest."""
+    CHECKPOINTS.mkdir(exist_ok=True)
+    path = CHECKPOINTS / f"{name}.pt"
+    slim = {
+        "weights": {k: v.half() if v.is_floating_point() else v for k, v in payload["ema"].items()},
+        **{k: payload[k] for k in ("model_config", "train_config", "mean", "std", "text_encoder", "text_encoder_state",
+                                   "text_vocab", "diffusion", "data", "step", "history")},
+    }
+    save_checkpoint(path, slim)
+    manifest = json.loads(MANIFEST.read_text()) if MANIFEST.is_file() else {}
+    manifest[name] = {
+        "file": path.name, "sha256": sha256(path), "bytes": path.stat().st_size,
+        "recipe": payload["train_config"], "model_config": payload["model_config"], "data": payload["data"],
+        "seed": payload["train_config"]["seed"], "steps": payload["step"],
+        "final_loss": payload["history"][-1]["loss"] if payload["history"] else None,
+        "text_encoder": payload["text_encoder"],
+        "trained_on": where or f"{platform.machine()} CPU ({os.cpu_count()} cores), torch {torch.__version__}",
+    }
+    tmp = MANIFEST.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, MANIFEST)
+    return path
+
+
+def manifest() -> dict:
+    if not MANIFEST.is_file():
+        raise FileNotFoundError(f"{MANIFEST} not found: no shipped checkpoints in this installation")
+    return json.loads(MANIFEST.read_text())
+
+
+def load(name: str = "mdm_t2m", path: str | os.PathLike | None = None) -> TextToMotion:
+    """The shipped checkpoint ``name`` (sha256 checked against the manifest), or any exported file ``path``."""
+    if path is None:
+        entries = manifest()
+        if name not in entries:
+            raise KeyError(f"name: expected one of the shipped checkpoints {sorted(entries)}, got {name!r}")
+        path = CHECKPOINTS / entries[name]["file"]
+        if sha256(path) != entries[name]["sha256"]:
+            raise ValueError(f"{path}: sha256 differs from the manifest (a corrupted or replaced file); "
+                             f"rebuild it with `humous zoo-train {name} --profile full --export`")
+    ckpt = load_checkpoint(path)
+    if "weights" not in ckpt:  # a full training checkpoint
+        ckpt = {**ckpt, "weights": ckpt["ema"]}
+    model = MDM(MDMConfig(**ckpt["model_config"]))
+    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["weights"].items()})
+    model.eval()
+    diff = ckpt["diffusion"]
+    return TextToMotion(model, Normalizer(ckpt["mean"], ckpt["std"]), GaussianDiffusion(diff["schedule"], diff["num_train_timesteps"]),
+                        ckpt["text_encoder"], {k: ckpt[k] for k in ("train_config", "step", "history", "data", "text_vocab")},
+                        ckpt.get("text_encoder_state"))
