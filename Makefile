@@ -46,6 +46,8 @@ stub: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_data.py
+	$(BIN)/python benchmarks/bench_mdm.py
+	$(BIN)/python benchmarks/bench_t2m_quality.py
 
 clean:
 	rm -rf build .pytest_cache

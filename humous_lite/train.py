@@ -62,8 +62,12 @@ def save_checkpoint(path, payload: dict):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def load_checkpoint(path, expect_config: MDMConfig | None = None) -> dict:
@@ -126,13 +130,14 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
     """
     root = resolve_data(config.data, data_cache)
     dataset = HumanML3D(root, "train", seed=config.seed)
+    torch.manual_seed(config.seed)  # a trainable text encoder's initialisation
     encoder = get_text_encoder(config.text_encoder) if config.text_encoder != "bow" else \
         get_text_encoder("bow", captions=[a.caption for e in dataset.entries for a in e.annotations])
     if encoder.dim != model_config.text_dim:
         model_config = MDMConfig(**{**model_config.to_dict(), "text_dim": encoder.dim})
     diffusion = GaussianDiffusion(config.schedule)
 
-    torch.manual_seed(config.seed)  # parameter initialisation and dropout
+    torch.manual_seed(config.seed)  # the denoiser's initialisation and dropout
     model = MDM(model_config)
     params = list(model.parameters()) + (list(encoder.parameters()) if encoder.trainable else [])
     optimizer = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)

@@ -1,0 +1,74 @@
+"""Text adherence of a text-to-motion checkpoint, printed as JSON.
+
+Held-out test captions of single-action synthetic motions (the test split of the data the checkpoint was
+trained on), generated at their real lengths with DDIM-50 and classifier-free guidance; each sample is
+checked with its action family's physical probe (``humous_lite.probes``). The same probes on the real test
+motions show what the probes themselves let through. Also: the foot-skating ratio of generated locomotion.
+
+    python benchmarks/bench_t2m_quality.py [--checkpoint PATH] [--steps 50] [--guidance 2.5] [--limit 160]
+"""
+import argparse
+import json
+import time
+from collections import defaultdict
+
+import numpy as np
+import torch
+
+from humous_lite import zoo
+from humous_lite.data.humanml3d import load_entries
+from humous_lite.data.synthetic import generate_motion
+from humous_lite.metrics import foot_skating_ratio
+from humous_lite.probes import FAMILIES, family_of, probe
+from humous_lite.train import resolve_data
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--guidance", type=float, default=2.5)
+    ap.add_argument("--limit", type=int, default=160)
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    model = zoo.load(path=args.checkpoint) if args.checkpoint else zoo.load("mdm_t2m")
+    spec = model.meta["train_config"]["data"]
+    root = resolve_data(spec)
+    _, n, seed = spec.split(":")
+    names = [e.name for e in load_entries(root, "test") if e.name == e.source]
+    cases = []
+    for name in names:
+        m = generate_motion(int(seed), int(name))  # the same motion, with its labels and program
+        fam = family_of(m.labels, m.program)
+        if fam is not None:
+            whole = [c for c in m.captions if c.start == 0 and c.end == 0]
+            cases.append((fam, whole[0].text, m.labels, len(m.joints) - 1, m.joints))
+    cases = cases[: args.limit]
+    results = defaultdict(lambda: {"n": 0, "pass": 0, "gt_pass": 0})
+    skate, t0 = [], time.time()
+    for i in range(0, len(cases), args.batch):
+        chunk = cases[i:i + args.batch]
+        lengths = [c[3] for c in chunk]
+        _, joints = model.sample([c[1] for c in chunk], lengths, steps=args.steps, guidance=args.guidance, seed=args.seed + i)
+        for (fam, text, labels, n_frames, gt), j in zip(chunk, joints.numpy()):
+            r = results[fam]
+            r["n"] += 1
+            r["pass"] += probe(fam, j[:n_frames], labels)
+            r["gt_pass"] += probe(fam, gt, labels)
+            if fam in ("walk", "run"):
+                skate.append(foot_skating_ratio(j[:n_frames]))
+    total = sum(r["n"] for r in results.values())
+    out = {
+        "checkpoint": args.checkpoint or "zoo:mdm_t2m", "sampler": f"DDIM-{args.steps}", "guidance": args.guidance,
+        "samples": total, "pass_rate": round(sum(r["pass"] for r in results.values()) / max(total, 1), 3),
+        "ground_truth_pass_rate": round(sum(r["gt_pass"] for r in results.values()) / max(total, 1), 3),
+        "per_family": {f: {**r, "rate": round(r["pass"] / r["n"], 3)} for f, r in sorted(results.items())},
+        "locomotion_foot_skating": round(float(np.mean(skate)), 4) if skate else None,
+        "seconds": round(time.time() - t0, 1),
+    }
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
