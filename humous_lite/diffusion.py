@@ -271,14 +271,28 @@ def ddpm_sample(denoise, x_T: torch.Tensor, scheduler: DDPMScheduler, generator:
     return x
 
 
-def ddim_invert(denoise, x0: torch.Tensor, scheduler: DDIMInverseScheduler, progress: bool = True) -> torch.Tensor:
+def ddim_invert(denoise, x0: torch.Tensor, scheduler: DDIMInverseScheduler, progress: bool = True,
+                first_step: str = "model") -> torch.Tensor:
     """DDIM inversion of a clean motion to the noise that DDIM would decode back into it.
 
-    The model is evaluated at the level the sample is at (timestep 0 for the clean input).
+    The model is evaluated at the level the sample is at. The first step, from the clean motion, is
+    special: the DDIM ODE is singular at the clean end, and an x0-predicting model gives eps there only as
+    its residual divided by sqrt(1 - abar_0) (about 0.006 for the cosine schedule), which multiplies the
+    model's error at t = 0 by about 150. ``first_step="model"`` (default) is the textbook update (MDM's
+    ``ddim_reverse_sample``): exact for an exact denoiser (see the analytic test), but with the small
+    shipped model it inflates the noise (std 1.5 instead of 1 at K = 50) and the round trip misses by
+    decimetres. ``first_step="zero_eps"`` takes eps = 0 on that step (x_{t_1} = sqrt(abar_{t_1}) x0):
+    the round trip is then within centimetres, but the "noise" it returns is far too small (std 0.1 to
+    0.2): it is the motion scaled down, not a plausible Gaussian draw. Notebook 01 shows both.
     """
+    if first_step not in ("zero_eps", "model"):
+        raise ValueError(f"first_step: expected 'zero_eps' or 'model', got {first_step!r}")
     x = x0
-    for t in tqdm(scheduler.timesteps.tolist(), desc=f"DDIM inversion-{scheduler.num_inference_steps}",
-                  disable=not progress, leave=False):
+    for i, t in enumerate(tqdm(scheduler.timesteps.tolist(), desc=f"DDIM inversion-{scheduler.num_inference_steps}",
+                               disable=not progress, leave=False)):
+        if i == 0 and first_step == "zero_eps":
+            x = scheduler.diffusion.alphas_cumprod[t].to(x.dtype).sqrt() * x
+            continue
         cur = max(scheduler.current_timestep(t), 0)
         tt = torch.full((x.shape[0],), cur, dtype=torch.long, device=x.device)
         x = scheduler.step(denoise(x, tt), t, x).prev_sample

@@ -1,13 +1,16 @@
 """Physical probes: does a motion show its action's signature? Used to check text adherence.
 
-Each probe reads global joints ``(N, 22, 3)`` (the real frames only) and answers True or False:
+Each probe reads global joints ``(N, 22, 3)`` (the real frames only) and answers True or False. The
+cruising speed is the 90th percentile of the pelvis speed smoothed over 0.5 s (clips start and end
+standing). The thresholds were set so that the probes pass on (nearly) all ground-truth synthetic clips;
+``benchmarks/bench_t2m_quality.py`` reports that rate next to the model's.
 
 =============  ========================================================================================
-walk           the pelvis travels at 0.3 .. 2.2 m/s on average and covers at least 0.5 m
-run            the pelvis travels at more than 1.8 m/s on average
+walk           cruising speed 0.25 .. 2.3 m/s, at least 0.5 m travelled, median pelvis height above 0.75 m
+run            cruising speed above 0.9 m/s, with flight phases (both toes above 2 cm in 3 frames)
 jump           the pelvis rises at least 8 cm above its median height, with both toes above 8 cm at once
-sit            the pelvis goes below 0.65 m
-crouch         the pelvis goes below 0.75 m
+sit            the pelvis stays below 0.65 m for at least 10 frames (0.5 s)
+crouch         the pelvis stays below 0.75 m for at least 6 frames
 wave / raise   the named wrist (or both) is above its shoulder by 5 cm for at least 10 frames
 kick           the named toe rises above 0.2 m
 turn           the heading changes by at least 60 degrees between the first and last second
@@ -28,6 +31,12 @@ def _heading(j):
     return np.unwrap(np.arctan2(f[:, 0], f[:, 2]))
 
 
+def _cruise(j):
+    from scipy.ndimage import uniform_filter1d
+    v = np.linalg.norm(np.diff(j[:, 0, [0, 2]], axis=0), axis=-1) * FPS
+    return float(np.percentile(uniform_filter1d(v, 10, mode="nearest"), 90)) if len(v) else 0.0
+
+
 def _path_speed(j):
     root = j[:, 0, [0, 2]]
     length = np.linalg.norm(np.diff(root, axis=0), axis=-1).sum()
@@ -45,17 +54,17 @@ def probe(family: str, joints: np.ndarray, labels=frozenset()) -> bool:
     """True when ``joints`` show the signature of ``family`` (see the module table)."""
     j = np.asarray(joints, dtype=np.float64)
     if family == "walk":
-        speed, length = _path_speed(j)
-        return bool(0.3 <= speed <= 2.2 and length >= 0.5)
+        return bool(0.25 <= _cruise(j) <= 2.3 and _path_speed(j)[1] >= 0.5 and np.median(j[:, 0, 1]) > 0.75)
     if family == "run":
-        return bool(_path_speed(j)[0] > 1.8)
+        flight = (j[:, [10, 11], 1].min(axis=1) > 0.02).sum() >= 3
+        return bool(_cruise(j) > 0.9 and flight)
     if family == "jump":
         rise = j[:, 0, 1].max() - np.median(j[:, 0, 1])
         return bool(rise > 0.08 and (j[:, [10, 11], 1].min(axis=1) > 0.08).any())
     if family == "sit":
-        return bool(j[:, 0, 1].min() < 0.65)
+        return bool((j[:, 0, 1] < 0.65).sum() >= 10)
     if family == "crouch":
-        return bool(j[:, 0, 1].min() < 0.75)
+        return bool((j[:, 0, 1] < 0.75).sum() >= 6)
     if family in ("wave", "raise_arms"):
         return bool(_wrists_up(j, labels))
     if family == "kick":

@@ -1,0 +1,27 @@
+"""The physical probes pass on ground-truth motions of their family and fail on others."""
+from collections import Counter
+
+from humous_lite.data.synthetic import generate_motion
+from humous_lite.probes import family_of, probe
+
+
+def test_probes_on_ground_truth_and_against_other_families():
+    seen, passed, cross = Counter(), Counter(), Counter()
+    for i in range(400):
+        m = generate_motion(21, i)
+        fam = family_of(m.labels, m.program)
+        if fam is None:
+            continue
+        seen[fam] += 1
+        passed[fam] += probe(fam, m.joints, m.labels)
+        if fam in ("wave", "raise_arms", "sit", "crouch"):  # standing actions do not walk, run or jump
+            cross["walk"] += probe("walk", m.joints, m.labels)
+            cross["run"] += probe("run", m.joints, m.labels)
+            cross["jump"] += probe("jump", m.joints, m.labels)
+        if fam == "walk":
+            cross["walk-as-run"] += probe("run", m.joints, m.labels)
+            cross["walk-as-sit"] += probe("sit", m.joints, m.labels)
+    assert len(seen) == 10, seen
+    for fam in seen:
+        assert passed[fam] >= 0.95 * seen[fam], (fam, passed[fam], seen[fam])
+    assert sum(cross.values()) == 0, cross

@@ -1,0 +1,97 @@
+"""MDM, training loop, checkpoints and the zoo."""
+import json
+
+import pytest
+import torch
+
+from humous_lite import zoo
+from humous_lite.data import stub_path
+from humous_lite.models.mdm import MDM, MDMConfig
+from humous_lite.train import CheckpointMismatch, TrainConfig, load_checkpoint, save_checkpoint, train
+
+SMALL = MDMConfig(d_model=32, num_layers=2, num_heads=2, ff_size=64)
+
+
+def test_mdm_shapes_mask_and_null_condition():
+    torch.manual_seed(0)
+    m = MDM(SMALL).eval()
+    x, t, text = torch.randn(2, 40, 263), torch.tensor([3, 900]), torch.randn(2, 384)
+    mask = torch.ones(2, 40, dtype=torch.bool)
+    mask[1, 30:] = False
+    out = m(x, t, text, mask)
+    assert out.shape == (2, 40, 263)
+    # padded frames do not influence real ones
+    x2 = x.clone()
+    x2[1, 30:] = 100.0
+    torch.testing.assert_close(m(x2, t, text, mask)[1, :30], out[1, :30])
+    # the null condition is the zero text embedding
+    torch.testing.assert_close(m(x, t, text, mask, uncond=True), m(x, t, torch.zeros_like(text), mask))
+    assert not torch.allclose(m(x, t, text, mask, uncond=True), out)
+    with pytest.raises(ValueError, match=r"text: expected shape \(2, 384\)"):
+        m(x, t, torch.randn(2, 10), mask)
+    with pytest.raises(ValueError, match=r"x: expected shape \(B, N <= 196, 263\)"):
+        m(torch.randn(1, 200, 263), t[:1], text[:1])
+    full = MDM()
+    assert 0.9e6 < full.num_parameters() < 1.0e6
+    assert 0.35e9 < full.flops_per_forward(196) < 0.5e9
+
+
+def _cfg(**kw):
+    base = dict(data=str(stub_path()), steps=8, batch_size=4, warmup=2, log_every=2, seed=3, text_encoder="bow")
+    return TrainConfig(**{**base, **kw})
+
+
+def test_resume_is_exact(tmp_path):
+    straight = train(_cfg(), SMALL, progress=False)
+    train(_cfg(), SMALL, out=tmp_path / "c.pt", progress=False, stop_after=4)
+    resumed = train(_cfg(), SMALL, out=tmp_path / "c.pt", progress=False, resume=tmp_path / "c.pt")
+    for k, v in straight["model"].items():
+        assert torch.equal(v, resumed["model"][k]), k
+    assert [h["loss"] for h in straight["history"]] == [h["loss"] for h in resumed["history"]]
+    with pytest.raises(CheckpointMismatch, match="training recipe differs"):
+        train(_cfg(lr=1.0), SMALL, progress=False, resume=tmp_path / "c.pt")
+
+
+def test_mismatching_config_lists_differences(tmp_path):
+    train(_cfg(steps=2), SMALL, out=tmp_path / "c.pt", progress=False)
+    with pytest.raises(CheckpointMismatch) as err:
+        load_checkpoint(tmp_path / "c.pt", MDMConfig(d_model=64, num_layers=2, num_heads=2, ff_size=64, text_dim=128))
+    assert "d_model: checkpoint 32 != expected 64" in str(err.value)
+
+
+def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
+    path = tmp_path / "c.pt"
+    save_checkpoint(path, {"a": 1})
+
+    def boom(obj, f):
+        open(f, "wb").write(b"partial")
+        raise OSError("disk full")
+    monkeypatch.setattr(torch, "save", boom)
+    with pytest.raises(OSError):
+        save_checkpoint(path, {"a": 2})
+    monkeypatch.undo()
+    assert torch.load(path) == {"a": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["c.pt"]
+
+
+def test_smoke_recipe_loss_falls(tmp_path):
+    payload = zoo.train("mdm_t2m", "smoke", out=tmp_path / "smoke.pt", progress=False)
+    losses = [h["loss"] for h in payload["history"]]
+    assert len(losses) >= 4 and losses[-1] < 0.85 * losses[0], losses
+    model = zoo.load(path=tmp_path / "smoke.pt")
+    x0, joints = model.sample(["a person walks forward"], [40], steps=5)
+    assert x0.shape == (1, 40, 263) and joints.shape == (1, 40, 22, 3) and torch.isfinite(joints).all()
+
+
+def test_shipped_checkpoints_match_manifest():
+    entries = zoo.manifest()
+    total = 0
+    for name, entry in entries.items():
+        path = zoo.CHECKPOINTS / entry["file"]
+        assert zoo.sha256(path) == entry["sha256"], name
+        total += path.stat().st_size
+        for key in ("recipe", "seed", "final_loss", "trained_on", "data", "steps"):
+            assert key in entry, (name, key)
+        model = zoo.load(name)
+        assert model.meta["step"] == entry["steps"]
+    assert total < 25e6
