@@ -31,7 +31,7 @@ MANIFEST = CHECKPOINTS / "manifest.json"
 RECIPES: dict[str, dict[str, tuple[TrainConfig, MDMConfig]]] = {
     "mdm_t2m": {
         # shipped: 2,000 synthetic motions, MiniLM text, cosine schedule
-        "full": (TrainConfig(data="synthetic:2000:1", steps=2000, batch_size=64, lr=3e-4, warmup=100,
+        "full": (TrainConfig(data="synthetic:2000:1", steps=4000, batch_size=64, lr=3e-4, warmup=100,
                              ema_decay=0.995, seed=0), MDMConfig()),
         # for tests and workshops: seconds on the committed data stub
         "smoke": (TrainConfig(data="stub", steps=30, batch_size=16, lr=3e-4, warmup=5, ema_decay=0.9,
