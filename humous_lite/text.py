@@ -19,6 +19,7 @@ Two different "no text" inputs exist, and they are kept apart:
 """
 from __future__ import annotations
 
+import abc
 import hashlib
 import os
 import re
@@ -37,8 +38,9 @@ class TextEncoder(nn.Module):
     identity: str
     trainable: bool = False
 
+    @abc.abstractmethod
     def encode(self, captions: list[str]) -> torch.Tensor:
-        raise NotImplementedError
+        """``(B, dim)`` float32 embeddings of ``captions``."""
 
     def forward(self, captions: list[str]) -> torch.Tensor:
         return self.encode(captions)
@@ -52,6 +54,26 @@ class TextEncoder(nn.Module):
             raise TypeError(f"captions: expected a list of strings, got {type(captions).__name__}"
                             + (f" ({captions!r})" if isinstance(captions, str) else ""))
         return list(captions)
+
+
+class FrozenEncoder(TextEncoder):
+    """A pretrained encoder that is never trained: each caption is embedded once and cached."""
+
+    def _init_cache(self):
+        self._cache: dict[str, torch.Tensor] = {}
+
+    @abc.abstractmethod
+    def _embed(self, captions: list[str]) -> torch.Tensor:
+        """Unit-norm embeddings of new captions."""
+
+    @torch.no_grad()
+    def encode(self, captions: list[str]) -> torch.Tensor:
+        captions = self._check(captions)
+        missing = sorted({c for c in captions if c not in self._cache})
+        if missing:
+            for c, e in zip(missing, self._embed(missing).float().cpu()):
+                self._cache[c] = e
+        return torch.stack([self._cache[c] for c in captions]) if captions else torch.zeros(0, self.dim)
 
 
 def minilm_path() -> Path:
@@ -73,7 +95,7 @@ def file_sha256(path) -> str:
     return h.hexdigest()
 
 
-class SentenceEncoder(TextEncoder):
+class SentenceEncoder(FrozenEncoder):
     """Frozen all-MiniLM-L6-v2, mean-pooled and L2-normalised (d = 384), loaded with no network access."""
 
     dim = 384
@@ -90,20 +112,11 @@ class SentenceEncoder(TextEncoder):
         self._model = SentenceTransformer(str(path), device=device)
         self._model.eval()
         self.identity = f"all-MiniLM-L6-v2@{MINILM_SHA256[:12]}"
-        self._cache: dict[str, torch.Tensor] = {}
+        self._init_cache()
 
-    @torch.no_grad()
-    def encode(self, captions: list[str]) -> torch.Tensor:
-        captions = self._check(captions)
-        missing = sorted({c for c in captions if c not in self._cache})
-        if missing:
-            emb = self._model.encode(missing, convert_to_tensor=True, normalize_embeddings=True,
-                                     batch_size=128, show_progress_bar=len(missing) > 512)
-            for c, e in zip(missing, emb.float().cpu()):
-                self._cache[c] = e
-        if not captions:
-            return torch.zeros(0, self.dim)
-        return torch.stack([self._cache[c] for c in captions])
+    def _embed(self, captions):
+        return self._model.encode(captions, convert_to_tensor=True, normalize_embeddings=True,
+                                  batch_size=128, show_progress_bar=len(captions) > 512)
 
 
 def words(text: str) -> list[str]:
@@ -147,7 +160,7 @@ class BagOfWordsEncoder(TextEncoder):
         return self.embedding(torch.tensor(ids, dtype=torch.long, device=dev), torch.tensor(offsets, dtype=torch.long, device=dev))
 
 
-class CLIPEncoder(TextEncoder):
+class CLIPEncoder(FrozenEncoder):
     """OpenAI CLIP ViT-B/32's text tower (d = 512), as in the paper, from local weights only.
 
     Point ``path`` (or ``$HUMOUS_CLIP_PATH``) at a folder with a Hugging Face ``CLIPModel`` checkpoint
@@ -171,18 +184,11 @@ class CLIPEncoder(TextEncoder):
         self._model = CLIPModel.from_pretrained(str(path), local_files_only=True).to(device).eval()
         self.dim = self._model.config.projection_dim
         self.identity = f"clip@{path.name}"
-        self._cache: dict[str, torch.Tensor] = {}
+        self._init_cache()
 
-    @torch.no_grad()
-    def encode(self, captions: list[str]) -> torch.Tensor:
-        captions = self._check(captions)
-        missing = sorted({c for c in captions if c not in self._cache})
-        if missing:
-            tok = self._tok(missing, padding=True, truncation=True, return_tensors="pt")
-            emb = self._model.get_text_features(**tok)
-            for c, e in zip(missing, torch.nn.functional.normalize(emb, dim=-1).float().cpu()):
-                self._cache[c] = e
-        return torch.stack([self._cache[c] for c in captions]) if captions else torch.zeros(0, self.dim)
+    def _embed(self, captions):
+        tok = self._tok(captions, padding=True, truncation=True, return_tensors="pt")
+        return torch.nn.functional.normalize(self._model.get_text_features(**tok), dim=-1)
 
 
 _SHARED: dict[str, TextEncoder] = {}

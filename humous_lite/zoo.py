@@ -10,7 +10,6 @@ shipped checkpoint with ``humous zoo-train mdm_t2m --profile full --export``.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import platform
@@ -22,6 +21,7 @@ import torch
 from .diffusion import GaussianDiffusion
 from .models.mdm import MDM, MDMConfig
 from .representation import Normalizer
+from .text import file_sha256 as sha256
 from .train import TrainConfig, load_checkpoint, save_checkpoint
 from .train import train as _train_loop
 
@@ -121,14 +121,6 @@ def train_recipe(name: str, profile: str = "smoke", out=None, progress: bool = T
 
 
 train = train_recipe  # zoo.train(name, profile)
-
-
-def sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def export(name: str, payload: dict, where: str | None = None) -> Path:
