@@ -303,14 +303,14 @@ def generate_motion(seed: int, index: int, program: str | None = None, chain_pro
 
     labels = frozenset().union(*[a.labels for a in actions])
     captions, texts = [], set()
-    for _ in range(12):  # three distinct paraphrases where the templates allow
+    for attempt in range(12):  # three distinct paraphrases where the templates allow
         subject = pick(rng, SUBJECTS)
         text = f"{subject} {actions[0].phrases[0](rng)}"
         if len(actions) > 1:
             text += f" {pick(rng, ['and then', 'then', 'and then'])} {actions[1].phrases[0](rng)}"
         text = " ".join(text.split()) + "."
         core = text.split(" ", 2)[-1]
-        if core in texts and _ < 11:
+        if core in texts and attempt < 11:  # the last try keeps a repeat
             continue
         texts.add(core)
         captions.append(Caption(text, labels))
