@@ -1,6 +1,11 @@
-"""Motion quality metrics used across the package (the control metrics arrive with spatial control).
+"""Motion quality and control metrics, with OmniControl's definitions (it inherits them from GMD).
 
-Foot skating follows OmniControl, which inherits it from GMD (see ``foot_skating_ratio``).
+Control metrics compare generated global joints with a hint at its constrained entries (keyframe-joint
+pairs). Per entry the distance d = ||p_gen - p_hint|| (metres). Per sample: trajectory error = 1 if any
+d exceeds the threshold (a strict, all-or-nothing score); location error = share of entries above it;
+average error = mean d. Each is averaged over samples. The paper's Table 1 columns use 50 cm; the
+20 cm variants are reported too. OmniControl computes them on padded 196-frame tensors, but hints never
+sit in padding, so the control metrics agree; foot skating differs (see ``foot_skating_ratio``).
 """
 from __future__ import annotations
 
@@ -37,3 +42,31 @@ def foot_skating_ratio(joints: np.ndarray, lengths=None, height_threshold: float
         skate = low & (v > speed_threshold) & (v_mean > speed_threshold)
         ratios.append(skate.any(-1).sum() / max(n - 1, 1))
     return float(np.mean(ratios))
+
+
+def control_errors(joints, hint_positions, hint_mask, thresholds=(0.2, 0.5)) -> dict:
+    """Control metrics of generated joints ``(B, N, 22, 3)`` against a hint (positions, mask ``(B, N, 22)``).
+
+    Returns per-sample arrays (for bootstrap intervals) under ``"per_sample"`` and their means:
+    ``traj_err_20cm``, ``loc_err_20cm``, ``traj_err_50cm``, ``loc_err_50cm`` and ``avg_err`` (m).
+    Samples without any constrained entry are rejected (their errors are undefined).
+    """
+    j = np.asarray(joints, dtype=np.float64)
+    p = np.asarray(hint_positions, dtype=np.float64)
+    m = np.asarray(hint_mask, dtype=bool)
+    if j.ndim != 4 or j.shape[2:] != (22, 3):
+        raise ValueError(f"joints: expected (B, N, 22, 3), got {j.shape}")
+    if p.shape != j.shape or m.shape != j.shape[:3]:
+        raise ValueError(f"hint: expected positions {j.shape} and mask {j.shape[:3]} (like joints), got {p.shape} and {m.shape}")
+    counts = m.reshape(len(m), -1).sum(1)
+    if (counts == 0).any():
+        raise ValueError(f"hint_mask: samples {np.nonzero(counts == 0)[0].tolist()} have no constrained entry")
+    d = np.linalg.norm(j - p, axis=-1)  # (B, N, 22)
+    per = {"avg_err": np.array([d[b][m[b]].mean() for b in range(len(d))])}
+    for tau in thresholds:
+        cm = f"{round(tau * 100)}cm"
+        per[f"traj_err_{cm}"] = np.array([float((d[b][m[b]] > tau).any()) for b in range(len(d))])
+        per[f"loc_err_{cm}"] = np.array([(d[b][m[b]] > tau).mean() for b in range(len(d))])
+    out = {k: float(v.mean()) for k, v in per.items()}
+    out["per_sample"] = per
+    return out

@@ -1,4 +1,10 @@
-"""Training the text-to-motion denoiser with the x0 loss (Eq. 3); checkpoints that resume exactly.
+"""Training the denoisers: the x0 loss (Eq. 3), and for the spatial branch the cycle loss (Eq. 4-6).
+
+``TrainConfig.base`` empty trains a text-to-motion MDM from scratch. ``base`` naming a text-to-motion
+checkpoint (a zoo name or a file) trains the spatial branch of :class:`~humous_lite.models.controlnet.SpatialMDM`
+on top of that frozen MDM, with OmniControl's training hints (one random controllable joint, a random
+number of keyframes, see :func:`~humous_lite.data.hints.training_hints`) and optionally the cycle loss
+(:func:`cycle_loss`).
 
 Every random draw of the loop (batch indices, timesteps, noise, condition dropout, the dataset's crops
 and captions, dropout masks) comes from generators whose state is saved in the checkpoint, so
@@ -22,9 +28,12 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from .data.hints import Hint, hint_statistics, training_hints
 from .data.humanml3d import HumanML3D, collate
 from .diffusion import GaussianDiffusion
+from .models.controlnet import SpatialMDM
 from .models.mdm import MDM, MDMConfig
+from .representation import Normalizer, features_to_joints, features_to_joints_np
 from .text import get_text_encoder
 
 
@@ -43,6 +52,11 @@ class TrainConfig:
     seed: int = 0
     log_every: int = 50
     length_buckets: bool = True      # batches of clips of similar length (see the module docstring)
+    # spatial control (Sec. 3.2-3.3); unused when ``base`` is empty
+    base: str = ""                   # the frozen text-to-motion MDM: a zoo name or a checkpoint file
+    injection: str = "cross_attention"   # or "additive" (OmniControl's zero-linear injection)
+    cycle_weight: float = 0.0        # lambda of Eq. 6 (0: no cycle loss)
+    t_thre: int = 200                # Eq. 6: the cycle loss applies where t <= t_thre
 
     def to_dict(self):
         return asdict(self)
@@ -105,10 +119,47 @@ def lr_at(step: int, cfg: TrainConfig) -> float:
     return cfg.lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(u, 1.0))))
 
 
+def cycle_loss(x0_hat: torch.Tensor, hint: Hint, normalizer: Normalizer, t: torch.Tensor, t_thre: int = 200) -> torch.Tensor:
+    """L_cycle of Eq. 5 with the gate of Eq. 6, as one scalar for the batch.
+
+    ``x0_hat (B, N, 263)`` is the single-step prediction D(c_s, c_t, x_t, t) (normalised). It is
+    denormalised and lifted to global joints with T; per sample, the Euclidean distance to the hint
+    (metres) is averaged over the constrained entries, so both sides of Eq. 4 are masked explicitly:
+    ``m_s * T(x0_hat)`` against ``m_s * c_s``. Only samples with ``t <= t_thre`` count, and the sum is
+    divided by their number (+1e-10, as ControlNet++ does), so a batch without such samples gives 0.
+
+    The paper gives neither L, lambda nor t_thre. We take the (not squared) Euclidean distance, which
+    has the same unit as the control metrics and keeps a useful gradient at centimetre errors where a
+    squared error vanishes, and ControlNet++'s t_thre = 200 of 1000 and lambda = 1: below t = 200 of the
+    cosine schedule the noisy input still carries enough of the motion for a one-step prediction to be
+    accurate (sqrt(abar_200) = 0.95).
+    """
+    joints = features_to_joints(normalizer.denormalize(x0_hat))
+    m = hint.mask.to(joints.dtype)
+    dist = torch.linalg.norm((joints - hint.positions) * m[..., None], dim=-1)  # (B, N, 22), zero off the mask
+    per_sample = (dist * m).flatten(1).sum(1) / m.flatten(1).sum(1).clamp_min(1.0)
+    gate = (t <= t_thre).to(joints.dtype)
+    return (per_sample * gate).sum() / (gate.sum() + 1e-10)
+
+
+def load_base(spec: str):
+    """The frozen text-to-motion model named by ``TrainConfig.base`` (zoo name or file), as a TextToMotion."""
+    from . import zoo
+    if Path(spec).suffix == ".pt" or Path(spec).is_file():
+        return zoo.load(path=spec)
+    return zoo.load(spec)
+
+
+def joints_of(dataset: HumanML3D, max_clips: int | None = None) -> list[np.ndarray]:
+    """Global joints of every (whole) clip of a dataset, from its stored features with T."""
+    entries = dataset.entries[:max_clips]
+    return [features_to_joints_np(e.features) for e in entries]
+
+
 @dataclass
 class TrainState:
-    model: MDM
-    ema: MDM
+    model: MDM | SpatialMDM
+    ema: MDM | SpatialMDM
     optimizer: torch.optim.Optimizer
     step: int = 0
     history: list = field(default_factory=list)
@@ -138,8 +189,14 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
     diffusion = GaussianDiffusion(config.schedule)
 
     torch.manual_seed(config.seed)  # the denoiser's initialisation and dropout
-    model = MDM(model_config)
-    params = list(model.parameters()) + (list(encoder.parameters()) if encoder.trainable else [])
+    spatial = _spatial_extras(config, dataset, encoder) if config.base else None
+    if spatial is not None:
+        model_config = spatial["base"].model.config
+        model = SpatialMDM(spatial["base"].model, spatial["hint_mean"], spatial["hint_std"], config.injection)
+        params = model.trainable_parameters()
+    else:
+        model = MDM(model_config)
+        params = list(model.parameters()) + (list(encoder.parameters()) if encoder.trainable else [])
     optimizer = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
     gen = torch.Generator().manual_seed(config.seed)
     ema = copy.deepcopy(model).eval()
@@ -165,8 +222,9 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
     n = len(dataset)
     by_length = sorted(range(n), key=lambda i: (len(dataset.entries[i].features), i))
     model.train()
-    bar = tqdm(total=last, initial=state.step, desc="training MDM", disable=not progress)
-    t0, seen, running = time.perf_counter(), 0, []
+    desc = "training MDM" if spatial is None else f"training spatial branch ({config.injection}, cycle {config.cycle_weight:g})"
+    bar = tqdm(total=last, initial=state.step, desc=desc, disable=not progress)
+    t0, seen, running, running_cycle = time.perf_counter(), 0, [], []
     while state.step < last:
         step = state.step
         dataset.set_epoch(step)  # each step's crops and captions are a pure function of (seed, step)
@@ -184,8 +242,19 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         t = torch.randint(0, diffusion.num_train_timesteps, (config.batch_size,), generator=gen)
         noise = torch.randn(x0.shape, generator=gen)
         xt = diffusion.q_sample(x0, t, noise)
-        pred = model(xt, t, text, mask, generator=gen)
-        loss = GaussianDiffusion.x0_loss(pred, x0, mask)
+        if spatial is None:
+            pred = model(xt, t, text, mask, generator=gen)
+            loss = diff_loss = GaussianDiffusion.x0_loss(pred, x0, mask)
+        else:
+            with torch.no_grad():
+                gt = features_to_joints(dataset.normalizer.denormalize(x0))
+            hint = training_hints(gt, batch["length"], generator=gen)
+            pred = model(xt, t, text, mask, hint=hint, generator=gen)
+            loss = diff_loss = GaussianDiffusion.x0_loss(pred, x0, mask)
+            if config.cycle_weight > 0:
+                cyc = cycle_loss(pred, hint, dataset.normalizer, t, config.t_thre)
+                loss = diff_loss + config.cycle_weight * cyc
+                running_cycle.append(cyc.item())
         for g in optimizer.param_groups:
             g["lr"] = lr_at(step, config)
         optimizer.zero_grad(set_to_none=True)
@@ -197,24 +266,41 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
                 pe.lerp_(pm, 1 - config.ema_decay)
         state.step += 1
         seen += config.batch_size
-        running.append(loss.item())
+        running.append(diff_loss.item())
         if state.step % config.log_every == 0 or state.step == last:
             state.history.append({"step": state.step, "loss": float(np.mean(running)), "lr": lr_at(step, config),
                                   "grad_norm": float(grad_norm), "samples_per_s": seen / (time.perf_counter() - t0)})
-            running = []
+            if running_cycle:
+                state.history[-1]["cycle_loss"] = float(np.mean(running_cycle))
+            running, running_cycle = [], []
             bar.set_postfix(loss=f"{state.history[-1]['loss']:.4f}")
         bar.update(1)
         if out is not None and (state.step % save_every == 0 or state.step == last):
-            save_checkpoint(out, _payload(state, config, model_config, dataset, encoder, gen))
+            save_checkpoint(out, _payload(state, config, model_config, dataset, encoder, gen, spatial))
     bar.close()
-    payload = _payload(state, config, model_config, dataset, encoder, gen)
+    payload = _payload(state, config, model_config, dataset, encoder, gen, spatial)
     if out is not None:
         save_checkpoint(out, payload)
     return payload
 
 
-def _payload(state: TrainState, config, model_config, dataset, encoder, gen) -> dict:
-    return {
+def _spatial_extras(config: TrainConfig, dataset: HumanML3D, encoder) -> dict:
+    """The frozen base model and the hint statistics of the training set, for spatial training."""
+    base = load_base(config.base)
+    if base.text_encoder != encoder.identity:
+        raise CheckpointMismatch(f"base: {config.base!r} was trained with text encoder {base.text_encoder!r}, "
+                                 f"but text_encoder={config.text_encoder!r} gives {encoder.identity!r}")
+    # the base model's feature statistics, whatever data the branch is trained on
+    dataset.normalizer = base.normalizer
+    mean, std = hint_statistics(joints_of(dataset))
+    return {"base": base, "hint_mean": mean, "hint_std": std}
+
+
+def _payload(state: TrainState, config, model_config, dataset, encoder, gen, spatial=None) -> dict:
+    extra = {} if spatial is None else {
+        "kind": "spatial", "injection": config.injection, "hint_mean": spatial["hint_mean"], "hint_std": spatial["hint_std"],
+        "base_step": spatial["base"].meta["step"]}
+    return {**extra,
         "model": state.model.state_dict(), "ema": state.ema.state_dict(), "optimizer": state.optimizer.state_dict(),
         "model_config": model_config.to_dict(), "train_config": config.to_dict(),
         "mean": dataset.normalizer.mean, "std": dataset.normalizer.std,

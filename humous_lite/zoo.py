@@ -6,7 +6,8 @@
 Shipped files live in ``humous_lite/checkpoints/`` next to ``manifest.json``, which records for each one
 its recipe, data version, seed, final loss, where it was trained, and the file's sha256 (checked on
 load). Weights are stored in float16 (inference only; training state is not shipped). Rebuild every
-shipped checkpoint with ``humous zoo-train mdm_t2m --profile full --export``.
+shipped checkpoint with ``humous zoo-train NAME --profile full --export``, ``mdm_t2m`` first (the spatial
+branches ``spatial_nocycle``, ``spatial_cycle`` and ``spatial_additive`` are trained on top of it).
 """
 from __future__ import annotations
 
@@ -19,6 +20,8 @@ from pathlib import Path
 import torch
 
 from .diffusion import GaussianDiffusion
+from .data.hints import Hint, validate_hint
+from .models.controlnet import SpatialMDM
 from .models.mdm import MDM, MDMConfig
 from .representation import Normalizer
 from .text import file_sha256 as sha256
@@ -40,11 +43,28 @@ RECIPES: dict[str, dict[str, tuple[TrainConfig, MDMConfig]]] = {
 }
 
 
+def _spatial_recipes(injection: str, cycle_weight: float) -> dict:
+    """The spatial branches on the frozen shipped ``mdm_t2m``: one budget for every variant (a fair comparison)."""
+    common = dict(base="mdm_t2m", injection=injection, cycle_weight=cycle_weight, t_thre=200, seed=0)
+    return {
+        "full": (TrainConfig(data="synthetic:2000:1", steps=SPATIAL_STEPS, batch_size=32, lr=2e-4, warmup=50,
+                             ema_decay=0.99, log_every=25, **common), MDMConfig()),
+        "smoke": (TrainConfig(data="stub", steps=20, batch_size=8, lr=2e-4, warmup=5, ema_decay=0.9,
+                              log_every=5, **common), MDMConfig()),
+    }
+
+
+SPATIAL_STEPS = 1200
+RECIPES["spatial_nocycle"] = _spatial_recipes("cross_attention", 0.0)   # Sec. 3.2 without the cycle loss
+RECIPES["spatial_cycle"] = _spatial_recipes("cross_attention", 1.0)     # Sec. 3.2 + 3.3 (the paper's model)
+RECIPES["spatial_additive"] = _spatial_recipes("additive", 0.0)         # OmniControl-style injection
+
+
 @dataclass
 class TextToMotion:
     """A loaded text-to-motion model with everything needed to sample from it."""
 
-    model: MDM
+    model: MDM | SpatialMDM
     normalizer: Normalizer
     diffusion: GaussianDiffusion
     text_encoder: str
@@ -62,17 +82,40 @@ class TextToMotion:
             return get_text_encoder("minilm")
         return get_text_encoder("clip")
 
-    def denoiser(self, text: torch.Tensor, mask: torch.Tensor | None = None):
-        """``denoise(x_t, t, uncond) -> x0_hat`` for the diffusion loops, with this text batch."""
-        def f(x, t, uncond=False):
-            return self.model(x, t, text, mask, uncond=uncond)
-        return f
+    @property
+    def spatial(self) -> bool:
+        """True for a model with a spatial branch (it takes a hint)."""
+        return isinstance(self.model, SpatialMDM)
+
+    def denoiser(self, text: torch.Tensor, mask: torch.Tensor | None = None, hint: Hint | None = None):
+        """``denoise(x_t, t, uncond) -> x0_hat`` for the diffusion loops, with this text batch (and hint).
+
+        For a spatial model the branch P(c_s, c_t) does not depend on x_t or t, so its outputs are
+        computed once (per condition) and reused at every step.
+        """
+        if not self.spatial:
+            def f(x, t, uncond=False):
+                return self.model(x, t, text, mask, uncond=uncond)
+            return f
+        if hint is None:
+            raise ValueError("hint: this model has a spatial branch and needs a hint (positions, mask)")
+        cache = {}
+
+        def g(x, t, uncond=False):
+            if uncond not in cache:
+                cache[uncond] = self.model.branch_outputs(hint, text, mask, uncond=uncond)
+            return self.model(x, t, text, mask, branch=cache[uncond])
+        return g
 
     @torch.no_grad()
     def sample(self, captions: list[str], lengths, steps: int = 50, guidance: float = 2.5, seed: int = 0,
-               sampler: str = "ddim", eta: float = 0.0, progress: bool = False, x_T: torch.Tensor | None = None):
+               sampler: str = "ddim", eta: float = 0.0, progress: bool = False, x_T: torch.Tensor | None = None,
+               hint: Hint | None = None):
         """Generate motions for ``captions`` with ``lengths`` (frames): returns normalised features
-        ``(B, max_len, 263)`` and global joints ``(B, max_len, 22, 3)`` (frames past a length are padding)."""
+        ``(B, max_len, 263)`` and global joints ``(B, max_len, 22, 3)`` (frames past a length are padding).
+
+        ``hint`` (spatial models only): positions ``(B, N >= max_len, 22, 3)`` and mask, checked with
+        :func:`~humous_lite.data.hints.validate_hint`; frames past ``max_len`` must be unconstrained."""
         from .diffusion import DDIMScheduler, DDPMScheduler, ddim_sample, ddpm_sample, guided
         from .representation import features_to_joints
         lengths = torch.as_tensor(lengths, dtype=torch.long)
@@ -82,11 +125,20 @@ class TextToMotion:
             raise ValueError(f"lengths: expected frames in 1..{self.model.config.max_frames}, got {lengths.tolist()}")
         n = int(lengths.max())
         mask = torch.arange(n)[None] < lengths[:, None]
+        if hint is not None:
+            if not self.spatial:
+                raise ValueError("hint: this is a text-only model (no spatial branch); load a spatial_* checkpoint")
+            validate_hint(hint, lengths)
+            hint = hint[:, :n] if hint.positions.shape[1] >= n else hint
+            if hint.positions.shape[:2] != (len(captions), n):
+                raise ValueError(f"hint.positions: expected ({len(captions)}, >= {n}, 22, 3), got {tuple(hint.positions.shape)}")
+        elif self.spatial:
+            hint = Hint(torch.zeros(len(captions), n, 22, 3), torch.zeros(len(captions), n, 22, dtype=torch.bool))
         text = self.encoder().encode(list(captions))
         g = torch.Generator().manual_seed(seed)
         if x_T is None:
             x_T = torch.randn(len(captions), n, self.model.config.feature_dim, generator=g)
-        den = guided(self.denoiser(text, mask), guidance)
+        den = guided(self.denoiser(text, mask, hint), guidance)
         if sampler == "ddim":
             sch = DDIMScheduler(self.diffusion)
             sch.set_timesteps(steps)
@@ -129,6 +181,7 @@ def export(name: str, payload: dict, where: str | None = None) -> Path:
     path = CHECKPOINTS / f"{name}.pt"
     slim = {
         "weights": {k: v.half() if v.is_floating_point() else v for k, v in payload["ema"].items()},
+        **{k: payload[k] for k in ("kind", "injection", "hint_mean", "hint_std", "base_step") if k in payload},
         **{k: payload[k] for k in ("model_config", "train_config", "mean", "std", "text_encoder", "text_encoder_state",
                                    "text_vocab", "diffusion", "data", "step", "history")},
     }
@@ -168,6 +221,8 @@ def load(name: str = "mdm_t2m", path: str | os.PathLike | None = None) -> TextTo
     if "weights" not in ckpt:  # a full training checkpoint
         ckpt = {**ckpt, "weights": ckpt["ema"]}
     model = MDM(MDMConfig(**ckpt["model_config"]))
+    if ckpt.get("kind") == "spatial":
+        model = SpatialMDM(model, ckpt["hint_mean"], ckpt["hint_std"], ckpt["injection"])
     model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["weights"].items()})
     model.eval()
     diff = ckpt["diffusion"]

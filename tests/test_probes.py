@@ -25,3 +25,4 @@ def test_probes_on_ground_truth_and_against_other_families():
     for fam in seen:
         assert passed[fam] >= 0.95 * seen[fam], (fam, passed[fam], seen[fam])
     assert sum(cross.values()) == 0, cross
+

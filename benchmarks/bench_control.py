@@ -1,0 +1,142 @@
+"""Control error of the text-only and the spatial models on the synthetic test split, printed as JSON.
+
+For every controlled-joint setting (the six controllable joints and "all") and density (1, 2, 5
+keyframes, 25 % and 100 % of the frames), hints are taken from the ground-truth test motions and every
+model generates the same captions, lengths and starting noise (DDIM with classifier-free guidance). The
+text-only model gets no hint: its error shows how far the text alone lands from the hint. Reported per
+setting, per joint averaged over the densities (the paper's convention), and overall, with the foot-skating
+ratio; then the relative improvement of the cycle-loss model over the no-cycle model with a paired
+bootstrap 95 % interval, and the per-step training-time overhead of the cycle loss.
+
+    python benchmarks/bench_control.py [--models mdm_t2m spatial_nocycle spatial_cycle] [--samples 32] [--steps 20]
+"""
+import argparse
+import json
+import time
+
+import numpy as np
+import torch
+
+from humous_lite import zoo
+from humous_lite.data.hints import DENSITIES, make_hints
+from humous_lite.data.humanml3d import HumanML3D, collate
+from humous_lite.metrics import control_errors, foot_skating_ratio
+from humous_lite.representation import features_to_joints
+from humous_lite.skeleton import CONTROLLABLE_JOINTS, JOINT_NAMES
+from humous_lite.train import resolve_data
+
+SETTINGS = [JOINT_NAMES[j] for j in CONTROLLABLE_JOINTS] + ["all"]
+
+
+def test_batch(spec: str, samples: int):
+    data = HumanML3D(resolve_data(spec), "test", random_crop=False)
+    b = collate([data[i] for i in range(min(samples, len(data)))])
+    n = int(b["length"].max())
+    joints = features_to_joints(data.normalizer.denormalize(b["motion"][:, :n]))
+    return b["caption"], b["length"], joints
+
+
+def bootstrap_relative_gain(a: np.ndarray, b: np.ndarray, reps: int = 2000, seed: int = 0):
+    """1 - mean(b) / mean(a) with a paired bootstrap 95 % interval (a: reference errors, b: new)."""
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(a), (reps, len(a)))
+    gains = 1 - b[idx].mean(1) / a[idx].mean(1)
+    return float(1 - b.mean() / a.mean()), [float(np.percentile(gains, 2.5)), float(np.percentile(gains, 97.5))]
+
+
+def cycle_overhead(reps: int = 8) -> dict:
+    """Seconds per training step (batch 32) of the spatial branch without and with the cycle loss."""
+    from humous_lite.data.hints import training_hints
+    from humous_lite.models.controlnet import SpatialMDM
+    from humous_lite.train import cycle_loss
+    base = zoo.load("mdm_t2m")
+    data = HumanML3D(resolve_data("synthetic:2000:1"), "train")
+    b = collate([data[i] for i in range(32)])
+    n = int(b["length"].max())
+    x0, mask, lengths = b["motion"][:, :n], b["mask"][:, :n], b["length"]
+    gt = features_to_joints(data.normalizer.denormalize(x0))
+    g = torch.Generator().manual_seed(0)
+    hint = training_hints(gt, lengths, generator=g)
+    model = SpatialMDM(base.model, np.zeros((22, 3)), np.ones((22, 3))).train()
+    opt = torch.optim.AdamW(model.trainable_parameters(), lr=1e-5)
+    text = torch.randn(32, 384, generator=g)
+    t = torch.randint(0, 1000, (32,), generator=g)
+    xt = base.diffusion.q_sample(x0, t, torch.randn(x0.shape, generator=g))
+    out = {}
+    for name, weight in (("no_cycle", 0.0), ("cycle", 1.0)):
+        times = []
+        for r in range(reps + 1):
+            t0 = time.perf_counter()
+            pred = model(xt, t, text, mask, hint=hint)
+            loss = ((pred - x0) ** 2 * mask[..., None]).mean()
+            if weight:
+                loss = loss + weight * cycle_loss(pred, hint, data.normalizer, t)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            if r:
+                times.append(time.perf_counter() - t0)
+        out[f"{name}_s_per_step"] = round(float(np.median(times)), 4)
+    out["cycle_overhead"] = round(out["cycle_s_per_step"] / out["no_cycle_s_per_step"] - 1, 3)
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--models", nargs="+", default=["mdm_t2m", "spatial_nocycle", "spatial_cycle"],
+                    help="zoo names or checkpoint files; text-only models are evaluated without a hint")
+    ap.add_argument("--samples", type=int, default=32)
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--guidance", type=float, default=2.5)
+    ap.add_argument("--settings", nargs="+", default=SETTINGS)
+    ap.add_argument("--densities", nargs="+", type=int, default=list(DENSITIES))
+    ap.add_argument("--seed", type=int, default=10)
+    ap.add_argument("--no-overhead", action="store_true")
+    args = ap.parse_args()
+    models = {m: (zoo.load(path=m) if m.endswith(".pt") else zoo.load(m)) for m in args.models}
+    spec = next(iter(models.values())).meta["train_config"]["data"]
+    captions, lengths, gt = test_batch(spec, args.samples)
+    per_setting, per_sample, skate = {}, {m: [] for m in models}, {m: [] for m in models}
+    t0 = time.time()
+    for si, setting in enumerate(args.settings):
+        joint = setting if setting == "all" else JOINT_NAMES.index(setting)
+        for density in args.densities:
+            hint = make_hints(gt, lengths, joint=joint, density=density,
+                              generator=torch.Generator().manual_seed(args.seed * 1000 + si * 10 + density))
+            row = {}
+            for name, model in models.items():
+                _, joints = model.sample(captions, lengths, steps=args.steps, guidance=args.guidance, seed=args.seed,
+                                         hint=hint if model.spatial else None)
+                e = control_errors(joints.numpy(), hint.positions.numpy(), hint.mask.numpy())
+                sk = foot_skating_ratio(joints.numpy(), lengths.tolist())
+                row[name] = {k: round(v, 4) for k, v in e.items() if k != "per_sample"} | {"foot_skating": round(sk, 4)}
+                per_sample[name].append(e["per_sample"]["avg_err"])
+                skate[name].append(sk)
+            per_setting[f"{setting}@{density}"] = row
+    summary = {}
+    for name in models:
+        rows = [per_setting[k][name] for k in per_setting]
+        summary[name] = {k: round(float(np.mean([r[k] for r in rows])), 4) for k in rows[0]}
+        summary[name]["per_joint_avg_err"] = {
+            s: round(float(np.mean([per_setting[f"{s}@{d}"][name]["avg_err"] for d in args.densities])), 4) for s in args.settings}
+    out = {"samples_per_setting": len(captions), "sampler": f"DDIM-{args.steps}", "guidance": args.guidance,
+           "settings": args.settings, "densities": args.densities, "summary": summary}
+    names = list(models)
+    text_only = [m for m in names if not models[m].spatial]
+    spatial = [m for m in names if models[m].spatial]
+    for m in spatial:
+        for ref in text_only:
+            gain, ci = bootstrap_relative_gain(np.concatenate(per_sample[ref]), np.concatenate(per_sample[m]))
+            out[f"{m}_vs_{ref}_avg_err_reduction"] = {"gain": round(gain, 4), "ci95": [round(c, 4) for c in ci]}
+    if "spatial_nocycle" in models and "spatial_cycle" in models:
+        gain, ci = bootstrap_relative_gain(np.concatenate(per_sample["spatial_nocycle"]), np.concatenate(per_sample["spatial_cycle"]))
+        out["cycle_vs_nocycle_avg_err_reduction"] = {"gain": round(gain, 4), "ci95": [round(c, 4) for c in ci]}
+    out["per_setting"] = per_setting
+    out["seconds"] = round(time.time() - t0, 1)
+    if not args.no_overhead:
+        out["training_step"] = cycle_overhead()
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,209 @@
+"""Spatial control signals c_s: global joint positions at chosen frames, with a mask (paper Sec. 3.2).
+
+A hint is ``positions (B, N, 22, 3)`` in metres, in the canonical frame of the motion (frame 0's pelvis at
+the xz origin, facing +Z, as T returns it), plus ``mask (B, N, 22)``, True where a joint is constrained.
+Positions are zero wherever the mask is off. That is OmniControl's convention, and it is what makes the
+paper's Eq. 4 consistent: Eq. 4 compares ``m_s * T(x)`` with an unmasked ``c_s``, which is only right when
+``c_s`` is itself zero off the mask. The cycle loss and the control metrics mask both sides anyway.
+
+The paper says c_s lives in R^{N x D} "aligned with" the 263-d features, but also that it holds global 3-D
+coordinates as in OmniControl. We follow OmniControl: the network sees ``22 x 3 = 66`` numbers per frame,
+normalised with per joint-axis statistics of global positions on the training set
+(:class:`HintNormalizer`), and the 22 mask bits.
+
+Sampling (OmniControl's evaluation protocol):
+
+- controllable joints pelvis 0, left foot 10, right foot 11, head 15, left wrist 20, right wrist 21;
+- ``density`` 1, 2 or 5: that many keyframes; 25 or 100: ``int(L * density / 100)`` keyframes (percent
+  of the real length L), drawn uniformly without replacement within the real length, never in padding;
+- ``joint="all"``: the six controllable joints together at the same keyframes;
+- training hints: one random controllable joint per sample with K uniform on 1..L-1 keyframes.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..skeleton import CONTROLLABLE_JOINTS, JOINT_NAMES, NUM_JOINTS
+
+DENSITIES = (1, 2, 5, 25, 100)   # 1, 2, 5 keyframes; 25 % and 100 % of the frames
+FPS = 20
+
+
+@dataclass
+class Hint:
+    """``positions (B, N, 22, 3)`` metres (zero off the mask) and ``mask (B, N, 22)`` bool."""
+
+    positions: torch.Tensor
+    mask: torch.Tensor
+
+    @property
+    def frame_mask(self) -> torch.Tensor:
+        """``(B, N)``: frames with at least one constrained joint."""
+        return self.mask.any(-1)
+
+    def __len__(self):
+        return self.positions.shape[0]
+
+    def to(self, device) -> "Hint":
+        return Hint(self.positions.to(device), self.mask.to(device))
+
+    def __getitem__(self, index) -> "Hint":
+        return Hint(self.positions[index], self.mask[index])
+
+
+def num_keyframes(length: int, density: int) -> int:
+    """OmniControl's rule: ``density`` keyframes for 1, 2, 5; ``int(L * density / 100)`` for 25 and 100."""
+    if density in (1, 2, 5):
+        return min(density, length)
+    if density in (25, 100):
+        return max(int(length * density / 100), 1)
+    raise ValueError(f"density: expected one of {DENSITIES} (25 and 100 are percent), got {density!r}")
+
+
+def _joint_list(joint) -> list[int]:
+    if isinstance(joint, str):
+        if joint == "all":
+            return list(CONTROLLABLE_JOINTS)
+        if joint in JOINT_NAMES:
+            joint = JOINT_NAMES.index(joint)
+        else:
+            raise ValueError(f"joint: expected a controllable joint index {CONTROLLABLE_JOINTS}, one of their names "
+                             f"or 'all', got {joint!r}")
+    if int(joint) not in CONTROLLABLE_JOINTS:
+        raise ValueError(f"joint: expected a controllable joint {CONTROLLABLE_JOINTS} "
+                         f"({', '.join(JOINT_NAMES[j] for j in CONTROLLABLE_JOINTS)}) or 'all', got {joint!r}")
+    return [int(joint)]
+
+
+def _lengths(lengths, b: int, n: int) -> torch.Tensor:
+    lengths = torch.as_tensor(lengths, dtype=torch.long).reshape(-1)
+    if len(lengths) != b or (lengths < 1).any() or (lengths > n).any():
+        raise ValueError(f"lengths: expected {b} lengths in 1..{n} (one per motion), got {lengths.tolist()}")
+    return lengths
+
+
+def make_hints(joints: torch.Tensor, lengths, joint=0, density: int = 5,
+               generator: torch.Generator | None = None) -> Hint:
+    """Hints from ground-truth global joints ``(B, N, 22, 3)`` for one evaluation setting.
+
+    ``joint``: a controllable joint (index or name) or "all"; ``density``: see :data:`DENSITIES`.
+    """
+    joints = _check_joints(joints)
+    b, n = joints.shape[:2]
+    lengths = _lengths(lengths, b, n)
+    cols = _joint_list(joint)
+    mask = torch.zeros(b, n, NUM_JOINTS, dtype=torch.bool)
+    for i, length in enumerate(lengths.tolist()):
+        k = num_keyframes(length, density)
+        frames = torch.randperm(length, generator=generator)[:k]
+        mask[i, frames[:, None], torch.tensor(cols)[None]] = True
+    return Hint(joints * mask[..., None], mask)
+
+
+def training_hints(joints: torch.Tensor, lengths, generator: torch.Generator | None = None) -> Hint:
+    """OmniControl's training hints: per sample one random controllable joint, K ~ U{1..L-1} keyframes."""
+    joints = _check_joints(joints)
+    b, n = joints.shape[:2]
+    lengths = _lengths(lengths, b, n)
+    mask = torch.zeros(b, n, NUM_JOINTS, dtype=torch.bool)
+    for i, length in enumerate(lengths.tolist()):
+        j = CONTROLLABLE_JOINTS[int(torch.randint(len(CONTROLLABLE_JOINTS), (1,), generator=generator))]
+        k = int(torch.randint(1, max(length - 1, 1) + 1, (1,), generator=generator))
+        mask[i, torch.randperm(length, generator=generator)[:k], j] = True
+    return Hint(joints * mask[..., None], mask)
+
+
+def validate_hint(hint: Hint, lengths=None, controllable: tuple[int, ...] | None = CONTROLLABLE_JOINTS,
+                  max_speed: float = 6.0) -> Hint:
+    """Check a user's hint; returns it unchanged. Raises ``ValueError`` naming the problem.
+
+    Errors: shapes that do not match, NaN or infinite positions at constrained entries, a constrained
+    joint outside ``controllable`` (None allows every joint), a keyframe at or past a motion's length.
+    Warning: two keyframes of one joint (or the first keyframe and the start at the origin, for the
+    pelvis) further apart than ``max_speed`` m/s could cover, which no human motion does.
+    """
+    pos, mask = hint.positions, hint.mask
+    if not isinstance(pos, torch.Tensor) or not isinstance(mask, torch.Tensor):
+        raise TypeError(f"hint: expected torch tensors, got {type(pos).__name__} and {type(mask).__name__}")
+    if pos.ndim != 4 or pos.shape[2:] != (NUM_JOINTS, 3):
+        raise ValueError(f"hint.positions: expected shape (B, N, 22, 3) in metres, got {tuple(pos.shape)}")
+    if mask.shape != pos.shape[:3] or mask.dtype != torch.bool:
+        raise ValueError(f"hint.mask: expected a bool tensor of shape {tuple(pos.shape[:3])} (B, N, 22), "
+                         f"got {mask.dtype} {tuple(mask.shape)}")
+    if not mask.any():
+        warnings.warn("hint.mask has no constrained entry: the model runs as a text-only model", stacklevel=2)
+    bad = mask & ~torch.isfinite(pos).all(-1)
+    if bad.any():
+        b, f, j = (int(v) for v in bad.nonzero()[0])
+        raise ValueError(f"hint.positions: NaN or infinite value at constrained entry (motion {b}, frame {f}, "
+                         f"joint {j} {JOINT_NAMES[j]}); {int(bad.sum())} such entries")
+    if controllable is not None:
+        off = mask.clone()
+        off[..., list(controllable)] = False
+        if off.any():
+            j = sorted({int(v) for v in off.nonzero()[:, 2]})
+            raise ValueError(f"hint.mask: joints {j} ({', '.join(JOINT_NAMES[i] for i in j)}) are constrained, but this "
+                             f"model supports only {list(controllable)} "
+                             f"({', '.join(JOINT_NAMES[i] for i in controllable)})")
+    if lengths is not None:
+        lengths = _lengths(lengths, pos.shape[0], pos.shape[1])
+        frames = torch.arange(pos.shape[1])[None]
+        past = mask.any(-1) & (frames >= lengths[:, None])
+        if past.any():
+            b, f = (int(v) for v in past.nonzero()[0])
+            raise ValueError(f"hint.mask: keyframe {f} of motion {b} is past its length {int(lengths[b])} "
+                             f"(frames 0..{int(lengths[b]) - 1})")
+    _warn_implausible(pos, mask, max_speed)
+    return hint
+
+
+def _warn_implausible(pos, mask, max_speed):
+    for b in range(pos.shape[0]):
+        for j in mask[b].any(0).nonzero()[:, 0].tolist():
+            frames = mask[b, :, j].nonzero()[:, 0]
+            p = pos[b, frames, j]
+            if j == 0 and frames[0] > 0:  # the pelvis starts at the xz origin
+                frames = torch.cat([torch.zeros(1, dtype=frames.dtype), frames])
+                p = torch.cat([torch.zeros(1, 3, dtype=p.dtype), p])
+                p[0, 1] = p[1, 1]
+            gap = torch.diff(frames).clamp(min=1).double() / FPS
+            speed = torch.linalg.norm(torch.diff(p[:, [0, 2]], dim=0), dim=-1).double() / gap
+            if len(speed) and speed.max() > max_speed:
+                i = int(speed.argmax())
+                warnings.warn(f"hint: {JOINT_NAMES[j]} of motion {b} must move {float(speed[i]):.1f} m/s between frames "
+                              f"{int(frames[i])} and {int(frames[i + 1])} (above {max_speed} m/s): is it in metres, "
+                              "in the motion's canonical frame?", stacklevel=3)
+
+
+def hint_statistics(joints: list[np.ndarray] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint-axis mean and std ``(22, 3)`` of global positions over all frames of all clips.
+
+    The counterpart of OmniControl's ``Mean_raw`` / ``Std_raw`` (66 values each, the same numbers
+    flattened joint-major).
+    """
+    frames = np.concatenate([np.asarray(j, dtype=np.float64).reshape(-1, NUM_JOINTS, 3) for j in joints], 0)
+    return frames.mean(0).astype(np.float32), frames.std(0).astype(np.float32)
+
+
+class HintNormalizer(torch.nn.Module):
+    """``(positions - mean) / std`` per joint and axis, zeroed off the mask: ``(B, N, 22, 3) -> (B, N, 66)``."""
+
+    def __init__(self, mean, std):
+        super().__init__()
+        self.register_buffer("mean", torch.as_tensor(np.asarray(mean), dtype=torch.float32).reshape(NUM_JOINTS, 3))
+        self.register_buffer("std", torch.as_tensor(np.asarray(std), dtype=torch.float32).reshape(NUM_JOINTS, 3))
+
+    def forward(self, hint: Hint) -> torch.Tensor:
+        z = (hint.positions - self.mean) / self.std * hint.mask[..., None]
+        return z.flatten(-2)
+
+
+def _check_joints(joints) -> torch.Tensor:
+    joints = torch.as_tensor(joints, dtype=torch.float32)
+    if joints.ndim != 4 or joints.shape[2:] != (NUM_JOINTS, 3):
+        raise ValueError(f"joints: expected global joints (B, N, 22, 3) in metres, got {tuple(joints.shape)}")
+    return joints

@@ -1,0 +1,182 @@
+"""The spatial branch P(c_s, c_t) and its injection into a frozen MDM (paper Sec. 3.2).
+
+    hint (B, N, 22, 3) m --HintNormalizer--> (B, N, 66) ++ mask (B, N, 22) --Linear-GELU-Linear--> frame tokens
+    text (B, d_text) --text_proj (copied)--> one text token
+    [text token; frame tokens] + positions --> L encoder layers (copied from the MDM) --> b_1 .. b_L
+
+    main MDM:  h = embed(x_t, t, c_t);  for i in 1..L:  h = layer_i(h);  h = h + inject_i(h, b_i)
+
+Two injections:
+
+- ``"cross_attention"`` (the paper's): after each MDM layer, the main tokens attend to the branch's output
+  of the same depth. The keys are the text token and the frames that carry a hint; frames without any
+  valid control are masked out (the text token keeps at least one key per query, so the softmax is
+  always defined). Pre-norm attention, residual, with a zero-initialised output projection.
+- ``"additive"`` (OmniControl's): ``h = h + Linear_i(b_i)`` with zero-initialised linear layers, at every
+  token.
+
+Zero initialisation makes the combined model *equal* to the pretrained MDM before training (a test
+checks it to 1e-6), so training starts from the text-to-motion model and only learns corrections.
+
+Where the paper is silent or loose, and what we chose:
+
+- "After every self-attention layer": MDM's layers are whole transformer layers (self-attention and
+  feed-forward), so the cross-attention block sits after each of them, leaving the pretrained layers
+  intact.
+- "The spatial module is initialized with zeros": only the injection outputs are zero; the hint
+  projection starts random. Zeroing both (as ControlNet does with its input and output convolutions)
+  would also keep the start exact, but then neither receives a gradient until the other moves.
+- P takes (c_s, c_t) and nothing else, as the paper writes it: no x_t and no t, unlike OmniControl's branch.
+  So P's outputs are computed once per motion and reused at every denoising step (``branch_outputs``):
+  sampling and the refinement of Sec. 3.4 cost one branch pass, not one per step.
+- Classifier-free guidance: the unconditional pass drops the text in both the MDM and P but keeps the
+  hint, as OmniControl does.
+"""
+from __future__ import annotations
+
+import copy
+
+import torch
+from torch import nn
+
+from ..data.hints import Hint, HintNormalizer
+from ..skeleton import NUM_JOINTS
+from .mdm import MDM
+
+INJECTIONS = ("cross_attention", "additive")
+
+
+class SpatialBranch(nn.Module):
+    """P(c_s, c_t): a trainable copy of the MDM encoder that reads the hint and the text."""
+
+    def __init__(self, base: MDM, hint_mean, hint_std):
+        super().__init__()
+        c = base.config
+        self.normalizer = HintNormalizer(hint_mean, hint_std)
+        self.hint_proj = nn.Sequential(nn.Linear(NUM_JOINTS * 3 + NUM_JOINTS, c.d_model), nn.GELU(),
+                                       nn.Linear(c.d_model, c.d_model))
+        self.text_proj = copy.deepcopy(base.text_proj)
+        self.layers = copy.deepcopy(base.layers)
+        self.dropout = nn.Dropout(c.dropout)
+        self.register_buffer("pos_table", base.pos_table.clone(), persistent=False)
+        for p in self.parameters():  # the copy is trainable even when the source MDM is frozen
+            p.requires_grad_(True)
+
+    def forward(self, hint: Hint, text: torch.Tensor, pad: torch.Tensor | None) -> list[torch.Tensor]:
+        """Per layer ``(B, N + 1, d)``; token 0 is the text token. ``text`` is already dropped where unconditional."""
+        frame_on = hint.frame_mask[..., None].to(text.dtype)
+        feats = torch.cat([self.normalizer(hint), hint.mask.to(text.dtype)], -1)
+        tokens = self.hint_proj(feats) * frame_on  # frames without control carry no feature
+        h = torch.cat([self.text_proj(text)[:, None], tokens], 1)
+        h = self.dropout(h + self.pos_table[: h.shape[1]])
+        outs = []
+        for layer in self.layers:
+            h = layer(h, src_key_padding_mask=pad)
+            outs.append(h)
+        return outs
+
+
+class CrossAttentionInjection(nn.Module):
+    def __init__(self, d: int, heads: int, dropout: float):
+        super().__init__()
+        self.norm = nn.LayerNorm(d)
+        self.attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
+        nn.init.zeros_(self.attn.out_proj.weight)
+        nn.init.zeros_(self.attn.out_proj.bias)
+
+    def forward(self, h, b, key_off):
+        out, _ = self.attn(self.norm(h), b, b, key_padding_mask=key_off, need_weights=False)
+        return h + out
+
+
+class AdditiveInjection(nn.Module):
+    def __init__(self, d: int):
+        super().__init__()
+        self.linear = nn.Linear(d, d)
+        nn.init.zeros_(self.linear.weight)
+        nn.init.zeros_(self.linear.bias)
+
+    def forward(self, h, b, key_off):
+        return h + self.linear(b)
+
+
+class SpatialMDM(nn.Module):
+    """D(x_t, t, c_t, c_s): a frozen MDM plus the spatial branch. Predicts x0 ``(B, N, 263)`` like the MDM."""
+
+    def __init__(self, base: MDM, hint_mean, hint_std, injection: str = "cross_attention", train_base: bool = False):
+        super().__init__()
+        if injection not in INJECTIONS:
+            raise ValueError(f"injection: expected one of {INJECTIONS}, got {injection!r}")
+        self.base, self.injection, self.train_base = base, injection, train_base
+        self.config = base.config
+        c = base.config
+        self.branch = SpatialBranch(base, hint_mean, hint_std)
+        if injection == "cross_attention":
+            self.inject = nn.ModuleList(CrossAttentionInjection(c.d_model, c.num_heads, c.dropout) for _ in base.layers)
+        else:
+            self.inject = nn.ModuleList(AdditiveInjection(c.d_model) for _ in base.layers)
+        for p in base.parameters():
+            p.requires_grad_(train_base)
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        if not self.train_base:
+            self.base.eval()  # the locked copy is a fixed function: no dropout
+        return self
+
+    def trainable_parameters(self) -> list[nn.Parameter]:
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def _keep(self, text, uncond, generator):
+        b = text.shape[0]
+        keep = torch.ones(b, dtype=torch.bool, device=text.device)
+        if isinstance(uncond, torch.Tensor):
+            keep = ~uncond.bool()
+        elif uncond:
+            keep = torch.zeros_like(keep)
+        if self.training and self.config.cond_drop_prob > 0:  # condition dropout for classifier-free guidance
+            keep = keep & ~(torch.rand(b, generator=generator, device=text.device) < self.config.cond_drop_prob)
+        return keep
+
+    def branch_outputs(self, hint: Hint, text: torch.Tensor, mask: torch.Tensor | None = None, uncond=False,
+                       generator: torch.Generator | None = None):
+        """P's outputs for a batch; pass them to :meth:`forward` to reuse them across denoising steps."""
+        b = text.shape[0]
+        n = hint.positions.shape[1]
+        keep = self._keep(text, uncond, generator)
+        pad = MDM.key_padding(mask, b, n, text.device)
+        outs = self.branch(hint, text * keep[:, None].to(text.dtype), pad)
+        key_off = torch.zeros(b, n + 1, dtype=torch.bool, device=text.device)
+        key_off[:, 1:] = ~hint.frame_mask
+        if pad is not None:
+            key_off |= pad
+        return {"outs": outs, "key_off": key_off, "keep": keep}
+
+    def forward(self, x, t, text, mask=None, hint: Hint | None = None, uncond=False,
+                generator: torch.Generator | None = None, branch: dict | None = None):
+        """x0_hat ``(B, N, 263)``. ``hint`` (or precomputed ``branch``, which then fixes the text dropout)."""
+        b, n, d = x.shape
+        if d != self.config.feature_dim or n > self.config.max_frames:
+            raise ValueError(f"x: expected shape (B, N <= {self.config.max_frames}, {self.config.feature_dim}), got {tuple(x.shape)}")
+        if branch is None:
+            if hint is None:
+                raise ValueError("hint: a SpatialMDM needs a hint (positions, mask); pass an all-False mask for none")
+            if hint.positions.shape[:2] != (b, n):
+                raise ValueError(f"hint.positions: expected (B={b}, N={n}, 22, 3) like x, got {tuple(hint.positions.shape)}")
+            branch = self.branch_outputs(hint, text, mask, uncond, generator)
+        base = self.base
+        h = base.embed_motion(x, base.embed_condition(t, text, ~branch["keep"]))
+        pad = MDM.key_padding(mask, b, n, x.device)
+        for layer, inject, out in zip(base.layers, self.inject, branch["outs"]):
+            h = inject(layer(h, src_key_padding_mask=pad), out, branch["key_off"])
+        return base.output_proj(h[:, 1:])
+
+    def num_parameters(self, trainable_only: bool = False) -> int:
+        return sum(p.numel() for p in (self.trainable_parameters() if trainable_only else self.parameters()))
+
+    def flops_per_forward(self, n_frames: int | None = None) -> int:
+        """Main MDM + branch + injections for one clip (multiply-adds count 2); the branch is counted once."""
+        c = self.config
+        n = (n_frames or c.max_frames) + 1
+        inj = 2 * n * 4 * c.d_model ** 2 + 4 * n * n * c.d_model if self.injection == "cross_attention" else 2 * n * c.d_model ** 2
+        return int(2 * self.base.flops_per_forward(n_frames) + c.num_layers * inj)

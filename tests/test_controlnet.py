@@ -1,0 +1,123 @@
+"""The spatial branch: exact zero-initialisation, masking, the frozen base, caching, and the cycle loss."""
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from humous_lite import zoo
+from humous_lite.data import stub_path
+from humous_lite.data.hints import Hint, make_hints
+from humous_lite.data.humanml3d import HumanML3D, collate
+from humous_lite.models.controlnet import SpatialMDM
+from humous_lite.models.mdm import MDM, MDMConfig
+from humous_lite.representation import features_to_joints
+from humous_lite.train import cycle_loss
+
+SMALL = MDMConfig(d_model=32, num_layers=2, num_heads=2, ff_size=64)
+
+
+@pytest.fixture(scope="module")
+def batch():
+    torch.manual_seed(0)
+    b, n = 3, 40
+    x, t, text = torch.randn(b, n, 263), torch.tensor([5, 300, 900]), torch.randn(b, 384)
+    lengths = torch.tensor([40, 30, 20])
+    mask = torch.arange(n)[None] < lengths[:, None]
+    joints = torch.randn(b, n, 22, 3).mul(0.02).cumsum(1)
+    hint = make_hints(joints, lengths, joint="all", density=5, generator=torch.Generator().manual_seed(0))
+    return x, t, text, mask, hint
+
+
+@pytest.mark.parametrize("injection", ["cross_attention", "additive"])
+def test_zero_initialised_branch_reproduces_the_pretrained_mdm(injection, batch):
+    x, t, text, mask, hint = batch
+    base = zoo.load("mdm_t2m").model
+    model = SpatialMDM(base, np.zeros((22, 3)), np.ones((22, 3)), injection).eval()
+    with torch.no_grad():
+        for uncond in (False, True):
+            ref = base(x, t, text, mask, uncond=uncond)
+            out = model(x, t, text, mask, hint=hint, uncond=uncond)
+            assert (out - ref).abs().max() < 1e-6
+    # the branch is a trainable copy initialised from the MDM's encoder
+    torch.testing.assert_close(model.branch.layers[0].linear1.weight, base.layers[0].linear1.weight)
+    assert model.branch.layers[0].linear1.weight.requires_grad and not base.layers[0].linear1.weight.requires_grad
+
+
+def _trained_like(model):
+    """Give the zero-initialised injections random weights, as training would."""
+    g = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        for p in model.inject.parameters():
+            p.copy_(0.1 * torch.randn(p.shape, generator=g))
+    return model.eval()
+
+
+@pytest.mark.parametrize("injection", ["cross_attention", "additive"])
+def test_only_constrained_entries_matter_and_the_branch_can_be_cached(injection, batch):
+    x, t, text, mask, hint = batch
+    torch.manual_seed(0)
+    model = _trained_like(SpatialMDM(MDM(SMALL), np.zeros((22, 3)), np.ones((22, 3)), injection))
+    with torch.no_grad():
+        out = model(x, t, text, mask, hint=hint)
+        # values at unconstrained entries are ignored
+        noisy = Hint(hint.positions + 5.0 * (~hint.mask[..., None]), hint.mask)
+        torch.testing.assert_close(model(x, t, text, mask, hint=noisy), out)
+        # values at constrained entries are not
+        moved = Hint(hint.positions + 0.5 * hint.mask[..., None], hint.mask)
+        assert (model(x, t, text, mask, hint=moved) - out).abs().max() > 1e-3
+        # P does not see x_t or t: one branch pass serves every denoising step
+        cached = model.branch_outputs(hint, text, mask)
+        torch.testing.assert_close(model(x, t, text, mask, branch=cached), out)
+        torch.testing.assert_close(model(x * 0.5, t // 2, text, mask, branch=cached), model(x * 0.5, t // 2, text, mask, hint=hint))
+
+
+def test_training_step_moves_only_the_branch(batch):
+    x, t, text, mask, hint = batch
+    torch.manual_seed(0)
+    base = MDM(SMALL)
+    model = SpatialMDM(base, np.zeros((22, 3)), np.ones((22, 3)), "cross_attention").train()
+    assert not base.training  # the locked copy runs without dropout
+    before = copy.deepcopy(model.state_dict())
+    opt = torch.optim.AdamW(model.trainable_parameters(), lr=1e-2)
+    (model(x, t, text, mask, hint=hint) ** 2).mean().backward()
+    opt.step()
+    after = model.state_dict()
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert changed and all(k.startswith(("branch.", "inject.")) for k in changed)
+    assert any(k.startswith("inject.") for k in changed)  # zero-initialised outputs get a gradient
+
+
+def test_cycle_loss_is_zero_on_ground_truth_and_measures_metres():
+    data = HumanML3D(stub_path(), "train", seed=0)
+    b = collate([data[i] for i in range(4)])
+    x0, lengths = b["motion"][:, :120], b["length"].clamp(max=120)
+    joints = features_to_joints(data.normalizer.denormalize(x0))
+    hint = make_hints(joints, lengths, joint=0, density=25, generator=torch.Generator().manual_seed(0))
+    t = torch.tensor([0, 50, 200, 201])
+    assert cycle_loss(x0, hint, data.normalizer, t) < 1e-5
+    # shift the hint by 10 cm: the loss is the mean distance, 0.1 m, over the samples with t <= 200
+    shifted = Hint(hint.positions + torch.tensor([0.1, 0.0, 0.0]) * hint.mask[..., None], hint.mask)
+    assert cycle_loss(x0, shifted, data.normalizer, t).item() == pytest.approx(0.1, abs=1e-4)
+    assert cycle_loss(x0, shifted, data.normalizer, torch.tensor([201, 500, 900, 999])).item() == 0.0
+    # it is differentiable through T
+    x = x0.clone().requires_grad_(True)
+    cycle_loss(x, shifted, data.normalizer, t).backward()
+    assert x.grad.abs().sum() > 0 and x.grad[:, :, 67:].abs().sum() == 0  # T reads channels 0..66 only
+
+
+@pytest.mark.parametrize("name", ["spatial_nocycle", "spatial_cycle"])
+def test_spatial_smoke_recipes_train_and_sample(name, tmp_path):
+    payload = zoo.train(name, "smoke", out=tmp_path / "s.pt", progress=False)
+    hist = payload["history"]
+    assert payload["kind"] == "spatial" and len(hist) == 4
+    assert ("cycle_loss" in hist[-1]) == (name == "spatial_cycle")
+    model = zoo.load(path=tmp_path / "s.pt")
+    assert model.spatial
+    j = torch.zeros(2, 40, 22, 3)
+    j[..., 1] = 0.9
+    hint = make_hints(j, [40, 24], joint=0, density=2, generator=torch.Generator().manual_seed(0))
+    feats, joints = model.sample(["a person walks", "a person jumps"], [40, 24], steps=3, hint=hint)
+    assert joints.shape == (2, 40, 22, 3) and torch.isfinite(joints).all()
+    with pytest.raises(ValueError, match="this is a text-only model"):
+        zoo.load("mdm_t2m").sample(["a person walks"], [40], steps=2, hint=hint[:1])
