@@ -57,6 +57,7 @@ class TrainConfig:
     injection: str = "cross_attention"   # or "additive" (OmniControl's zero-linear injection)
     cycle_weight: float = 0.0        # lambda of Eq. 6 (0: no cycle loss)
     t_thre: int = 200                # Eq. 6: the cycle loss applies where t <= t_thre
+    new_layer_lr_scale: float = 1.0  # learning-rate factor of the layers with no pretrained weights (see below)
 
     def to_dict(self):
         return asdict(self)
@@ -130,9 +131,13 @@ def cycle_loss(x0_hat: torch.Tensor, hint: Hint, normalizer: Normalizer, t: torc
 
     The paper gives neither L, lambda nor t_thre. We take the (not squared) Euclidean distance, which
     has the same unit as the control metrics and keeps a useful gradient at centimetre errors where a
-    squared error vanishes, and ControlNet++'s t_thre = 200 of 1000 and lambda = 1: below t = 200 of the
-    cosine schedule the noisy input still carries enough of the motion for a one-step prediction to be
-    accurate (sqrt(abar_200) = 0.95).
+    squared error vanishes, and lambda = 1. ``TrainConfig`` defaults to ControlNet++'s t_thre = 200 of
+    1000: below it the noisy input still carries most of the motion (sqrt(abar_200) = 0.95 for the
+    cosine schedule), and ControlNet++ needs that because its reward model (a segmenter, a depth net)
+    is unreliable on the blurry one-step images of high noise levels. Here the "reward model" is T,
+    exact on any prediction, and at high noise the hint is the one thing that pins down where the
+    motion goes, so the shipped ``spatial_cycle`` uses t_thre = 1000 (every level); the issue note
+    reports both.
     """
     joints = features_to_joints(normalizer.denormalize(x0_hat))
     m = hint.mask.to(joints.dtype)
@@ -197,7 +202,17 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
     else:
         model = MDM(model_config)
         params = list(model.parameters()) + (list(encoder.parameters()) if encoder.trainable else [])
-    optimizer = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
+    if spatial is not None and config.new_layer_lr_scale != 1.0:
+        # The zero-initialised injections and the hint projection start from nothing, while the branch's
+        # copied layers start from the pretrained MDM: a rate that moves the new layers quickly wrecks the
+        # copies, a rate safe for the copies leaves the new layers near zero for thousands of steps.
+        new = [p for name, p in model.named_parameters() if p.requires_grad and name.startswith(("inject.", "branch.hint_proj."))]
+        ids = {id(p) for p in new}
+        groups = [{"params": [p for p in params if id(p) not in ids], "lr_scale": 1.0},
+                  {"params": new, "lr_scale": config.new_layer_lr_scale}]
+    else:
+        groups = [{"params": params, "lr_scale": 1.0}]
+    optimizer = torch.optim.AdamW(groups, lr=config.lr, weight_decay=config.weight_decay)
     gen = torch.Generator().manual_seed(config.seed)
     ema = copy.deepcopy(model).eval()
     for p in ema.parameters():
@@ -256,7 +271,7 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
                 loss = diff_loss + config.cycle_weight * cyc
                 running_cycle.append(cyc.item())
         for g in optimizer.param_groups:
-            g["lr"] = lr_at(step, config)
+            g["lr"] = lr_at(step, config) * g.get("lr_scale", 1.0)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(params, config.grad_clip)

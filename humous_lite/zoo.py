@@ -43,20 +43,28 @@ RECIPES: dict[str, dict[str, tuple[TrainConfig, MDMConfig]]] = {
 }
 
 
-def _spatial_recipes(injection: str, cycle_weight: float) -> dict:
-    """The spatial branches on the frozen shipped ``mdm_t2m``: one budget for every variant (a fair comparison)."""
-    common = dict(base="mdm_t2m", injection=injection, cycle_weight=cycle_weight, t_thre=200, seed=0)
+def _spatial_recipes(injection: str, cycle_weight: float, t_thre: int = 200) -> dict:
+    """The spatial branches on the frozen shipped ``mdm_t2m``: one budget for every variant (a fair comparison).
+
+    The new (zero-initialised) layers learn at 10x the rate of the branch's copied layers (see
+    ``TrainConfig.new_layer_lr_scale``).
+    """
+    common = dict(base="mdm_t2m", injection=injection, cycle_weight=cycle_weight, t_thre=t_thre, seed=0,
+                  new_layer_lr_scale=10.0)
     return {
-        "full": (TrainConfig(data="synthetic:2000:1", steps=SPATIAL_STEPS, batch_size=32, lr=2e-4, warmup=50,
-                             ema_decay=0.99, log_every=25, **common), MDMConfig()),
+        "full": (TrainConfig(data="synthetic:2000:1", steps=SPATIAL_STEPS, batch_size=32, lr=2e-4, warmup=100,
+                             ema_decay=0.995, log_every=25, **common), MDMConfig()),
         "smoke": (TrainConfig(data="stub", steps=20, batch_size=8, lr=2e-4, warmup=5, ema_decay=0.9,
                               log_every=5, **common), MDMConfig()),
     }
 
 
-SPATIAL_STEPS = 1200
+SPATIAL_STEPS = 2400
 RECIPES["spatial_nocycle"] = _spatial_recipes("cross_attention", 0.0)   # Sec. 3.2 without the cycle loss
-RECIPES["spatial_cycle"] = _spatial_recipes("cross_attention", 1.0)     # Sec. 3.2 + 3.3 (the paper's model)
+# Sec. 3.2 + 3.3, the paper's model. t_thre = 1000 (every noise level), not ControlNet++'s 200: with 200,
+# 300 steps of the branch gave no gain over the text-only model (the one-step hint error stayed at the
+# base model's), with 1000 it fell at every level (see cycle_loss and the issue note).
+RECIPES["spatial_cycle"] = _spatial_recipes("cross_attention", 1.0, t_thre=1000)
 RECIPES["spatial_additive"] = _spatial_recipes("additive", 0.0)         # OmniControl-style injection
 
 
@@ -88,23 +96,16 @@ class TextToMotion:
         return isinstance(self.model, SpatialMDM)
 
     def denoiser(self, text: torch.Tensor, mask: torch.Tensor | None = None, hint: Hint | None = None):
-        """``denoise(x_t, t, uncond) -> x0_hat`` for the diffusion loops, with this text batch (and hint).
-
-        For a spatial model the branch P(c_s, c_t) does not depend on x_t or t, so its outputs are
-        computed once (per condition) and reused at every step.
-        """
+        """``denoise(x_t, t, uncond) -> x0_hat`` for the diffusion loops, with this text batch (and hint)."""
         if not self.spatial:
             def f(x, t, uncond=False):
                 return self.model(x, t, text, mask, uncond=uncond)
             return f
         if hint is None:
             raise ValueError("hint: this model has a spatial branch and needs a hint (positions, mask)")
-        cache = {}
 
         def g(x, t, uncond=False):
-            if uncond not in cache:
-                cache[uncond] = self.model.branch_outputs(hint, text, mask, uncond=uncond)
-            return self.model(x, t, text, mask, branch=cache[uncond])
+            return self.model(x, t, text, mask, hint=hint, uncond=uncond)
         return g
 
     @torch.no_grad()
@@ -193,6 +194,9 @@ def export(name: str, payload: dict, where: str | None = None) -> Path:
         "seed": payload["train_config"]["seed"], "steps": payload["step"],
         "final_loss": payload["history"][-1]["loss"] if payload["history"] else None,
         "text_encoder": payload["text_encoder"],
+        **({"final_cycle_loss": payload["history"][-1]["cycle_loss"]} if payload["history"] and "cycle_loss" in payload["history"][-1] else {}),
+        **({"base": payload["train_config"]["base"], "base_sha256": manifest.get(payload["train_config"]["base"], {}).get("sha256")}
+           if payload.get("kind") == "spatial" else {}),
         "trained_on": where or f"{platform.machine()} CPU ({os.cpu_count()} cores), torch {torch.__version__}",
     }
     tmp = MANIFEST.with_suffix(".json.tmp")

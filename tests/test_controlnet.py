@@ -54,7 +54,7 @@ def _trained_like(model):
 
 
 @pytest.mark.parametrize("injection", ["cross_attention", "additive"])
-def test_only_constrained_entries_matter_and_the_branch_can_be_cached(injection, batch):
+def test_only_constrained_entries_matter(injection, batch):
     x, t, text, mask, hint = batch
     torch.manual_seed(0)
     model = _trained_like(SpatialMDM(MDM(SMALL), np.zeros((22, 3)), np.ones((22, 3)), injection))
@@ -66,10 +66,9 @@ def test_only_constrained_entries_matter_and_the_branch_can_be_cached(injection,
         # values at constrained entries are not
         moved = Hint(hint.positions + 0.5 * hint.mask[..., None], hint.mask)
         assert (model(x, t, text, mask, hint=moved) - out).abs().max() > 1e-3
-        # P does not see x_t or t: one branch pass serves every denoising step
-        cached = model.branch_outputs(hint, text, mask)
-        torch.testing.assert_close(model(x, t, text, mask, branch=cached), out)
-        torch.testing.assert_close(model(x * 0.5, t // 2, text, mask, branch=cached), model(x * 0.5, t // 2, text, mask, hint=hint))
+        # no hint at all: the trained model is still defined (only the condition token is a key)
+        empty = Hint(torch.zeros_like(hint.positions), torch.zeros_like(hint.mask))
+        assert torch.isfinite(model(x, t, text, mask, hint=empty)).all()
 
 
 def test_training_step_moves_only_the_branch(batch):

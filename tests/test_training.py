@@ -94,4 +94,8 @@ def test_shipped_checkpoints_match_manifest():
             assert key in entry, (name, key)
         model = zoo.load(name)
         assert model.meta["step"] == entry["steps"]
+        if entry.get("base"):  # a spatial branch is only valid on the base it was trained on
+            assert entry["base_sha256"] == entries[entry["base"]]["sha256"], f"{name}: retrain it on the current {entry['base']}"
+            assert model.spatial
+    assert set(zoo.RECIPES) <= set(entries), f"recipes without a shipped checkpoint: {set(zoo.RECIPES) - set(entries)}"
     assert total < 25e6

@@ -1,17 +1,18 @@
-"""The spatial branch P(c_s, c_t) and its injection into a frozen MDM (paper Sec. 3.2).
+"""The spatial branch P and its injection into a frozen MDM (paper Sec. 3.2), ControlNet-style.
 
-    hint (B, N, 22, 3) m --HintNormalizer--> (B, N, 66) ++ mask (B, N, 22) --Linear-GELU-Linear--> frame tokens
-    text (B, d_text) --text_proj (copied)--> one text token
-    [text token; frame tokens] + positions --> L encoder layers (copied from the MDM) --> b_1 .. b_L
+    hint (B, N, 22, 3) m --HintNormalizer--> (B, N, 66) ++ mask (B, N, 22) --Linear-GELU-Linear--+ (at hinted frames)
+    x_t --input_proj (copied)-----------------------------------------------------------------+--> frame tokens
+    t, text --time_mlp, text_proj (copied)--> one condition token
+    [condition token; frame tokens] + positions --> L encoder layers (copied from the MDM) --> b_1 .. b_L
 
     main MDM:  h = embed(x_t, t, c_t);  for i in 1..L:  h = layer_i(h);  h = h + inject_i(h, b_i)
 
 Two injections:
 
 - ``"cross_attention"`` (the paper's): after each MDM layer, the main tokens attend to the branch's output
-  of the same depth. The keys are the text token and the frames that carry a hint; frames without any
-  valid control are masked out (the text token keeps at least one key per query, so the softmax is
-  always defined). Pre-norm attention, residual, with a zero-initialised output projection.
+  of the same depth. The keys are the condition token and the frames that carry a hint; frames without
+  any valid control are masked out (the condition token keeps at least one key per query, so the
+  softmax is always defined). Pre-norm attention, residual, with a zero-initialised output projection.
 - ``"additive"`` (OmniControl's): ``h = h + Linear_i(b_i)`` with zero-initialised linear layers, at every
   token.
 
@@ -20,15 +21,18 @@ checks it to 1e-6), so training starts from the text-to-motion model and only le
 
 Where the paper is silent or loose, and what we chose:
 
+- The paper writes the branch as P(c_s, c_t). Like ControlNet's trainable copy and OmniControl's branch,
+  ours also reads the noisy motion x_t and the timestep t (its copied input projection and condition
+  token). We tried the literal P(c_s, c_t) first, which would be computed once per motion: with the
+  main MDM frozen, nothing trainable then sees the hint and x_t together except one attention per layer,
+  and after 1,200 training steps the spatial model followed hints no better than the text-only model
+  (average pelvis error 1.19 m against 1.20 m at densities 1, 5 and 100 %).
 - "After every self-attention layer": MDM's layers are whole transformer layers (self-attention and
   feed-forward), so the cross-attention block sits after each of them, leaving the pretrained layers
   intact.
 - "The spatial module is initialized with zeros": only the injection outputs are zero; the hint
   projection starts random. Zeroing both (as ControlNet does with its input and output convolutions)
-  would also keep the start exact, but then neither receives a gradient until the other moves.
-- P takes (c_s, c_t) and nothing else, as the paper writes it: no x_t and no t, unlike OmniControl's branch.
-  So P's outputs are computed once per motion and reused at every denoising step (``branch_outputs``):
-  sampling and the refinement of Sec. 3.4 cost one branch pass, not one per step.
+  also keeps the start exact, but slows the start: neither gets a gradient until the other moves.
 - Classifier-free guidance: the unconditional pass drops the text in both the MDM and P but keeps the
   hint, as OmniControl does.
 """
@@ -47,7 +51,7 @@ INJECTIONS = ("cross_attention", "additive")
 
 
 class SpatialBranch(nn.Module):
-    """P(c_s, c_t): a trainable copy of the MDM encoder that reads the hint and the text."""
+    """P: a trainable copy of the MDM encoder that reads the hint, x_t, t and the text."""
 
     def __init__(self, base: MDM, hint_mean, hint_std):
         super().__init__()
@@ -55,19 +59,24 @@ class SpatialBranch(nn.Module):
         self.normalizer = HintNormalizer(hint_mean, hint_std)
         self.hint_proj = nn.Sequential(nn.Linear(NUM_JOINTS * 3 + NUM_JOINTS, c.d_model), nn.GELU(),
                                        nn.Linear(c.d_model, c.d_model))
+        self.input_proj = copy.deepcopy(base.input_proj)
+        self.time_mlp = copy.deepcopy(base.time_mlp)
         self.text_proj = copy.deepcopy(base.text_proj)
         self.layers = copy.deepcopy(base.layers)
         self.dropout = nn.Dropout(c.dropout)
         self.register_buffer("pos_table", base.pos_table.clone(), persistent=False)
+        self.register_buffer("time_table", base.time_table.clone(), persistent=False)
         for p in self.parameters():  # the copy is trainable even when the source MDM is frozen
             p.requires_grad_(True)
 
-    def forward(self, hint: Hint, text: torch.Tensor, pad: torch.Tensor | None) -> list[torch.Tensor]:
-        """Per layer ``(B, N + 1, d)``; token 0 is the text token. ``text`` is already dropped where unconditional."""
-        frame_on = hint.frame_mask[..., None].to(text.dtype)
-        feats = torch.cat([self.normalizer(hint), hint.mask.to(text.dtype)], -1)
-        tokens = self.hint_proj(feats) * frame_on  # frames without control carry no feature
-        h = torch.cat([self.text_proj(text)[:, None], tokens], 1)
+    def forward(self, x: torch.Tensor, t: torch.Tensor, hint: Hint, text: torch.Tensor,
+                pad: torch.Tensor | None) -> list[torch.Tensor]:
+        """Per layer ``(B, N + 1, d)``; token 0 is the condition token. ``text`` is already dropped where unconditional."""
+        frame_on = hint.frame_mask[..., None].to(x.dtype)
+        feats = torch.cat([self.normalizer(hint), hint.mask.to(x.dtype)], -1)
+        tokens = self.input_proj(x) + self.hint_proj(feats) * frame_on  # frames without control get no hint feature
+        cond = self.time_mlp(self.time_table[t]) + self.text_proj(text)
+        h = torch.cat([cond[:, None], tokens], 1)
         h = self.dropout(h + self.pos_table[: h.shape[1]])
         outs = []
         for layer in self.layers:
@@ -138,14 +147,13 @@ class SpatialMDM(nn.Module):
             keep = keep & ~(torch.rand(b, generator=generator, device=text.device) < self.config.cond_drop_prob)
         return keep
 
-    def branch_outputs(self, hint: Hint, text: torch.Tensor, mask: torch.Tensor | None = None, uncond=False,
+    def branch_outputs(self, x, t, hint: Hint, text: torch.Tensor, mask: torch.Tensor | None = None, uncond=False,
                        generator: torch.Generator | None = None):
-        """P's outputs for a batch; pass them to :meth:`forward` to reuse them across denoising steps."""
-        b = text.shape[0]
-        n = hint.positions.shape[1]
+        """P's per-layer outputs, the cross-attention key mask and the text-dropout decision for a batch."""
+        b, n = x.shape[:2]
         keep = self._keep(text, uncond, generator)
         pad = MDM.key_padding(mask, b, n, text.device)
-        outs = self.branch(hint, text * keep[:, None].to(text.dtype), pad)
+        outs = self.branch(x, t, hint, text * keep[:, None].to(text.dtype), pad)
         key_off = torch.zeros(b, n + 1, dtype=torch.bool, device=text.device)
         key_off[:, 1:] = ~hint.frame_mask
         if pad is not None:
@@ -153,17 +161,16 @@ class SpatialMDM(nn.Module):
         return {"outs": outs, "key_off": key_off, "keep": keep}
 
     def forward(self, x, t, text, mask=None, hint: Hint | None = None, uncond=False,
-                generator: torch.Generator | None = None, branch: dict | None = None):
-        """x0_hat ``(B, N, 263)``. ``hint`` (or precomputed ``branch``, which then fixes the text dropout)."""
+                generator: torch.Generator | None = None):
+        """x0_hat ``(B, N, 263)`` from x_t, timesteps ``(B,)``, text ``(B, text_dim)``, ``mask (B, N)`` and the hint."""
         b, n, d = x.shape
         if d != self.config.feature_dim or n > self.config.max_frames:
             raise ValueError(f"x: expected shape (B, N <= {self.config.max_frames}, {self.config.feature_dim}), got {tuple(x.shape)}")
-        if branch is None:
-            if hint is None:
-                raise ValueError("hint: a SpatialMDM needs a hint (positions, mask); pass an all-False mask for none")
-            if hint.positions.shape[:2] != (b, n):
-                raise ValueError(f"hint.positions: expected (B={b}, N={n}, 22, 3) like x, got {tuple(hint.positions.shape)}")
-            branch = self.branch_outputs(hint, text, mask, uncond, generator)
+        if hint is None:
+            raise ValueError("hint: a SpatialMDM needs a hint (positions, mask); pass an all-False mask for none")
+        if hint.positions.shape[:2] != (b, n):
+            raise ValueError(f"hint.positions: expected (B={b}, N={n}, 22, 3) like x, got {tuple(hint.positions.shape)}")
+        branch = self.branch_outputs(x, t, hint, text, mask, uncond, generator)
         base = self.base
         h = base.embed_motion(x, base.embed_condition(t, text, ~branch["keep"]))
         pad = MDM.key_padding(mask, b, n, x.device)
@@ -175,7 +182,7 @@ class SpatialMDM(nn.Module):
         return sum(p.numel() for p in (self.trainable_parameters() if trainable_only else self.parameters()))
 
     def flops_per_forward(self, n_frames: int | None = None) -> int:
-        """Main MDM + branch + injections for one clip (multiply-adds count 2); the branch is counted once."""
+        """Main MDM + branch + injections for one clip (multiply-adds count 2)."""
         c = self.config
         n = (n_frames or c.max_frames) + 1
         inj = 2 * n * 4 * c.d_model ** 2 + 4 * n * n * c.d_model if self.injection == "cross_attention" else 2 * n * c.d_model ** 2

@@ -1,0 +1,326 @@
+"""Runtime refinement (paper Sec. 3.4, Eq. 7-9): optimise the starting noise z so that the motion hits the hint.
+
+    z (B, N, 263) --G: K-step DDIM of the spatial model (differentiable)--> x0 --denormalise, T--> joints
+    loss(z) = reward(T(G(z)), c_s)  +  gamma * L_reg(z)                 Adam on z, per-sample unit gradients
+
+The pieces:
+
+- :func:`ddim_chain` is G: the deterministic (eta = 0) DDIM sampler with classifier-free guidance,
+  differentiable end to end, with optional gradient checkpointing per DDIM step (same numbers, less
+  memory).
+- :func:`reward`: Eq. 7 writes ``||m_s * T(G(z)) - c_s||_2``. We compute, per sample, the Euclidean
+  distance between generated and target joint (metres) averaged over the constrained entries ("l2"; the
+  same quantity as the "average error" metric), and offer motion DNO's L1 ("l1") and the squared error
+  ("mse").
+- :func:`probability_regularizer`: Eq. 8 with its sign corrected (it must *penalise* improbable noise)
+  and the block statistics of Tang et al. 2024 spelled out (see the function); minimum 4 ln 2.
+- :func:`decorrelation_regularizer`: motion DNO's multi-scale lag-1 autocorrelation penalty, for comparison.
+- :func:`initial_noise`: the paper's initialisation, DDIM inversion of the spatial model's own sample with
+  the text set to the empty string "" (not the null condition: "" is a caption like any other), or
+  inversion with the real text, or random noise (the ablation).
+- :func:`refine`: the whole F(c_s, c_t), returning the motion and a history.
+
+The paper's optimiser settings are incomplete: "Adam ... learning rate from 1e-5" is a fine-tuning rate
+(ControlNet++ and OmniControl fine-tune with 1e-5). Optimising a noise tensor whose entries are O(1) with
+1e-5 moves it by at most 4e-3 in 400 steps, which changes nothing; we follow motion DNO instead (lr 5e-2,
+linear warm-up, cosine decay, each sample's gradient normalised to unit norm). The sweep behind the
+defaults is in the issue note and ``benchmarks/bench_refine.py``.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+from torch.utils.checkpoint import checkpoint
+from tqdm.auto import tqdm
+
+from .data.hints import Hint, validate_hint
+from .diffusion import DDIMInverseScheduler, DDIMScheduler, ddim_invert, guided
+from .representation import features_to_joints
+
+LN2 = math.log(2.0)
+
+
+@dataclass
+class RefineConfig:
+    steps: int = 400                 # Adam iterations (the paper's 400)
+    ddim_steps: int = 10             # K of G(z) (the paper's 10)
+    lr: float = 5e-2
+    warmup: int = 50                 # linear warm-up iterations, then cosine decay to 0
+    gamma: float = 0.01              # weight of the regulariser
+    regularizer: str = "probability"  # "probability" (Tang et al.), "decorrelation" (motion DNO) or "none"
+    init: str = "inversion_empty"    # "inversion_empty" (the paper's), "inversion_text" or "random"
+    guidance: float = 2.5            # classifier-free guidance inside G and the inversion
+    reward: str = "l2"               # "l2" (metres, per entry), "l1" (motion DNO) or "mse"
+    normalize_grad: bool = True      # each sample's gradient to unit norm before Adam (motion DNO)
+    checkpointing: bool = False      # recompute each DDIM step in the backward pass (less memory)
+    num_permutations: int = 100      # S of Eq. 8
+    block: int = 4                   # k of Eq. 8
+    early_stop_tol: float = 0.0      # stop when the mean reward improved by less than this fraction ...
+    early_stop_every: int = 20       # ... over the last this many iterations (0 tolerance: never stop)
+    seed: int = 0
+
+    def to_dict(self):
+        return asdict(self)
+
+
+PAPER = RefineConfig()              # the paper's settings: 400 iterations through DDIM-10
+
+
+# ---------------------------------------------------------------------------------------------- G(z)
+def ddim_chain(denoise, z: torch.Tensor, scheduler: DDIMScheduler, checkpointing: bool = False) -> torch.Tensor:
+    """G(z): deterministic DDIM from ``z`` (at the noisiest grid level) to normalised features, differentiable.
+
+    ``denoise(x_t, t (B,)) -> x0_hat`` (already guided). With ``checkpointing`` each step's activations
+    are recomputed in the backward pass instead of stored: memory of one step instead of K.
+    """
+    x = z
+    for t in scheduler.timesteps.tolist():
+        tt = torch.full((x.shape[0],), t, dtype=torch.long, device=x.device)
+
+        def step(x_in, tt=tt, t=t):
+            return scheduler.step(denoise(x_in, tt), t, x_in).prev_sample
+        x = checkpoint(step, x, use_reentrant=False) if checkpointing and x.requires_grad else step(x)
+    return x
+
+
+# -------------------------------------------------------------------------------------------- reward
+def reward(joints: torch.Tensor, hint: Hint, kind: str = "l2") -> torch.Tensor:
+    """Per-sample distance ``(B,)`` between joints ``(B, N, 22, 3)`` and the hint, over its constrained entries.
+
+    "l2": mean Euclidean distance (m); "l1": mean absolute coordinate error (m, motion DNO);
+    "mse": mean squared Euclidean distance (m^2).
+    """
+    m = hint.mask.to(joints.dtype)
+    count = m.flatten(1).sum(1)
+    if (count == 0).any():
+        raise ValueError(f"hint.mask: samples {(count == 0).nonzero()[:, 0].tolist()} have no constrained entry; "
+                         "refinement needs at least one target per sample")
+    diff = (joints - hint.positions) * m[..., None]
+    if kind == "l2":
+        d2 = (diff ** 2).sum(-1)
+        # sqrt has an infinite derivative at 0: take it only where the distance is positive
+        per = torch.where(d2 > 0, torch.sqrt(d2.clamp_min(1e-30)), torch.zeros_like(d2)) * m
+    elif kind == "l1":
+        per = diff.abs().sum(-1) / 3
+    elif kind == "mse":
+        per = (diff ** 2).sum(-1)
+    else:
+        raise ValueError(f"reward: expected 'l2', 'l1' or 'mse', got {kind!r}")
+    return per.flatten(1).sum(1) / count
+
+
+# ------------------------------------------------------------------------------------- regularisers
+def _log_p(z: torch.Tensor, k: int) -> torch.Tensor:
+    """log p1 + log p2 of Tang et al. for each row of ``z (S, D)`` with D divisible by k."""
+    s, d = z.shape
+    n = d // k
+    blocks = z.reshape(s, n, k)
+    m1 = blocks.mean(1).norm(dim=-1)                                   # ||row mean||_2
+    cov = blocks.transpose(1, 2) @ blocks / n - torch.eye(k, dtype=z.dtype, device=z.device)
+    m2 = torch.linalg.eigvalsh(cov).abs().max(-1).values              # spectral norm of a symmetric matrix
+    log_p1 = torch.clamp(-n * m1 ** 2 / (2 * k), max=-LN2)
+    delta = torch.clamp(torch.sqrt(1 + m2) - 1 - math.sqrt(k / n), min=0)
+    log_p2 = torch.clamp(-n * delta ** 2 / 2, max=-LN2)
+    return log_p1 + log_p2
+
+
+def probability_regularizer(z: torch.Tensor, lengths=None, k: int = 4, num_permutations: int = 100,
+                            generator: torch.Generator | None = None) -> torch.Tensor:
+    """Eq. 8 (sign corrected), per sample: ``(B,)`` for ``z (B, N, 263)``; minimum 4 ln 2 = 2.77.
+
+    Tang et al. 2024: flatten a sample's noise to D values, cut it into n = D / k rows of k consecutive
+    values (Z, n x k); M1 = ||mean of the rows||_2, M2 = spectral norm of (Z^T Z / n - I_k). Under
+    z ~ N(0, I) both are small, and the tail bounds give log p1 = min(-n M1^2 / (2k), -ln 2) and, with
+    delta = max(sqrt(1 + M2) - 1 - sqrt(k / n), 0), log p2 = min(-n delta^2 / 2, -ln 2).
+    L_reg = -[(log p1 + log p2)(z) + mean over S random permutations P of (log p1 + log p2)(P z)]: the
+    permutations catch structure that consecutive blocks miss. The paper writes +E[log p1 + log p2] and
+    minimises it, which would reward improbable noise; Tang et al.'s code negates it, as here.
+
+    Only the real frames of each sample count (``lengths``; padding frames are not part of the motion).
+    When D is not a multiple of k, the last D mod k values are left out (at most k - 1 of thousands).
+    """
+    b, n, c = z.shape
+    lengths = [n] * b if lengths is None else [int(v) for v in lengths]
+    out = []
+    for i, length in enumerate(lengths):
+        flat = z[i, :length].reshape(-1)
+        d = (flat.numel() // k) * k
+        if d < k:
+            raise ValueError(f"z: sample {i} has {flat.numel()} values, fewer than one block of k = {k}")
+        flat = flat[:d]
+        perms = torch.stack([torch.randperm(d, generator=generator) for _ in range(num_permutations)]).to(z.device)
+        rows = torch.cat([flat[None], flat[perms]], 0)  # identity first, then the permutations
+        lp = _log_p(rows, k)
+        out.append(-(lp[0] + lp[1:].mean()))
+    return torch.stack(out)
+
+
+def decorrelation_regularizer(z: torch.Tensor, lengths=None, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Motion DNO's multi-scale lag-1 autocorrelation penalty along time, per sample ``(B,)``.
+
+    Pad the real frames to the next power of two with fresh N(0, 1) values; at each scale add
+    (mean of z * roll(z, 1, time))^2, then average-pool time by 2, until at most 2 frames are left.
+    """
+    b, n, c = z.shape
+    lengths = [n] * b if lengths is None else [int(v) for v in lengths]
+    out = []
+    for i, length in enumerate(lengths):
+        x = z[i, :length]
+        size = 1 << max(int(math.ceil(math.log2(max(length, 2)))), 1)
+        if size > length:
+            x = torch.cat([x, torch.randn(size - length, c, generator=generator).to(z)], 0)
+        total = z.new_zeros(())
+        while x.shape[0] > 2:
+            total = total + (x * torch.roll(x, 1, 0)).mean() ** 2
+            x = 0.5 * (x[0::2] + x[1::2])
+        out.append(total)
+    return torch.stack(out)
+
+
+# ------------------------------------------------------------------------------------ the whole F
+def _check_model(model, need_spatial: bool):
+    if need_spatial and not model.spatial:
+        raise ValueError("model: this refinement needs a model with a spatial branch (zoo.load('spatial_cycle')); "
+                         "for the text-only DNO baseline pass spatial=False")
+
+
+def _denoiser(model, text, mask, hint, guidance, spatial: bool):
+    """The guided x0 predictor of ``model``: with the hint through the branch, or text only."""
+    if spatial:
+        def f(x, t, uncond=False):
+            return model.model(x, t, text, mask, hint=hint, uncond=uncond)
+    elif model.spatial:  # a spatial model with its branch unused is its frozen MDM
+        def f(x, t, uncond=False):
+            return model.model.base(x, t, text, mask, uncond=uncond)
+    else:
+        def f(x, t, uncond=False):
+            return model.model(x, t, text, mask, uncond=uncond)
+    return guided(f, guidance)
+
+
+def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, spatial: bool = True,
+                  progress: bool = False) -> torch.Tensor:
+    """z_0 for the refinement (Sec. 3.4, "Initialization").
+
+    "inversion_empty": sample x = G(c_s, c_t, x_T) with the spatial model, then DDIM-invert x with the
+    text set to "" (the paper's choice); "inversion_text": invert with the real text; "random": x_T.
+    """
+    g = torch.Generator().manual_seed(config.seed)
+    lengths = torch.as_tensor(lengths)
+    n = int(lengths.max())
+    x_T = torch.randn(len(captions), n, model.model.config.feature_dim, generator=g)
+    if config.init == "random":
+        return x_T
+    if config.init not in ("inversion_empty", "inversion_text"):
+        raise ValueError(f"init: expected 'inversion_empty', 'inversion_text' or 'random', got {config.init!r}")
+    x0, _ = model.sample(list(captions), lengths, steps=config.ddim_steps, guidance=config.guidance, x_T=x_T,
+                         hint=hint if model.spatial and spatial else None)
+    mask = torch.arange(n)[None] < lengths[:, None]
+    enc = model.encoder()
+    text = enc.encode([""] * len(captions)) if config.init == "inversion_empty" else enc.encode(list(captions))
+    den = _denoiser(model, text, mask, hint, config.guidance, spatial)
+    inv = DDIMInverseScheduler(model.diffusion)
+    inv.set_timesteps(config.ddim_steps)
+    with torch.no_grad():
+        return ddim_invert(den, x0, inv, progress=progress)
+
+
+def lr_at(step: int, config: RefineConfig) -> float:
+    """motion DNO's schedule: linear warm-up over ``warmup`` iterations times a cosine decay over all of them."""
+    warm = min((step + 1) / max(config.warmup, 1), 1.0)
+    return config.lr * warm * 0.5 * (1 + math.cos(math.pi * step / max(config.steps, 1)))
+
+
+@dataclass
+class RefineResult:
+    features: torch.Tensor        # (B, N, 263) normalised
+    joints: torch.Tensor          # (B, N, 22, 3) metres
+    z: torch.Tensor               # the optimised noise
+    z_init: torch.Tensor
+    history: list = field(default_factory=list)   # per iteration: reward, reg, z_norm (mean per sample), seconds
+
+
+def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineConfig(), spatial: bool = True,
+           z_init: torch.Tensor | None = None, progress: bool = True) -> RefineResult:
+    """F(c_s, c_t): optimise the noise of ``model`` so that its motions meet ``hint`` (Eq. 9).
+
+    ``spatial=False`` refines through the text-only path (the DNO baseline of Table 1): a text-only model,
+    or a spatial model with its branch unused. ``z_init`` overrides :func:`initial_noise`.
+    """
+    _check_model(model, spatial)
+    lengths = torch.as_tensor(lengths, dtype=torch.long)
+    if len(lengths) != len(captions):
+        raise ValueError(f"lengths: expected one length per caption ({len(captions)}), got {lengths.tolist()}")
+    n = int(lengths.max())
+    validate_hint(hint, lengths)
+    hint = hint[:, :n]
+    if (hint.mask.flatten(1).sum(1) == 0).any():
+        raise ValueError(f"hint.mask: samples {(hint.mask.flatten(1).sum(1) == 0).nonzero()[:, 0].tolist()} have no "
+                         "constrained entry; refinement needs at least one target per sample")
+    if config.regularizer not in ("probability", "decorrelation", "none"):
+        raise ValueError(f"regularizer: expected 'probability', 'decorrelation' or 'none', got {config.regularizer!r}")
+    sched = DDIMScheduler(model.diffusion)
+    sched.set_timesteps(config.ddim_steps)  # raises for K outside 1..num_train_timesteps
+    if z_init is None:
+        z_init = initial_noise(model, captions, lengths, hint, config, spatial, progress=False)
+    if z_init.shape != (len(captions), n, model.model.config.feature_dim):
+        raise ValueError(f"z_init: expected shape ({len(captions)}, {n}, {model.model.config.feature_dim}), got {tuple(z_init.shape)}")
+    if not torch.isfinite(z_init).all():
+        raise ValueError("z_init: contains NaN or infinite values")
+    mask = torch.arange(n)[None] < lengths[:, None]
+    text = model.encoder().encode(list(captions))
+    den = _denoiser(model, text, mask, hint, config.guidance, spatial)
+    gen = torch.Generator().manual_seed(config.seed + 1)
+    z = z_init.clone().requires_grad_(True)
+    opt = torch.optim.Adam([z], lr=config.lr)
+    frame_mask = mask[..., None].to(z.dtype)
+    history, last_check = [], None
+    params = [p for p in model.model.parameters()]
+    flags = [p.requires_grad for p in params]
+    for p in params:
+        p.requires_grad_(False)  # gradients for z only: no weight gradients are computed
+    try:
+        bar = tqdm(range(config.steps), desc="refining noise", disable=not progress)
+        for it in bar:
+            t0 = time.perf_counter()
+            x0 = ddim_chain(den, z, sched, config.checkpointing) * frame_mask
+            joints = features_to_joints(model.normalizer.denormalize(x0))
+            r = reward(joints, hint, config.reward)
+            if config.regularizer == "probability" and config.gamma > 0:
+                reg = probability_regularizer(z, lengths, config.block, config.num_permutations, gen)
+            elif config.regularizer == "decorrelation" and config.gamma > 0:
+                reg = decorrelation_regularizer(z, lengths, gen)
+            else:
+                reg = torch.zeros_like(r)
+            loss = (r + config.gamma * reg).sum()  # a sum: each sample's gradient is its own
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            with torch.no_grad():
+                grad = z.grad * frame_mask  # padding frames are not part of the motion
+                if config.normalize_grad:
+                    grad = grad / grad.flatten(1).norm(dim=1).clamp_min(1e-12)[:, None, None]
+                z.grad.copy_(grad)
+            for group in opt.param_groups:
+                group["lr"] = lr_at(it, config)
+            opt.step()
+            with torch.no_grad():
+                z_norm = torch.stack([z[i, :lengths[i]].std() for i in range(len(z))])
+            history.append({"step": it, "reward": r.detach().tolist(), "reg": reg.detach().tolist(),
+                            "z_std": z_norm.tolist(), "seconds": time.perf_counter() - t0})
+            bar.set_postfix(reward=f"{float(r.mean()):.4f}")
+            if config.early_stop_tol > 0 and (it + 1) % config.early_stop_every == 0:
+                now = float(r.mean())
+                if last_check is not None and now > last_check * (1 - config.early_stop_tol):
+                    break
+                last_check = now
+    finally:
+        for p, f in zip(params, flags):
+            p.requires_grad_(f)
+    with torch.no_grad():
+        x0 = ddim_chain(den, z.detach(), sched) * frame_mask
+        joints = features_to_joints(model.normalizer.denormalize(x0))
+    return RefineResult(x0, joints, z.detach(), z_init, history)

@@ -1,0 +1,132 @@
+"""Runtime refinement: the regulariser's facts, G(z) with and without checkpointing, errors, and progress."""
+import math
+
+import pytest
+import torch
+
+from humous_lite import zoo
+from humous_lite.data.hints import Hint, make_hints
+from humous_lite.diffusion import DDIMScheduler, guided
+from humous_lite.refine import (RefineConfig, ddim_chain, decorrelation_regularizer, initial_noise,
+                                probability_regularizer, refine, reward)
+
+
+def _z(seed=0, shape=(1, 196, 263)):
+    return torch.randn(*shape, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
+
+
+def test_probability_regularizer_reference_values():
+    """Standard normal noise sits near the minimum 4 ln 2; a 5 % scale or a 0.02 shift is far from it.
+
+    Reference (an independent NumPy transcription of Tang et al.'s code, seed 0, S = 100, k = 4, 196 x 263):
+    2.80, 28.2 and 7.06. Over our seeds 0-5 we measured 2.79-3.52, 14.8-31.7 and 4.76-9.15: the
+    figures depend on the draw, so they are matched loosely.
+    """
+    z = _z()
+    g = torch.Generator().manual_seed(0)
+    base = probability_regularizer(z, generator=g).item()
+    scaled = probability_regularizer(1.05 * z, generator=g).item()
+    shifted = probability_regularizer(z + 0.02, generator=g).item()
+    assert base >= 4 * math.log(2) - 1e-9
+    assert base < 3.0, base
+    assert 20 < scaled < 40, scaled
+    assert 4.5 < shifted < 10, shifted
+
+
+def test_probability_regularizer_gradient_restores_unit_variance():
+    """Normalised gradient steps of length 1 (||z|| is about 227) on L_reg alone shrink 1.05 z back."""
+    z = (1.05 * _z(1)).requires_grad_(True)
+    g = torch.Generator().manual_seed(0)
+    stds = [z.std().item()]
+    for _ in range(20):
+        z.grad = None
+        probability_regularizer(z, num_permutations=10, generator=g).sum().backward()
+        if z.grad.norm() == 0:  # every term clamped: the minimum 4 ln 2 is reached
+            break
+        with torch.no_grad():
+            z -= z.grad / z.grad.norm()
+        stds.append(z.std().item())
+    assert stds[-1] < stds[0] and abs(stds[-1] - 1) < abs(stds[0] - 1) / 2, stds[::5]
+
+
+def test_probability_regularizer_lengths_and_odd_sizes():
+    z = _z(2, (2, 40, 263))
+    g = torch.Generator().manual_seed(0)
+    both = probability_regularizer(z, lengths=[40, 13], generator=g)  # 13 * 263 = 3419 values: 3 left out
+    assert both.shape == (2,) and torch.isfinite(both).all()
+    z2 = z.clone()
+    z2[1, 13:] = 100.0  # padding is not part of the motion
+    torch.testing.assert_close(probability_regularizer(z2, lengths=[40, 13], generator=torch.Generator().manual_seed(0)),
+                               probability_regularizer(z, lengths=[40, 13], generator=torch.Generator().manual_seed(0)))
+
+
+def test_decorrelation_regularizer_sees_smooth_noise():
+    z = _z(3, (1, 128, 263))
+    smooth = torch.cumsum(z, 1) / torch.arange(1, 129, dtype=z.dtype)[None, :, None].sqrt()
+    assert decorrelation_regularizer(smooth).item() > 50 * decorrelation_regularizer(z).item()
+
+
+@pytest.fixture(scope="module")
+def t2m():
+    return zoo.load("mdm_t2m")
+
+
+def test_chain_checkpointing_gives_the_same_gradients(t2m):
+    n = 24
+    mask = torch.ones(2, n, dtype=torch.bool)
+    text = t2m.encoder().encode(["a person walks", "a person jumps"])
+    den = guided(lambda x, t, uncond=False: t2m.model(x, t, text, mask, uncond=uncond), 2.5)
+    sched = DDIMScheduler(t2m.diffusion)
+    sched.set_timesteps(4)
+    grads = []
+    for ckpt in (False, True):
+        z = torch.randn(2, n, 263, generator=torch.Generator().manual_seed(0)).requires_grad_(True)
+        ddim_chain(den, z, sched, checkpointing=ckpt)[..., :4].pow(2).sum().backward()
+        grads.append(z.grad)
+    torch.testing.assert_close(grads[0], grads[1], atol=1e-5, rtol=1e-5)
+
+
+def test_reward_kinds_and_errors():
+    j = torch.zeros(1, 5, 22, 3)
+    pos, mask = torch.zeros(1, 5, 22, 3), torch.zeros(1, 5, 22, dtype=torch.bool)
+    mask[0, [1, 3], 0] = True
+    pos[0, 1, 0] = torch.tensor([0.3, 0.0, 0.4])  # 0.5 m away
+    h = Hint(pos, mask)
+    assert reward(j, h, "l2").item() == pytest.approx(0.25)
+    assert reward(j, h, "l1").item() == pytest.approx(0.7 / 3 / 2)
+    assert reward(j, h, "mse").item() == pytest.approx(0.125)
+    with pytest.raises(ValueError, match="samples \\[0\\] have no constrained entry"):
+        reward(j, Hint(pos, torch.zeros_like(mask)))
+
+
+def test_refine_errors_are_clear(t2m):
+    j = torch.zeros(1, 20, 22, 3)
+    j[..., 1] = 0.9
+    h = make_hints(j, [20], joint=0, density=2, generator=torch.Generator().manual_seed(0))
+    with pytest.raises(ValueError, match="needs a model with a spatial branch"):
+        refine(t2m, ["a person walks"], [20], h, RefineConfig(steps=1))
+    with pytest.raises(ValueError, match=r"num_inference_steps: expected an integer in 1..1000"):
+        refine(t2m, ["a person walks"], [20], h, RefineConfig(steps=1, ddim_steps=2000), spatial=False)
+    with pytest.raises(ValueError, match="no constrained entry"):
+        with pytest.warns(UserWarning):
+            refine(t2m, ["a person walks"], [20], Hint(h.positions, torch.zeros_like(h.mask)), RefineConfig(steps=1), spatial=False)
+    bad = torch.full((1, 20, 263), float("nan"))
+    with pytest.raises(ValueError, match="z_init: contains NaN"):
+        refine(t2m, ["a person walks"], [20], h, RefineConfig(steps=1), spatial=False, z_init=bad)
+
+
+def test_refinement_reduces_the_reward_text_only(t2m):
+    """The DNO baseline path: a few iterations through DDIM-4 move the pelvis onto two keyframes."""
+    n = 40
+    j = torch.zeros(2, n, 22, 3)
+    j[:, :, 0, 1] = 0.9
+    j[:, :, 0, 2] = torch.linspace(0, 1.5, n)  # walk 1.5 m forward
+    h = make_hints(j, [n, n], joint=0, density=2, generator=torch.Generator().manual_seed(0))
+    cfg = RefineConfig(steps=15, ddim_steps=4, warmup=3, init="random", gamma=0.0)
+    res = refine(t2m, ["a person walks forward", "a person walks forward"], [n, n], h, cfg, spatial=False, progress=False)
+    first, last = sum(res.history[0]["reward"]), sum(res.history[-1]["reward"])
+    assert last < 0.6 * first, (first, last)
+    assert res.joints.shape == (2, n, 22, 3) and len(res.history) == 15
+    # seeded: the same config gives the same numbers
+    again = refine(t2m, ["a person walks forward"] * 2, [n, n], h, cfg, spatial=False, progress=False)
+    torch.testing.assert_close(again.z, res.z)
