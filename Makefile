@@ -48,6 +48,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_data.py
 	$(BIN)/python benchmarks/bench_mdm.py
 	$(BIN)/python benchmarks/bench_t2m_quality.py
+	$(BIN)/python benchmarks/bench_control.py
 
 clean:
 	rm -rf build .pytest_cache

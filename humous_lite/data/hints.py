@@ -118,13 +118,15 @@ def training_hints(joints: torch.Tensor, lengths, generator: torch.Generator | N
 
 
 def validate_hint(hint: Hint, lengths=None, controllable: tuple[int, ...] | None = CONTROLLABLE_JOINTS,
-                  max_speed: float = 6.0) -> Hint:
+                  max_speed: float = 6.0, max_limb_speed: float = 12.0) -> Hint:
     """Check a user's hint; returns it unchanged. Raises ``ValueError`` naming the problem.
 
     Errors: shapes that do not match, NaN or infinite positions at constrained entries, a constrained
     joint outside ``controllable`` (None allows every joint), a keyframe at or past a motion's length.
     Warning: two keyframes of one joint (or the first keyframe and the start at the origin, for the
-    pelvis) further apart than ``max_speed`` m/s could cover, which no human motion does.
+    pelvis) further apart than ``max_speed`` m/s could cover (``max_limb_speed`` for the wrists,
+    elbows, feet and ankles, which a kick or a throw moves far faster than the body: the synthetic
+    kicks reach 10 m/s at the toe), which no human motion does.
     """
     pos, mask = hint.positions, hint.mask
     if not isinstance(pos, torch.Tensor) or not isinstance(mask, torch.Tensor):
@@ -157,11 +159,14 @@ def validate_hint(hint: Hint, lengths=None, controllable: tuple[int, ...] | None
             b, f = (int(v) for v in past.nonzero()[0])
             raise ValueError(f"hint.mask: keyframe {f} of motion {b} is past its length {int(lengths[b])} "
                              f"(frames 0..{int(lengths[b]) - 1})")
-    _warn_implausible(pos, mask, max_speed)
+    _warn_implausible(pos, mask, max_speed, max_limb_speed)
     return hint
 
 
-def _warn_implausible(pos, mask, max_speed):
+LIMB_JOINTS = (7, 8, 10, 11, 18, 19, 20, 21)
+
+
+def _warn_implausible(pos, mask, max_speed, max_limb_speed):
     for b in range(pos.shape[0]):
         for j in mask[b].any(0).nonzero()[:, 0].tolist():
             frames = mask[b, :, j].nonzero()[:, 0]
@@ -172,10 +177,11 @@ def _warn_implausible(pos, mask, max_speed):
                 p[0, 1] = p[1, 1]
             gap = torch.diff(frames).clamp(min=1).double() / FPS
             speed = torch.linalg.norm(torch.diff(p[:, [0, 2]], dim=0), dim=-1).double() / gap
-            if len(speed) and speed.max() > max_speed:
+            limit = max_limb_speed if j in LIMB_JOINTS else max_speed
+            if len(speed) and speed.max() > limit:
                 i = int(speed.argmax())
                 warnings.warn(f"hint: {JOINT_NAMES[j]} of motion {b} must move {float(speed[i]):.1f} m/s between frames "
-                              f"{int(frames[i])} and {int(frames[i + 1])} (above {max_speed} m/s): is it in metres, "
+                              f"{int(frames[i])} and {int(frames[i + 1])} (above {limit} m/s): is it in metres, "
                               "in the motion's canonical frame?", stacklevel=3)
 
 

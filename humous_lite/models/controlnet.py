@@ -23,10 +23,11 @@ Where the paper is silent or loose, and what we chose:
 
 - The paper writes the branch as P(c_s, c_t). Like ControlNet's trainable copy and OmniControl's branch,
   ours also reads the noisy motion x_t and the timestep t (its copied input projection and condition
-  token). We tried the literal P(c_s, c_t) first, which would be computed once per motion: with the
-  main MDM frozen, nothing trainable then sees the hint and x_t together except one attention per layer,
-  and after 1,200 training steps the spatial model followed hints no better than the text-only model
-  (average pelvis error 1.19 m against 1.20 m at densities 1, 5 and 100 %).
+  token), so that a trainable part sees the hint and the current motion together. We tried the literal
+  P(c_s, c_t) first (it would run once per motion instead of once per step): after 1,200 steps without
+  the cycle loss it followed hints no better than the text-only model (pelvis error 1.19 m against
+  1.20 m at densities 1, 5 and 100 %). This branch trained the same way did not do better either, so the
+  input is not what decided it: the cycle loss at every noise level is (see ``train.cycle_loss``).
 - "After every self-attention layer": MDM's layers are whole transformer layers (self-attention and
   feed-forward), so the cross-attention block sits after each of them, leaving the pretrained layers
   intact.
