@@ -311,7 +311,7 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
                 z_norm = torch.stack([z[i, :lengths[i]].std() for i in range(len(z))])
             history.append({"step": it, "reward": r.detach().tolist(), "reg": reg.detach().tolist(),
                             "z_std": z_norm.tolist(), "seconds": time.perf_counter() - t0})
-            bar.set_postfix(reward=f"{float(r.mean()):.4f}")
+            bar.set_postfix(reward=f"{float(r.detach().mean()):.4f}")
             if config.early_stop_tol > 0 and (it + 1) % config.early_stop_every == 0:
                 now = float(r.mean())
                 if last_check is not None and now > last_check * (1 - config.early_stop_tol):
