@@ -70,6 +70,8 @@ def quality(args):
     variants = {
         "ours": RefineConfig(steps=args.steps, init="inversion_empty", gamma=args.gamma, lr=args.lr),
         "random_noreg": RefineConfig(steps=args.steps, init="random", gamma=0.0, lr=args.lr),
+        "ours_inv50_zero_eps": RefineConfig(steps=args.steps, init="inversion_empty", gamma=args.gamma, lr=args.lr,
+                                            inversion_steps=50, inversion_first_step="zero_eps"),
     }
     if args.paper:
         variants["paper"] = RefineConfig()

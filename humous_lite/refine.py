@@ -61,6 +61,8 @@ class RefineConfig:
     block: int = 4                   # k of Eq. 8
     early_stop_tol: float = 0.0      # stop when the mean reward improved by less than this fraction ...
     early_stop_every: int = 20       # ... over the last this many iterations (0 tolerance: never stop)
+    inversion_steps: int = 0         # K of the DDIM inversion (0: the same K as G)
+    inversion_first_step: str = "model"  # see diffusion.ddim_invert: "model" (textbook) or "zero_eps"
     seed: int = 0
 
     def to_dict(self):
@@ -224,9 +226,9 @@ def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, sp
     text = enc.encode([""] * len(captions)) if config.init == "inversion_empty" else enc.encode(list(captions))
     den = _denoiser(model, text, mask, hint, config.guidance, spatial)
     inv = DDIMInverseScheduler(model.diffusion)
-    inv.set_timesteps(config.ddim_steps)
+    inv.set_timesteps(config.inversion_steps or config.ddim_steps)
     with torch.no_grad():
-        return ddim_invert(den, x0, inv, progress=progress)
+        return ddim_invert(den, x0, inv, progress=progress, first_step=config.inversion_first_step)
 
 
 def lr_at(step: int, config: RefineConfig) -> float:
