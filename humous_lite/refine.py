@@ -154,7 +154,7 @@ def probability_regularizer(z: torch.Tensor, lengths=None, k: int = 4, num_permu
         if d < k:
             raise ValueError(f"z: sample {i} has {flat.numel()} values, fewer than one block of k = {k}")
         flat = flat[:d]
-        perms = torch.stack([torch.randperm(d, generator=generator) for _ in range(num_permutations)]).to(z.device)
+        perms = torch.rand(num_permutations, d, generator=generator).argsort(1).to(z.device)  # S permutations at once
         rows = torch.cat([flat[None], flat[perms]], 0)  # identity first, then the permutations
         lp = _log_p(rows, k)
         out.append(-(lp[0] + lp[1:].mean()))
@@ -192,16 +192,12 @@ def _check_model(model, need_spatial: bool):
 
 def _denoiser(model, text, mask, hint, guidance, spatial: bool):
     """The guided x0 predictor of ``model``: with the hint through the branch, or text only."""
-    if spatial:
-        def f(x, t, uncond=False):
-            return model.model(x, t, text, mask, hint=hint, uncond=uncond)
-    elif model.spatial:  # a spatial model with its branch unused is its frozen MDM
-        def f(x, t, uncond=False):
-            return model.model.base(x, t, text, mask, uncond=uncond)
-    else:
-        def f(x, t, uncond=False):
-            return model.model(x, t, text, mask, uncond=uncond)
-    return guided(f, guidance)
+    if spatial or not model.spatial:
+        return guided(model.denoiser(text, mask, hint if spatial else None), guidance)
+
+    def base(x, t, uncond=False):  # a spatial model with its branch unused is its frozen MDM
+        return model.model.base(x, t, text, mask, uncond=uncond)
+    return guided(base, guidance)
 
 
 def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, spatial: bool = True,

@@ -155,10 +155,9 @@ def load_base(spec: str):
     return zoo.load(spec)
 
 
-def joints_of(dataset: HumanML3D, max_clips: int | None = None) -> list[np.ndarray]:
+def joints_of(dataset: HumanML3D) -> list[np.ndarray]:
     """Global joints of every (whole) clip of a dataset, from its stored features with T."""
-    entries = dataset.entries[:max_clips]
-    return [features_to_joints_np(e.features) for e in entries]
+    return [features_to_joints_np(e.features) for e in dataset.entries]
 
 
 @dataclass
@@ -206,7 +205,7 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         # The zero-initialised injections and the hint projection start from nothing, while the branch's
         # copied layers start from the pretrained MDM: a rate that moves the new layers quickly wrecks the
         # copies, a rate safe for the copies leaves the new layers near zero for thousands of steps.
-        new = [p for name, p in model.named_parameters() if p.requires_grad and name.startswith(("inject.", "branch.hint_proj."))]
+        new = model.new_parameters()
         ids = {id(p) for p in new}
         groups = [{"params": [p for p in params if id(p) not in ids], "lr_scale": 1.0},
                   {"params": new, "lr_scale": config.new_layer_lr_scale}]

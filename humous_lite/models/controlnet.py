@@ -137,22 +137,16 @@ class SpatialMDM(nn.Module):
     def trainable_parameters(self) -> list[nn.Parameter]:
         return [p for p in self.parameters() if p.requires_grad]
 
-    def _keep(self, text, uncond, generator):
-        b = text.shape[0]
-        keep = torch.ones(b, dtype=torch.bool, device=text.device)
-        if isinstance(uncond, torch.Tensor):
-            keep = ~uncond.bool()
-        elif uncond:
-            keep = torch.zeros_like(keep)
-        if self.training and self.config.cond_drop_prob > 0:  # condition dropout for classifier-free guidance
-            keep = keep & ~(torch.rand(b, generator=generator, device=text.device) < self.config.cond_drop_prob)
-        return keep
+    def new_parameters(self) -> list[nn.Parameter]:
+        """The layers with no pretrained counterpart: the injections and the hint projection."""
+        return list(self.inject.parameters()) + list(self.branch.hint_proj.parameters())
 
     def branch_outputs(self, x, t, hint: Hint, text: torch.Tensor, mask: torch.Tensor | None = None, uncond=False,
                        generator: torch.Generator | None = None):
         """P's per-layer outputs, the cross-attention key mask and the text-dropout decision for a batch."""
         b, n = x.shape[:2]
-        keep = self._keep(text, uncond, generator)
+        # the MDM's own rule; the frozen base is in eval mode, so the training flag comes from here
+        keep = self.base.text_keep(text, uncond, generator, training=self.training)
         pad = MDM.key_padding(mask, b, n, text.device)
         outs = self.branch(x, t, hint, text * keep[:, None].to(text.dtype), pad)
         key_off = torch.zeros(b, n + 1, dtype=torch.bool, device=text.device)

@@ -69,20 +69,30 @@ class MDM(nn.Module):
             for _ in range(c.num_layers))
         self.output_proj = nn.Linear(c.d_model, c.feature_dim)
 
+    def text_keep(self, text: torch.Tensor, uncond=False, generator: torch.Generator | None = None,
+                  training: bool | None = None) -> torch.Tensor:
+        """``(B,)`` bool: True where the text condition is used, False for the null condition.
+
+        ``uncond`` (bool or ``(B,)``) asks for the null condition; while training, a further random
+        ``cond_drop_prob`` of the samples is dropped (``training`` overrides ``self.training``).
+        """
+        b = text.shape[0]
+        keep = torch.ones(b, dtype=torch.bool, device=text.device)
+        if isinstance(uncond, torch.Tensor):
+            keep = ~uncond.bool()
+        elif uncond:
+            keep = torch.zeros_like(keep)
+        if (self.training if training is None else training) and self.config.cond_drop_prob > 0:
+            keep = keep & ~(torch.rand(b, generator=generator, device=text.device) < self.config.cond_drop_prob)
+        return keep
+
     def embed_condition(self, t: torch.Tensor, text: torch.Tensor, uncond=False,
                         generator: torch.Generator | None = None) -> torch.Tensor:
         """The condition token ``(B, 1, d)``: timestep embedding + projected text (zeros where dropped)."""
         b = t.shape[0]
         if text.shape != (b, self.config.text_dim):
             raise ValueError(f"text: expected shape ({b}, {self.config.text_dim}) (batch, text_dim), got {tuple(text.shape)}")
-        keep = torch.ones(b, 1, dtype=text.dtype, device=text.device)
-        if isinstance(uncond, torch.Tensor):
-            keep = (~uncond.bool()).to(text.dtype)[:, None]
-        elif uncond:
-            keep = torch.zeros_like(keep)
-        if self.training and self.config.cond_drop_prob > 0:
-            drop = torch.rand(b, 1, generator=generator, device=text.device) < self.config.cond_drop_prob
-            keep = keep * (~drop).to(text.dtype)
+        keep = self.text_keep(text, uncond, generator)[:, None].to(text.dtype)
         emb = self.time_mlp(self.time_table[t]) + self.text_proj(text * keep)
         return emb[:, None]
 
