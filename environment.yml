@@ -21,5 +21,8 @@ dependencies:
   - ipykernel>=6
   - papermill>=2.6
   - nbformat>=5
+  - shapely>=2
+  - rtree>=1
+  - networkx>=3
   - pip:
-      - -e .[notebooks,test]
+      - -e .[notebooks,test,scene]

@@ -79,6 +79,13 @@ def _joint_list(joint) -> list[int]:
     return [int(joint)]
 
 
+def joint_index(joint) -> int:
+    """The index of one controllable joint given by index or name ("pelvis", "right_wrist", ...)."""
+    if joint == "all":
+        raise ValueError("joint: expected one controllable joint, got 'all'")
+    return _joint_list(joint)[0]
+
+
 def _lengths(lengths, b: int, n: int) -> torch.Tensor:
     lengths = torch.as_tensor(lengths, dtype=torch.long).reshape(-1)
     if len(lengths) != b or (lengths < 1).any() or (lengths > n).any():

@@ -75,7 +75,8 @@ def layout_offsets(motions: list[np.ndarray], spacing: float) -> list[np.ndarray
 
 
 def build_player(motions, titles=None, hints=None, trajectories=True, fps: int = FPS, spacing: float = 0.8,
-                 width: int = 720, height: int = 420, loop: bool = True):
+                 width: int = 720, height: int = 420, loop: bool = True, side_by_side: bool = True,
+                 extra_objects=(), extent: float | None = None, grid: bool = True):
     """Build the widgets; returns ``(box, parts)`` where ``parts`` exposes the scene, clip, action, slider.
 
     Args:
@@ -84,6 +85,10 @@ def build_player(motions, titles=None, hints=None, trajectories=True, fps: int =
         hints: optional, one per motion (or None entries): ``(positions (N, 22, 3), mask (N, 22))``;
             each masked entry is drawn as a pink sphere at its global position.
         trajectories: draw the pelvis path of each motion on the floor.
+        side_by_side: place the motions next to each other, centred at the origin; ``False`` keeps
+            their own coordinates (motions inside a scene, see :mod:`humous_lite.viz.scene_view`).
+        extra_objects: further pythreejs objects for the scene (furniture, paths).
+        extent: size of the view in metres (default: from the motions).
     """
     import ipywidgets as W
     import pythreejs as p3
@@ -94,7 +99,7 @@ def build_player(motions, titles=None, hints=None, trajectories=True, fps: int =
         raise ValueError(f"titles: expected {len(motions)} titles (one per motion), got {len(titles)}")
     if hints is not None and len(hints) != len(motions):
         raise ValueError(f"hints: expected {len(motions)} entries (one per motion, None allowed), got {len(hints)}")
-    offsets = layout_offsets(motions, spacing)
+    offsets = layout_offsets(motions, spacing) if side_by_side else [np.zeros(3) for _ in motions]
     n_frames = max(len(m) for m in motions)
     times = np.arange(n_frames, dtype=np.float32) / fps
 
@@ -143,11 +148,13 @@ def build_player(motions, titles=None, hints=None, trajectories=True, fps: int =
             for point in pos[mask.astype(bool)] + off:
                 objects.append(p3.Mesh(hint_geom, hint_mat, position=tuple(float(v) for v in point)))
 
-    extent = max(4.0, float(np.max([np.abs(np.asarray(m)[..., [0, 2]] + off[[0, 2]]).max() for m, off in zip(motions, offsets)])) * 2 + 1)
-    grid = p3.GridHelper(size=float(np.ceil(extent)), divisions=int(np.ceil(extent)) * 2, colorCenterLine="#888888", colorGrid="#cccccc")
+    if extent is None:
+        extent = max(4.0, float(np.max([np.abs(np.asarray(m)[..., [0, 2]] + off[[0, 2]]).max() for m, off in zip(motions, offsets)])) * 2 + 1)
+    helpers = [p3.GridHelper(size=float(np.ceil(extent)), divisions=int(np.ceil(extent)) * 2, colorCenterLine="#888888",
+                             colorGrid="#cccccc")] if grid else []
     lights = [p3.AmbientLight(color="#ffffff", intensity=0.55),
               p3.HemisphereLight(skyColor="#ffffff", groundColor="#888888", intensity=0.65)]
-    scene = p3.Scene(children=objects + [grid] + lights, background="#f4f4f4")
+    scene = p3.Scene(children=objects + list(extra_objects) + helpers + lights, background="#f4f4f4")
     camera = p3.PerspectiveCamera(position=(0.0, 1.6 + 0.15 * extent, 1.5 + 0.6 * extent), up=(0, 1, 0), fov=45,
                                   aspect=width / height, children=[])
     controls = p3.OrbitControls(controlling=camera)

@@ -1,0 +1,11 @@
+"""Chained motion in 3D scenes (paper Sec. 3.5): rooms, floor occupancy, A* paths, waypoints, chaining."""
+from .astar import NoPathError, astar, path_length, resample, segment_is_free, smooth_path
+from .chain import ChainResult, chain, synthesize_segments
+from .occupancy import Occupancy, floor_occupancy, mesh_footprint
+from .plan import ActionPoint, ChainPlan, Segment, plan_chain, to_canonical, to_scene
+from .rooms import default_action_points, export_glb, furnished_room, load_scene, random_room, scene_meshes
+
+__all__ = ["NoPathError", "astar", "path_length", "resample", "segment_is_free", "smooth_path", "ChainResult", "chain",
+           "synthesize_segments", "Occupancy", "floor_occupancy", "mesh_footprint", "ActionPoint", "ChainPlan",
+           "Segment", "plan_chain", "to_canonical", "to_scene", "default_action_points", "export_glb",
+           "furnished_room", "load_scene", "random_room", "scene_meshes"]

@@ -1,0 +1,196 @@
+"""Scenes for chained synthesis (paper Sec. 3.5): a furnished room, seeded random rooms, and loaded files.
+
+Every scene is a ``trimesh.Scene`` in the motion's convention: metres, y up, the floor at y = 0. Each
+object is one named geometry (``scene.geometry["sofa"]``) with a face colour, so that occupancy,
+plots and the 3D view can refer to it by name.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+COLOURS = {"floor": (200, 200, 190), "wall": (230, 228, 220), "table": (150, 100, 60), "chair": (120, 80, 50),
+           "sofa": (70, 90, 150), "shelf": (110, 80, 60), "box": (160, 160, 160)}
+
+
+def _box(extents, centre, kind: str) -> trimesh.Trimesh:
+    m = trimesh.creation.box(extents=extents)
+    m.apply_translation(centre)
+    m.visual.face_colors = (*COLOURS.get(kind, COLOURS["box"]), 255)
+    return m
+
+
+def _add(scene: trimesh.Scene, name: str, parts: list[trimesh.Trimesh]):
+    mesh = trimesh.util.concatenate(parts) if len(parts) > 1 else parts[0]
+    scene.add_geometry(mesh, node_name=name, geom_name=name)
+
+
+def room_shell(scene: trimesh.Scene, width: float, depth: float, height: float = 2.5, thickness: float = 0.1):
+    """Floor (x in [-w/2, w/2], z in [-d/2, d/2], top at y = 0) and four walls around it."""
+    _add(scene, "floor", [_box([width, 0.05, depth], [0, -0.025, 0], "floor")])
+    h, t = height, thickness
+    walls = {"wall_north": ([width + 2 * t, h, t], [0, h / 2, depth / 2 + t / 2]),
+             "wall_south": ([width + 2 * t, h, t], [0, h / 2, -depth / 2 - t / 2]),
+             "wall_east": ([t, h, depth], [width / 2 + t / 2, h / 2, 0]),
+             "wall_west": ([t, h, depth], [-width / 2 - t / 2, h / 2, 0])}
+    for name, (ext, c) in walls.items():
+        _add(scene, name, [_box(ext, c, "wall")])
+
+
+def table(x, z, width=1.2, depth=0.7, height=0.75, yaw=0.0):
+    top = _box([width, 0.04, depth], [0, height - 0.02, 0], "table")
+    legs = [_box([0.05, height - 0.04, 0.05], [sx * (width / 2 - 0.05), (height - 0.04) / 2, sz * (depth / 2 - 0.05)],
+                 "table") for sx in (-1, 1) for sz in (-1, 1)]
+    return _place([top, *legs], x, z, yaw)
+
+
+def chair(x, z, yaw=0.0):
+    seat = _box([0.45, 0.05, 0.45], [0, 0.45, 0], "chair")
+    back = _box([0.45, 0.45, 0.05], [0, 0.7, -0.2], "chair")
+    legs = [_box([0.04, 0.43, 0.04], [sx * 0.2, 0.215, sz * 0.2], "chair") for sx in (-1, 1) for sz in (-1, 1)]
+    return _place([seat, back, *legs], x, z, yaw)
+
+
+def sofa(x, z, width=2.0, yaw=0.0):
+    base = _box([width, 0.42, 0.9], [0, 0.21, 0], "sofa")
+    back = _box([width, 0.45, 0.2], [0, 0.64, -0.35], "sofa")
+    arms = [_box([0.2, 0.25, 0.9], [s * (width / 2 - 0.1), 0.545, 0], "sofa") for s in (-1, 1)]
+    return _place([base, back, *arms], x, z, yaw)
+
+
+def shelf(x, z, width=1.0, depth=0.35, height=1.9, yaw=0.0):
+    return _place([_box([width, height, depth], [0, height / 2, 0], "shelf")], x, z, yaw)
+
+
+def _place(parts, x, z, yaw):
+    """Rotate the parts by ``yaw`` about +y (counter-clockwise seen from above) and move them to (x, z)."""
+    m = trimesh.transformations.rotation_matrix(yaw, [0, 1, 0])
+    m[[0, 2], 3] = x, z
+    for p in parts:
+        p.apply_transform(m)
+    return parts
+
+
+def furnished_room() -> trimesh.Scene:
+    """The built-in 8 m x 6 m living room: a table with two chairs, a sofa and a shelf.
+
+    Its free floor is connected, and the action points of :func:`default_action_points` sit at the sofa,
+    the shelf, the table and a chair.
+    """
+    scene = trimesh.Scene()
+    room_shell(scene, 8.0, 6.0)
+    _add(scene, "table", table(1.5, 0.8))
+    _add(scene, "chair_1", chair(1.5, 0.0))
+    _add(scene, "chair_2", chair(1.5, 1.6, yaw=np.pi))
+    _add(scene, "sofa", sofa(-2.4, -2.35))
+    _add(scene, "shelf", shelf(-3.75, 1.2, yaw=np.pi / 2))
+    return scene
+
+
+def random_room(seed: int, n_objects: int = 4, size=(8.0, 6.0), margin: float = 0.7, max_tries: int = 500) -> trimesh.Scene:
+    """A seeded random layout: the room shell and ``n_objects`` pieces of furniture that do not overlap.
+
+    Pieces keep ``margin`` metres of floor between each other and the walls, so the free floor stays
+    connected for a body radius below margin / 2 (checked by the tests with the planner).
+    """
+    rng = np.random.default_rng(seed)
+    w, d = size
+    scene = trimesh.Scene()
+    room_shell(scene, w, d)
+    makers = [("table", table), ("chair", chair), ("sofa", sofa), ("shelf", shelf)]
+    placed: list[np.ndarray] = []  # (xmin, zmin, xmax, zmax) of each piece
+    for i in range(n_objects):
+        kind, make = makers[i % len(makers)] if i < len(makers) else makers[int(rng.integers(len(makers)))]
+        for _ in range(max_tries):
+            x, z = rng.uniform(-w / 2, w / 2), rng.uniform(-d / 2, d / 2)
+            yaw = float(rng.choice([0, np.pi / 2, np.pi, 3 * np.pi / 2]))
+            parts = make(x, z, yaw=yaw)
+            mesh = trimesh.util.concatenate(parts)
+            (x0, _, z0), (x1, _, z1) = mesh.bounds
+            inside = x0 > -w / 2 + margin and x1 < w / 2 - margin and z0 > -d / 2 + margin and z1 < d / 2 - margin
+            clear = all(x0 > b[2] + margin or x1 < b[0] - margin or z0 > b[3] + margin or z1 < b[1] - margin for b in placed)
+            if inside and clear:
+                placed.append(np.array([x0, z0, x1, z1]))
+                _add(scene, f"{kind}_{i}", [mesh])
+                break
+        else:
+            raise RuntimeError(f"random_room: could not place object {i} ({kind}) in {max_tries} tries; "
+                               f"use fewer objects than {n_objects} or a larger size than {size}")
+    return scene
+
+
+def load_scene(path: str | os.PathLike, up: str = "y") -> trimesh.Scene:
+    """Load any mesh or scene file trimesh reads (.glb, .gltf, .obj, .ply, .stl, ...) as a y-up scene.
+
+    ``up``: the file's up axis, "y" (glTF's convention) or "z" (common for scans and CAD); a z-up file is
+    turned by -90 degrees about x so that its z becomes y. Unreadable or empty files raise ``ValueError``
+    naming the file.
+    """
+    path = Path(path)
+    if up not in ("y", "z"):
+        raise ValueError(f"up: expected 'y' or 'z', got {up!r}")
+    if not path.is_file():
+        raise ValueError(f"path: {str(path)!r} is not a file")
+    try:
+        scene = trimesh.load(str(path), force="scene")
+    except Exception as e:  # trimesh raises many types for broken files
+        raise ValueError(f"path: trimesh could not read {str(path)!r} ({type(e).__name__}: {e})") from e
+    meshes = [g for g in scene.geometry.values() if isinstance(g, trimesh.Trimesh) and len(g.faces)]
+    if not meshes:
+        raise ValueError(f"path: {str(path)!r} holds no triangle geometry")
+    if up == "z":
+        scene.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))
+    return scene
+
+
+def scene_meshes(scene: trimesh.Scene) -> dict[str, trimesh.Trimesh]:
+    """Each named geometry of ``scene`` in world coordinates (node transforms applied)."""
+    out = {}
+    for node in scene.graph.nodes_geometry:
+        transform, name = scene.graph[node]
+        g = scene.geometry[name]
+        if isinstance(g, trimesh.Trimesh) and len(g.faces):
+            out[node] = g.copy().apply_transform(transform)
+    return out
+
+
+def export_glb(scene: trimesh.Scene, path: str | os.PathLike, root_path: np.ndarray | None = None,
+               radius: float = 0.03) -> Path:
+    """Write ``scene`` (plus the root path ``(M, 3)`` as a red tube, when given) to a .glb, atomically."""
+    out = scene.copy()
+    if root_path is not None and len(root_path) > 1:
+        pts = np.asarray(root_path, dtype=float)
+        segs = []
+        for a, b in zip(pts[:-1], pts[1:]):
+            if np.linalg.norm(b - a) > 1e-6:
+                c = trimesh.creation.cylinder(radius=radius, segment=[a, b], sections=8)
+                segs.append(c)
+        if segs:
+            tube = trimesh.util.concatenate(segs)
+            tube.visual.face_colors = (220, 40, 40, 255)
+            out.add_geometry(tube, node_name="root_path", geom_name="root_path")
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(out.export(file_type="glb"))
+    os.replace(tmp, path)
+    return path
+
+
+def default_action_points():
+    """Four action points in :func:`furnished_room`, and a start: sit in front of the sofa, wave at the
+    shelf, reach over the table, crouch in the open corner. Returns ``(start_xz, [ActionPoint, ...])``.
+
+    Targets for hands sit about 0.3 m beyond the nearest free standing spot, within arm's reach; the sitting
+    target is in front of the sofa, because the root may not enter the sofa's inflated footprint (the
+    root-in-obstacle check of the chain would flag it).
+    """
+    from .plan import ActionPoint
+    return (3.0, 2.0), [
+        ActionPoint("pelvis", (-2.4, 0.50, -1.45), "a person sits down and stands back up"),
+        ActionPoint("right_wrist", (-3.45, 1.55, 1.2), "a person waves with the right hand"),
+        ActionPoint("right_wrist", (0.85, 0.95, 0.8), "a person reaches forward with the right hand"),
+        ActionPoint("head", (2.8, 1.15, -1.8), "a person crouches down"),
+    ]
