@@ -1,15 +1,17 @@
 """Runtime refinement: control error, text adherence and foot skating before and after, and its speed (JSON).
 
 Quality (``--mode quality``): single-action test motions of the synthetic split (so that the action probes
-of ``humous_lite.probes`` can judge text adherence), hints from their ground truth for the chosen joints
-and densities; the unrefined spatial sample against refinement variants: ``ours`` (inversion from "",
-probability regulariser), ``random_noreg`` (random start, no regulariser) and ``paper`` (400 iterations).
+of ``humous_lite.probes`` can judge text adherence), each with a hint from its ground truth for one of the
+30 (joint, density) settings of the protocol (six controllable joints x densities 1, 2, 5, 25 %, 100 %),
+all refined in one batch; the unrefined spatial sample against refinement variants (``variants``):
+``ours`` (the library's defaults), ``random_noreg`` (the naive refinement), ``paper`` (400 iterations)...
+Every mean comes with a bootstrap 95 % interval over the motions.
 
 Speed (``--mode speed``): seconds per refinement iteration and per sample for batch sizes 1, 8 and 32 of
 196-frame clips through DDIM-10 with guidance, the FLOP rate against the measured matrix-multiply rate,
 and peak resident memory with and without gradient checkpointing (each case in a fresh process).
 
-    python benchmarks/bench_refine.py --mode quality [--model spatial_cycle] [--samples 8] [--steps 60]
+    python benchmarks/bench_refine.py --mode quality [--samples 30] [--steps 60] [--variants ours random_noreg paper]
     python benchmarks/bench_refine.py --mode speed
 """
 import argparse
@@ -23,32 +25,17 @@ import numpy as np
 import torch
 
 from humous_lite import zoo
-from humous_lite.data.hints import make_hints
-from humous_lite.data.humanml3d import load_entries
-from humous_lite.data.synthetic import generate_motion
+from humous_lite.data.hints import Hint, make_hints
 from humous_lite.metrics import control_errors, foot_skating_ratio
-from humous_lite.probes import family_of, probe
+from humous_lite.probes import probe
+from humous_lite.probes import probe_cases as library_probe_cases
 from humous_lite.refine import RefineConfig, refine
-from humous_lite.train import resolve_data
 
 
 def probe_cases(spec: str, limit: int, max_frames: int):
-    _, _, seed = spec.split(":")
-    root = resolve_data(spec)
-    cases = []
-    for e in load_entries(root, "test"):
-        if e.name != e.source:
-            continue
-        m = generate_motion(int(seed), int(e.name))
-        fam = family_of(m.labels, m.program)
-        if fam is None:
-            continue
-        n = min(len(m.joints) - 1, max_frames) // 4 * 4
-        cases.append((fam, [c for c in m.captions if c.start == 0 and c.end == 0][0].text, m.labels, n,
-                      torch.as_tensor(m.joints[:n], dtype=torch.float32)))
-        if len(cases) == limit:
-            break
-    return cases
+    """(family, caption, labels, length, joints) tuples of :func:`humous_lite.probes.probe_cases`."""
+    return [(c["family"], c["caption"], c["labels"], c["length"], torch.as_tensor(c["joints"], dtype=torch.float32))
+            for c in library_probe_cases(spec, "test", limit, max_frames)]
 
 
 def evaluate(joints, hint, cases, lengths):
@@ -58,7 +45,60 @@ def evaluate(joints, hint, cases, lengths):
             "foot_skating": foot_skating_ratio(joints.numpy(), lengths.tolist())}
 
 
+JOINTS = ["pelvis", "left_foot", "right_foot", "head", "left_wrist", "right_wrist"]
+DENSITIES = [1, 2, 5, 25, 100]
+
+
+def variants(args) -> dict:
+    """The refinement variants compared (fast defaults unless --steps says otherwise)."""
+    base = dict(steps=args.steps, warmup=min(50, max(args.steps // 4, 1)))
+    return {
+        "ours": RefineConfig(**base),                                            # the library's defaults
+        "ours_no_skate_term": RefineConfig(**base, skate_weight=0.0),            # the paper's loss exactly
+        "random_noreg": RefineConfig(**base, init="random", gamma=0.0),          # the naive refinement
+        "random_reg": RefineConfig(**base, init="random"),
+        "inversion_noreg": RefineConfig(**base, gamma=0.0),
+        "paper": RefineConfig(skate_weight=0.0),                                 # 400 iterations, DDIM-10
+        "paper_with_skate_term": RefineConfig(),
+    }
+
+
+def mixed_hint(gt, lengths, seed=0):
+    """One (joint, density) setting per motion, cycling through the 30 settings of the protocol."""
+    hints, settings = [], []
+    for i in range(len(gt)):
+        joint, density = JOINTS[i % 6], DENSITIES[(i // 6) % 5]
+        h = make_hints(gt[i:i + 1], lengths[i:i + 1], joint=joint, density=density,
+                       generator=torch.Generator().manual_seed(seed + i))
+        hints.append(h)
+        settings.append((joint, density))
+    return Hint(torch.cat([h.positions for h in hints]), torch.cat([h.mask for h in hints])), settings
+
+
+def evaluate(joints, hint, cases, lengths, settings=None):
+    e = control_errors(joints.numpy(), hint.positions.numpy(), hint.mask.numpy())
+    passed = np.array([probe(f, j[:n].numpy(), lab) for (f, _, lab, n, _), j in zip(cases, joints)], dtype=float)
+    skate = np.array([foot_skating_ratio(j[:n].numpy()) for j, n in zip(joints, lengths.tolist())])
+    out = {"avg_err": e["avg_err"], "avg_err_ci95": bootstrap(e["per_sample"]["avg_err"]),
+           "traj_err_50cm": e["traj_err_50cm"], "loc_err_50cm": e["loc_err_50cm"],
+           "probe_pass": float(passed.mean()), "probe_pass_ci95": bootstrap(passed),
+           "foot_skating": float(skate.mean()), "foot_skating_ci95": bootstrap(skate)}
+    if settings is not None:
+        per = e["per_sample"]["avg_err"]
+        out["avg_err_by_joint"] = {jn: round(float(np.mean([p for p, s in zip(per, settings) if s[0] == jn])), 4) for jn in JOINTS}
+        out["avg_err_by_density"] = {str(d): round(float(np.mean([p for p, s in zip(per, settings) if s[1] == d])), 4) for d in DENSITIES}
+    return out
+
+
+def bootstrap(x, n=2000, seed=0):
+    x = np.asarray(x, dtype=float)
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, len(x), (n, len(x)))].mean(1)
+    return [round(float(np.percentile(means, 2.5)), 4), round(float(np.percentile(means, 97.5)), 4)]
+
+
 def quality(args):
+    torch.set_num_threads(args.threads) if args.threads else None
     model = zoo.load(args.model)
     cases = probe_cases(model.meta["train_config"]["data"], args.samples, args.max_frames)
     lengths = torch.tensor([c[3] for c in cases])
@@ -67,36 +107,27 @@ def quality(args):
     for i, c in enumerate(cases):
         gt[i, :c[3]] = c[4]
     captions = [c[1] for c in cases]
-    variants = {
-        "ours": RefineConfig(steps=args.steps, init="inversion_empty", gamma=args.gamma, lr=args.lr),
-        "random_noreg": RefineConfig(steps=args.steps, init="random", gamma=0.0, lr=args.lr),
-        "ours_inv50_zero_eps": RefineConfig(steps=args.steps, init="inversion_empty", gamma=args.gamma, lr=args.lr,
-                                            inversion_steps=50, inversion_first_step="zero_eps"),
-    }
-    if args.paper:
-        variants["paper"] = RefineConfig()
-    for lr in args.sweep_lr:
-        variants[f"ours_lr{lr:g}"] = RefineConfig(steps=args.steps, init="inversion_empty", gamma=args.gamma, lr=lr)
-    for gamma in args.sweep_gamma:
-        variants[f"ours_gamma{gamma:g}"] = RefineConfig(steps=args.steps, init="inversion_empty", gamma=gamma, lr=args.lr)
-    rows = {}
-    for joint in args.joints:
-        for density in args.densities:
-            hint = make_hints(gt, lengths, joint=joint, density=density, generator=torch.Generator().manual_seed(density))
-            x_T = torch.randn(len(cases), n, 263, generator=torch.Generator().manual_seed(0))
-            _, j0 = model.sample(captions, lengths, steps=10, x_T=x_T, hint=hint)
-            row = {"unrefined": evaluate(j0, hint, cases, lengths)}
-            for name, cfg in variants.items():
-                t0 = time.time()
-                res = refine(model, captions, lengths, hint, cfg, progress=False)
-                row[name] = evaluate(res.joints, hint, cases, lengths) | {
-                    "iterations": len(res.history), "seconds": round(time.time() - t0, 1),
-                    "z_std": float(np.mean(res.history[-1]["z_std"]))}
-            rows[f"{joint}@{density}"] = row
-    names = ["unrefined", *variants]
-    summary = {m: {k: round(float(np.mean([rows[s][m][k] for s in rows])), 4) for k in rows[next(iter(rows))][m]} for m in names}
-    print(json.dumps({"model": args.model, "samples": len(cases), "families": sorted({c[0] for c in cases}),
-                      "refine_steps": args.steps, "summary": summary, "per_setting": rows}, indent=2))
+    hint, settings = mixed_hint(gt, lengths)
+    x_T = torch.randn(len(cases), n, 263, generator=torch.Generator().manual_seed(0))
+    _, j0 = model.sample(captions, lengths, steps=10, x_T=x_T, hint=hint)
+    out = {"model": args.model, "samples": len(cases), "frames_max": n, "frames_mean": float(lengths.float().mean()),
+           "families": sorted({c[0] for c in cases}), "threads": torch.get_num_threads(),
+           "settings": "one (joint, density) per motion, cycling over 6 joints x 5 densities",
+           "results": {"unrefined": evaluate(j0, hint, cases, lengths, settings)}}
+    table = variants(args)
+    for name in args.variants:
+        cfg = table[name]
+        t0 = time.time()
+        res = refine(model, captions, lengths, hint, cfg, progress=args.progress)
+        curve = [float(np.mean(h["reward"])) for h in res.history]
+        out["results"][name] = evaluate(res.joints, hint, cases, lengths, settings) | {
+            "iterations": len(res.history), "seconds": round(time.time() - t0, 1),
+            "s_per_iteration": round(float(np.median([h["seconds"] for h in res.history])), 3),
+            "z_std": round(float(np.mean(res.history[-1]["z_std"])), 4),
+            "reward_at": {str(k): round(curve[k - 1], 4) for k in (10, 20, 30, 40, 60, 100, 200, 400) if k <= len(curve)},
+            "config": cfg.to_dict()}
+        print(json.dumps({name: out["results"][name]}), file=sys.stderr, flush=True)
+    print(json.dumps(out, indent=2))
 
 
 def speed_worker(batch: int, checkpointing: bool, iters: int, model_name: str):
@@ -108,7 +139,6 @@ def speed_worker(batch: int, checkpointing: bool, iters: int, model_name: str):
     mask[:, ::40, 0] = True
     pos[:, :, 0, 1] = 0.9
     pos = pos * mask[..., None]
-    from humous_lite.data.hints import Hint
     hint = Hint(pos, mask)
     z = torch.randn(batch, n, 263, generator=torch.Generator().manual_seed(0))
     cfg = RefineConfig(steps=iters, init="random", checkpointing=checkpointing)
@@ -151,16 +181,12 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--mode", choices=["quality", "speed"], default="quality")
     ap.add_argument("--model", default="spatial_cycle")
-    ap.add_argument("--samples", type=int, default=8)
+    ap.add_argument("--samples", type=int, default=30)
     ap.add_argument("--max-frames", type=int, default=120)
     ap.add_argument("--steps", type=int, default=60)
-    ap.add_argument("--lr", type=float, default=5e-2)
-    ap.add_argument("--gamma", type=float, default=0.01)
-    ap.add_argument("--joints", nargs="+", default=["pelvis", "right_wrist"])
-    ap.add_argument("--densities", nargs="+", type=int, default=[1, 5, 100])
-    ap.add_argument("--sweep-lr", nargs="*", type=float, default=[])
-    ap.add_argument("--sweep-gamma", nargs="*", type=float, default=[])
-    ap.add_argument("--paper", action="store_true", help="also run the paper's 400 iterations")
+    ap.add_argument("--variants", nargs="+", default=["ours", "random_noreg"])
+    ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--progress", action="store_true")
     ap.add_argument("--batches", nargs="+", type=int, default=[1, 8, 32])
     ap.add_argument("--iters", type=int, default=3)
     args = ap.parse_args()

@@ -252,13 +252,16 @@ def guided(denoise, scale: float):
 
 
 def ddim_sample(denoise, x_T: torch.Tensor, scheduler: DDIMScheduler, eta: float = 0.0,
-                generator: torch.Generator | None = None, progress: bool = True) -> torch.Tensor:
-    """Run DDIM from ``x_T`` down the scheduler's grid; ``denoise(x_t, t (B,)) -> x0_hat``."""
-    x = x_T
+                generator: torch.Generator | None = None, progress: bool = True, return_states: bool = False):
+    """Run DDIM from ``x_T`` down the scheduler's grid; ``denoise(x_t, t (B,)) -> x0_hat``.
+
+    ``return_states``: also return the list of K + 1 states, x_T first and the clean sample last."""
+    x, states = x_T, [x_T]
     for t in tqdm(scheduler.timesteps.tolist(), desc=f"DDIM-{scheduler.num_inference_steps}", disable=not progress, leave=False):
         tt = torch.full((x.shape[0],), t, dtype=torch.long, device=x.device)
         x = scheduler.step(denoise(x, tt), t, x, eta=eta, generator=generator).prev_sample
-    return x
+        states.append(x)
+    return (x, states) if return_states else x
 
 
 def ddpm_sample(denoise, x_T: torch.Tensor, scheduler: DDPMScheduler, generator: torch.Generator | None = None,
@@ -284,14 +287,20 @@ def ddim_invert(denoise, x0: torch.Tensor, scheduler: DDIMInverseScheduler, prog
     decimetres. ``first_step="zero_eps"`` takes eps = 0 on that step (x_{t_1} = sqrt(abar_{t_1}) x0):
     the round trip is then within centimetres, but the "noise" it returns is far too small (std 0.1 to
     0.2): it is the motion scaled down, not a plausible Gaussian draw. Notebook 01 shows both.
+    ``first_step="skip"``: ``x0`` is not clean but the sampler's own state at the first grid level t_1
+    (``ddim_sample(..., return_states=True)[-2]``); the singular step is avoided altogether, because the
+    sample's noise at t_1 is known. This is what the refinement's initialisation uses: the returned noise
+    has unit std and correlates 0.99 with the x_T the sample came from (measured, issue 5 note).
     """
-    if first_step not in ("zero_eps", "model"):
-        raise ValueError(f"first_step: expected 'zero_eps' or 'model', got {first_step!r}")
+    if first_step not in ("zero_eps", "model", "skip"):
+        raise ValueError(f"first_step: expected 'zero_eps', 'model' or 'skip', got {first_step!r}")
     x = x0
     for i, t in enumerate(tqdm(scheduler.timesteps.tolist(), desc=f"DDIM inversion-{scheduler.num_inference_steps}",
                                disable=not progress, leave=False)):
         if i == 0 and first_step == "zero_eps":
             x = scheduler.diffusion.alphas_cumprod[t].to(x.dtype).sqrt() * x
+            continue
+        if i == 0 and first_step == "skip":
             continue
         cur = max(scheduler.current_timestep(t), 0)
         tt = torch.full((x.shape[0],), cur, dtype=torch.long, device=x.device)

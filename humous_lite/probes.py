@@ -93,3 +93,33 @@ def family_of(labels, program: str) -> str | None:
                 return "walk"
             return fam
     return None
+
+
+def probe_cases(data: str, split: str = "test", limit: int = 8, max_frames: int = 120, multiple: int = 4) -> list[dict]:
+    """Single-action motions of a synthetic split that a probe can judge, for text-adherence checks.
+
+    ``data``: a ``"synthetic:<count>:<seed>"`` spec (the motions are regenerated from their seed, which
+    gives their labels and program). Each case: family, the whole-clip caption, labels, length (cut to
+    ``max_frames`` and to a multiple of ``multiple``) and the ground-truth joints ``(length, 22, 3)``.
+    """
+    from .data.humanml3d import load_entries
+    from .data.synthetic import generate_motion
+    from .train import resolve_data
+    parts = data.split(":")
+    if len(parts) != 3 or parts[0] != "synthetic":
+        raise ValueError(f"data: expected a 'synthetic:<count>:<seed>' spec (probes need the generator's labels), got {data!r}")
+    root, seed = resolve_data(data), int(parts[2])
+    cases = []
+    for e in load_entries(root, split):
+        if e.name != e.source:
+            continue
+        m = generate_motion(seed, int(e.name))
+        fam = family_of(m.labels, m.program)
+        if fam is None:
+            continue
+        n = min(len(m.joints) - 1, max_frames) // multiple * multiple
+        caption = [c for c in m.captions if c.start == 0 and c.end == 0][0].text
+        cases.append({"family": fam, "caption": caption, "labels": m.labels, "length": n, "joints": m.joints[:n]})
+        if len(cases) == limit:
+            break
+    return cases

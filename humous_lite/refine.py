@@ -38,7 +38,7 @@ from torch.utils.checkpoint import checkpoint
 from tqdm.auto import tqdm
 
 from .data.hints import Hint, validate_hint
-from .diffusion import DDIMInverseScheduler, DDIMScheduler, ddim_invert, guided
+from .diffusion import DDIMInverseScheduler, DDIMScheduler, ddim_invert, ddim_sample, guided
 from .representation import features_to_joints
 
 LN2 = math.log(2.0)
@@ -62,7 +62,8 @@ class RefineConfig:
     early_stop_tol: float = 0.0      # stop when the mean reward improved by less than this fraction ...
     early_stop_every: int = 20       # ... over the last this many iterations (0 tolerance: never stop)
     inversion_steps: int = 0         # K of the DDIM inversion (0: the same K as G)
-    inversion_first_step: str = "model"  # see diffusion.ddim_invert: "model" (textbook) or "zero_eps"
+    skate_weight: float = 0.0        # weight of MDM's foot-contact term (0: the paper's loss, Eq. 9)
+    inversion_first_step: str = "skip"   # diffusion.ddim_invert: "skip" (from the chain's state at t_1), "model", "zero_eps"
     seed: int = 0
 
     def to_dict(self):
@@ -113,6 +114,27 @@ def reward(joints: torch.Tensor, hint: Hint, kind: str = "l2") -> torch.Tensor:
     else:
         raise ValueError(f"reward: expected 'l2', 'l1' or 'mse', got {kind!r}")
     return per.flatten(1).sum(1) / count
+
+
+def foot_contact_loss(features: torch.Tensor, joints: torch.Tensor, lengths) -> torch.Tensor:
+    """MDM's foot-contact term (Tevet et al. 2023, L_foot), per sample ``(B,)``, in m/s.
+
+    For the foot joints 7, 10, 8, 11 and each frame pair (t, t+1): the joint's horizontal speed weighted by
+    the motion's own contact label of frame t (feature channels 259..262, clamped to [0, 1]), averaged
+    over the real frame pairs; the labels are constants of each iteration. ``features`` are *denormalised*; ``joints (B, N, 22, 3)`` are T(features).
+    MDM squares the displacement; we use the speed itself so that the term is in m/s, on the scale of the
+    reward's metres, and so that a slow slide is not almost free.
+    """
+    # detached: otherwise the cheapest way down is to switch the contact labels off, not to stop sliding
+    contact = features[..., :-1, 259:263].detach().clamp(0, 1)             # (B, N-1, 4)
+    feet = joints[..., [7, 10, 8, 11], :][..., [0, 2]]
+    step = feet[:, 1:] - feet[:, :-1]
+    d2 = (step ** 2).sum(-1)
+    # sqrt has an infinite derivative at 0 (a foot standing still): take it only where it moved
+    speed = torch.where(d2 > 0, torch.sqrt(d2.clamp_min(1e-30)), torch.zeros_like(d2)) * 20.0  # (B, N-1, 4) m/s
+    n = joints.shape[1]
+    valid = (torch.arange(n - 1)[None] < (torch.as_tensor(lengths)[:, None] - 1)).to(joints.dtype)
+    return (contact * speed * valid[..., None]).sum((1, 2)) / (4 * valid.sum(1)).clamp_min(1)
 
 
 # ------------------------------------------------------------------------------------- regularisers
@@ -202,10 +224,17 @@ def _denoiser(model, text, mask, hint, guidance, spatial: bool):
 
 def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, spatial: bool = True,
                   progress: bool = False) -> torch.Tensor:
-    """z_0 for the refinement (Sec. 3.4, "Initialization").
+    """z_0 for the refinement (Sec. 3.4, "Initialization"), ``(B, N, 263)``.
 
     "inversion_empty": sample x = G(c_s, c_t, x_T) with the spatial model, then DDIM-invert x with the
-    text set to "" (the paper's choice); "inversion_text": invert with the real text; "random": x_T.
+    text set to "" (the paper's choice); "inversion_text": invert with the real text; "random": x_T
+    itself (the noise the unrefined sample came from).
+
+    Where the inversion starts (``inversion_first_step``) is our choice, the paper does not say. The last
+    DDIM step (t_1 -> clean) of an x0-predicting model discards the sample's noise, and inverting it
+    divides the model's error by sqrt(1 - abar_0) ~ 0.006 (std 13 instead of 1, measured). The default
+    "skip" inverts from the chain's own state at t_1, which is known because we just sampled it; "model"
+    and "zero_eps" invert the clean motion as in :func:`~humous_lite.diffusion.ddim_invert`.
     """
     g = torch.Generator().manual_seed(config.seed)
     lengths = torch.as_tensor(lengths)
@@ -215,16 +244,21 @@ def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, sp
         return x_T
     if config.init not in ("inversion_empty", "inversion_text"):
         raise ValueError(f"init: expected 'inversion_empty', 'inversion_text' or 'random', got {config.init!r}")
-    x0, _ = model.sample(list(captions), lengths, steps=config.ddim_steps, guidance=config.guidance, x_T=x_T,
-                         hint=hint if model.spatial and spatial else None)
+    use_hint = model.spatial and spatial
     mask = torch.arange(n)[None] < lengths[:, None]
     enc = model.encoder()
-    text = enc.encode([""] * len(captions)) if config.init == "inversion_empty" else enc.encode(list(captions))
-    den = _denoiser(model, text, mask, hint, config.guidance, spatial)
-    inv = DDIMInverseScheduler(model.diffusion)
-    inv.set_timesteps(config.inversion_steps or config.ddim_steps)
+    k = config.inversion_steps or config.ddim_steps
+    sched = DDIMScheduler(model.diffusion)
+    sched.set_timesteps(k)
     with torch.no_grad():
-        return ddim_invert(den, x0, inv, progress=progress, first_step=config.inversion_first_step)
+        x0, states = ddim_sample(_denoiser(model, enc.encode(list(captions)), mask, hint, config.guidance, use_hint),
+                                 x_T, sched, progress=False, return_states=True)
+        start = states[-2] if config.inversion_first_step == "skip" else x0 * mask[..., None]
+        text = enc.encode([""] * len(captions)) if config.init == "inversion_empty" else enc.encode(list(captions))
+        inv = DDIMInverseScheduler(model.diffusion)
+        inv.set_timesteps(k)
+        return ddim_invert(_denoiser(model, text, mask, hint, config.guidance, use_hint), start, inv,
+                           progress=progress, first_step=config.inversion_first_step)
 
 
 def lr_at(step: int, config: RefineConfig) -> float:
@@ -243,11 +277,14 @@ class RefineResult:
 
 
 def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineConfig(), spatial: bool = True,
-           z_init: torch.Tensor | None = None, progress: bool = True) -> RefineResult:
+           z_init: torch.Tensor | None = None, progress: bool = True, target: Hint | None = None) -> RefineResult:
     """F(c_s, c_t): optimise the noise of ``model`` so that its motions meet ``hint`` (Eq. 9).
 
     ``spatial=False`` refines through the text-only path (the DNO baseline of Table 1): a text-only model,
-    or a spatial model with its branch unused. ``z_init`` overrides :func:`initial_noise`.
+    or a spatial model with its branch unused. ``z_init`` overrides :func:`initial_noise`. ``target``: what
+    the reward measures, when it differs from what the spatial branch reads (default: the hint itself).
+    Chaining (Eq. 10) needs it: its dense target covers all 22 joints, while the branch was trained on
+    the six controllable ones and gets only those.
     """
     _check_model(model, spatial)
     lengths = torch.as_tensor(lengths, dtype=torch.long)
@@ -256,8 +293,9 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
     n = int(lengths.max())
     validate_hint(hint, lengths)
     hint = hint[:, :n]
-    if (hint.mask.flatten(1).sum(1) == 0).any():
-        raise ValueError(f"hint.mask: samples {(hint.mask.flatten(1).sum(1) == 0).nonzero()[:, 0].tolist()} have no "
+    goal = hint if target is None else validate_hint(target, lengths, controllable=None)[:, :n]
+    if (goal.mask.flatten(1).sum(1) == 0).any():
+        raise ValueError(f"hint.mask: samples {(goal.mask.flatten(1).sum(1) == 0).nonzero()[:, 0].tolist()} have no "
                          "constrained entry; refinement needs at least one target per sample")
     if config.regularizer not in ("probability", "decorrelation", "none"):
         raise ValueError(f"regularizer: expected 'probability', 'decorrelation' or 'none', got {config.regularizer!r}")
@@ -286,15 +324,17 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
         for it in bar:
             t0 = time.perf_counter()
             x0 = ddim_chain(den, z, sched, config.checkpointing) * frame_mask
-            joints = features_to_joints(model.normalizer.denormalize(x0))
-            r = reward(joints, hint, config.reward)
+            feats = model.normalizer.denormalize(x0)
+            joints = features_to_joints(feats)
+            r = reward(joints, goal, config.reward)
+            skate = foot_contact_loss(feats, joints, lengths) if config.skate_weight > 0 else torch.zeros_like(r)
             if config.regularizer == "probability" and config.gamma > 0:
                 reg = probability_regularizer(z, lengths, config.block, config.num_permutations, gen)
             elif config.regularizer == "decorrelation" and config.gamma > 0:
                 reg = decorrelation_regularizer(z, lengths, gen)
             else:
                 reg = torch.zeros_like(r)
-            loss = (r + config.gamma * reg).sum()  # a sum: each sample's gradient is its own
+            loss = (r + config.gamma * reg + config.skate_weight * skate).sum()  # a sum: each sample's gradient is its own
             opt.zero_grad(set_to_none=True)
             loss.backward()
             with torch.no_grad():
@@ -307,7 +347,7 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
             opt.step()
             with torch.no_grad():
                 z_norm = torch.stack([z[i, :lengths[i]].std() for i in range(len(z))])
-            history.append({"step": it, "reward": r.detach().tolist(), "reg": reg.detach().tolist(),
+            history.append({"step": it, "reward": r.detach().tolist(), "reg": reg.detach().tolist(), "skate": skate.detach().tolist(),
                             "z_std": z_norm.tolist(), "seconds": time.perf_counter() - t0})
             bar.set_postfix(reward=f"{float(r.detach().mean()):.4f}")
             if config.early_stop_tol > 0 and (it + 1) % config.early_stop_every == 0:

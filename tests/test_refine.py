@@ -130,3 +130,50 @@ def test_refinement_reduces_the_reward_text_only(t2m):
     # seeded: the same config gives the same numbers
     again = refine(t2m, ["a person walks forward"] * 2, [n, n], h, cfg, spatial=False, progress=False)
     torch.testing.assert_close(again.z, res.z)
+
+
+def test_foot_contact_loss_sees_sliding_feet_only():
+    from humous_lite.refine import foot_contact_loss
+    n = 21
+    joints = torch.zeros(1, n, 22, 3)
+    feats = torch.zeros(1, n, 263)
+    feats[..., 259:263] = 1.0                       # every foot joint in contact
+    assert float(foot_contact_loss(feats, joints, [n])) == 0.0          # standing still: nothing
+    joints[:, :, [7, 10, 8, 11], 0] = torch.linspace(0, 1.0, n)[None, :, None]  # all feet slide 1 m in 1 s
+    assert float(foot_contact_loss(feats, joints, [n])) == pytest.approx(1.0, rel=1e-4)   # 1 m/s
+    feats[..., 259:263] = 0.0                       # the same slide while the feet swing: not penalised
+    assert float(foot_contact_loss(feats, joints, [n])) == 0.0
+    # padding frames do not count, and the labels carry no gradient (switching them off is no way out)
+    feats[..., 259:263] = 1.0
+    feats.requires_grad_(True)
+    joints2 = joints.clone().requires_grad_(True)
+    loss = foot_contact_loss(feats, joints2, [11])
+    loss.backward()
+    assert float(loss) == pytest.approx(1.0, rel=1e-4)
+    assert feats.grad is None or float(feats.grad.abs().sum()) == 0.0
+    assert float(joints2.grad[:, 11:].abs().sum()) == 0.0
+
+
+@pytest.fixture(scope="module")
+def spatial():
+    return zoo.load("spatial_cycle")
+
+
+def test_inversion_from_the_chain_state_gives_unit_noise(spatial):
+    """The refinement's start: "skip" inverts from the sampler's own state at t_1 and returns noise
+    with unit std that stays close to the x_T the sample came from; the textbook first step does not."""
+    from humous_lite.refine import initial_noise
+    n = 40
+    j = torch.zeros(2, n, 22, 3)
+    j[:, :, 0, 1] = 0.9
+    j[:, :, 0, 2] = torch.linspace(0, 1.5, n)
+    h = make_hints(j, [n, n], joint=0, density=5, generator=torch.Generator().manual_seed(0))
+    caps = ["a person walks forward", "a person walks forward"]
+    x_T = initial_noise(spatial, caps, [n, n], h, RefineConfig(init="random"))
+    z = initial_noise(spatial, caps, [n, n], h, RefineConfig(init="inversion_text"))
+    corr = torch.corrcoef(torch.stack([z.flatten(), x_T.flatten()]))[0, 1]
+    assert 0.9 < float(z.std()) < 1.1 and float(corr) > 0.9, (float(z.std()), float(corr))
+    textbook = initial_noise(spatial, caps, [n, n], h, RefineConfig(init="inversion_text", inversion_first_step="model"))
+    assert float(textbook.std()) > 2.0   # the ill-conditioned first step inflates the noise
+    empty = initial_noise(spatial, caps, [n, n], h, RefineConfig(init="inversion_empty"))
+    assert not torch.allclose(empty, z) and 0.9 < float(empty.std()) < 1.1

@@ -8,7 +8,8 @@
    whose middle J frames are free; F refines it (all junctions in one batch). The transition is
    generated in the canonical frame of its first frame (root at the origin, facing +Z), which the model
    needs because its motions always start there. The paper targets SMPL parameters; we have joints, so
-   the dense target is the 22 joint positions.
+   the dense target is the 22 joint positions: the reward measures all of them, while the spatial branch
+   is shown only the six controllable joints it was trained on (``refine(..., target=...)``).
 3. *Splice.* The result is s^1[:-Q], transition 1, s^2[Q:-Q], transition 2, ... Over each Q-frame overlap
    the transition is cross-faded linearly with the segment it replaces, so that the joins are exactly
    continuous even where the refinement misses its dense target by a few centimetres.
@@ -23,6 +24,7 @@ import numpy as np
 import torch
 
 from ..data.hints import Hint
+from ..skeleton import CONTROLLABLE_JOINTS
 from ..metrics import foot_skating_ratio
 from ..refine import RefineConfig, refine
 from ..representation import facing_direction
@@ -96,21 +98,24 @@ def chain(model, plan: ChainPlan, config: RefineConfig = RefineConfig(steps=100)
     t1 = time.perf_counter()
     n = 2 * q + j
     frames_of = []
-    hints, raw = [], []
+    hints, targets, raw = [], [], []
     for a, b in zip(seg_joints[:-1], seg_joints[1:]):
         target = np.concatenate([a[-q:], np.zeros((j, 22, 3)), b[:q]])
         origin, yaw = a[-q, 0, [0, 2]], _yaw_of(a[-q])
         mask = np.zeros((n, 22), dtype=bool)
         mask[:q] = mask[n - q:] = True
-        canon = to_canonical(target, origin, yaw) * mask[..., None]
-        hints.append(Hint(torch.as_tensor(canon, dtype=torch.float32)[None], torch.as_tensor(mask)[None]))
+        canon = torch.as_tensor(to_canonical(target, origin, yaw) * mask[..., None], dtype=torch.float32)[None]
+        targets.append(Hint(canon, torch.as_tensor(mask)[None]))
+        branch = torch.zeros_like(targets[-1].mask)
+        branch[..., list(CONTROLLABLE_JOINTS)] = targets[-1].mask[..., list(CONTROLLABLE_JOINTS)]
+        hints.append(Hint(canon * branch[..., None], branch))   # the branch reads the controllable joints only
         frames_of.append((origin, yaw, target, mask))
         raw.append(np.concatenate([a[-q:], np.repeat(a[-1:], j, 0), b[:q]]))
     transitions = []
     if hints:
         cfg = transition_config or config
         res = refine(model, [transition_caption] * len(hints), [n] * len(hints), _batch_hints(hints, [n] * len(hints)),
-                     cfg, progress=progress)
+                     cfg, progress=progress, target=_batch_hints(targets, [n] * len(hints)))
         for k, (origin, yaw, target, mask) in enumerate(frames_of):
             transitions.append({"after": to_scene(res.joints[k].numpy(), origin, yaw), "before": raw[k], "target": target})
     t2 = time.perf_counter()

@@ -18,9 +18,9 @@ def mesh_objects(scene, skip=("floor",), opacity: float = 1.0) -> list:
     for name, mesh in scene_meshes(scene).items():
         if name in skip:
             continue
-        tri = mesh.vertices[mesh.faces].reshape(-1, 3).astype(np.float32)   # unshared vertices: flat shading
+        tri = np.asarray(mesh.vertices, dtype=np.float32)[np.asarray(mesh.faces)].reshape(-1, 3)  # unshared: flat shading
         colours = np.asarray(mesh.visual.face_colors)[:, :3].repeat(3, 0).astype(np.float32) / 255.0
-        normals = np.repeat(mesh.face_normals, 3, axis=0).astype(np.float32)
+        normals = np.repeat(np.asarray(mesh.face_normals, dtype=np.float32), 3, axis=0)
         geom = p3.BufferGeometry(attributes={"position": p3.BufferAttribute(tri, normalized=False),
                                              "normal": p3.BufferAttribute(normals, normalized=False),
                                              "color": p3.BufferAttribute(colours, normalized=False)})
