@@ -63,6 +63,12 @@ def _notebooks(args):
 
 def _zoo_train(args):
     from . import zoo
+    if args.name == "evaluator":
+        _, payload = zoo.train_evaluator(args.profile)
+        print(f"trained the evaluator ({args.profile}): final loss {payload['history'][-1]['loss']:.4f} in {payload['seconds']} s")
+        if args.export:
+            print("exported", zoo.export_evaluator(payload, where=args.where))
+        return
     out = Path(args.out or REPO / "build" / "zoo" / f"{args.name}-{args.profile}.pt")
     payload = zoo.train(args.name, args.profile, out=out, resume=out if args.resume and out.is_file() else None)
     print(f"trained {args.name} ({args.profile}): {payload['step']} steps, final loss {payload['history'][-1]['loss']:.4f}; {out}")

@@ -70,3 +70,63 @@ def control_errors(joints, hint_positions, hint_mask, thresholds=(0.2, 0.5)) -> 
     out = {k: float(v.mean()) for k, v in per.items()}
     out["per_sample"] = per
     return out
+
+
+# ------------------------------------------------------------------ embedding metrics (Guo et al. 2022)
+def _as_np(x) -> np.ndarray:
+    return np.asarray(x.detach().cpu().numpy() if hasattr(x, "detach") else x, dtype=np.float64)
+
+
+def r_precision(text_emb, motion_emb, batch_size: int = 32, top_k: int = 3, seed: int = 0) -> np.ndarray:
+    """R-precision top-1..``top_k``: in shuffled batches of ``batch_size`` matching pairs, how often the true
+    motion is among the k nearest (Euclidean) of each caption's 32 candidates. Returns ``(top_k,)``.
+
+    Guo et al.'s protocol: one true motion among 31 mismatched ones; pairs left over after the last full
+    batch are dropped (as in their code). Chance level is k / batch_size.
+    """
+    t, m = _as_np(text_emb), _as_np(motion_emb)
+    if t.shape != m.shape or t.ndim != 2:
+        raise ValueError(f"text_emb, motion_emb: expected two (B, E) arrays of one shape, got {t.shape} and {m.shape}")
+    if len(t) < batch_size:
+        raise ValueError(f"text_emb: expected at least batch_size = {batch_size} pairs, got {len(t)}")
+    order = np.random.default_rng(seed).permutation(len(t))
+    hits, count = np.zeros(top_k), 0
+    for b in range(len(t) // batch_size):
+        idx = order[b * batch_size:(b + 1) * batch_size]
+        d = np.linalg.norm(t[idx, None] - m[None, idx], axis=-1)          # (32 captions, 32 motions)
+        rank = (d < np.diag(d)[:, None]).sum(1)                           # motions strictly nearer than the true one
+        hits += np.array([(rank < k).sum() for k in range(1, top_k + 1)])
+        count += batch_size
+    return hits / count
+
+
+def multimodal_distance(text_emb, motion_emb) -> float:
+    """Mean Euclidean distance between each caption's embedding and its motion's."""
+    return float(np.linalg.norm(_as_np(text_emb) - _as_np(motion_emb), axis=-1).mean())
+
+
+def diversity(motion_emb, pairs: int = 300, seed: int = 0) -> float:
+    """Mean Euclidean distance between ``pairs`` random pairs of motion embeddings (Guo et al.: 300)."""
+    m = _as_np(motion_emb)
+    if len(m) < 2:
+        raise ValueError(f"motion_emb: expected at least 2 embeddings, got {len(m)}")
+    rng = np.random.default_rng(seed)
+    a, b = rng.integers(0, len(m), pairs), rng.integers(0, len(m), pairs)
+    same = a == b
+    b[same] = (b[same] + 1) % len(m)
+    return float(np.linalg.norm(m[a] - m[b], axis=-1).mean())
+
+
+def frechet_distance(real_emb, gen_emb) -> float:
+    """FID between two sets of embeddings: ||mu_r - mu_g||^2 + tr(S_r + S_g - 2 (S_r S_g)^(1/2)),
+    with scipy's matrix square root (its tiny imaginary part from round-off is dropped)."""
+    from scipy import linalg
+    r, g = _as_np(real_emb), _as_np(gen_emb)
+    mu_r, mu_g = r.mean(0), g.mean(0)
+    s_r, s_g = np.cov(r, rowvar=False), np.cov(g, rowvar=False)
+    covmean = linalg.sqrtm(s_r @ s_g)
+    if not np.isfinite(covmean).all():  # singular product: nudge both diagonals (as the reference FID code does)
+        eps = np.eye(len(s_r)) * 1e-6
+        covmean = linalg.sqrtm((s_r + eps) @ (s_g + eps))
+    covmean = np.real(covmean)
+    return float(np.sum((mu_r - mu_g) ** 2) + np.trace(s_r) + np.trace(s_g) - 2 * np.trace(covmean))

@@ -46,10 +46,10 @@ LN2 = math.log(2.0)
 
 @dataclass
 class RefineConfig:
-    steps: int = 400                 # Adam iterations (the paper's 400)
+    steps: int = 100                 # Adam iterations (the paper: 400, see PAPER)
     ddim_steps: int = 10             # K of G(z) (the paper's 10)
     lr: float = 5e-2
-    warmup: int = 50                 # linear warm-up iterations, then cosine decay to 0
+    warmup: int = 25                 # linear warm-up iterations, then cosine decay to 0
     gamma: float = 0.01              # weight of the regulariser
     regularizer: str = "probability"  # "probability" (Tang et al.), "decorrelation" (motion DNO) or "none"
     init: str = "inversion_empty"    # "inversion_empty" (the paper's), "inversion_text" or "random"
@@ -62,7 +62,7 @@ class RefineConfig:
     early_stop_tol: float = 0.0      # stop when the mean reward improved by less than this fraction ...
     early_stop_every: int = 20       # ... over the last this many iterations (0 tolerance: never stop)
     inversion_steps: int = 0         # K of the DDIM inversion (0: the same K as G)
-    skate_weight: float = 0.0        # weight of MDM's foot-contact term (0: the paper's loss, Eq. 9)
+    skate_weight: float = 0.3        # weight of MDM's foot-contact term (0: the paper's loss, Eq. 9)
     inversion_first_step: str = "skip"   # diffusion.ddim_invert: "skip" (from the chain's state at t_1), "model", "zero_eps"
     seed: int = 0
 
@@ -70,7 +70,8 @@ class RefineConfig:
         return asdict(self)
 
 
-PAPER = RefineConfig()              # the paper's settings: 400 iterations through DDIM-10
+#: the paper's settings: 400 iterations through DDIM-10, its loss only (no foot-contact term)
+PAPER = RefineConfig(steps=400, warmup=50, skate_weight=0.0)
 
 
 # ---------------------------------------------------------------------------------------------- G(z)

@@ -233,3 +233,56 @@ def load(name: str = "mdm_t2m", path: str | os.PathLike | None = None) -> TextTo
     return TextToMotion(model, Normalizer(ckpt["mean"], ckpt["std"]), GaussianDiffusion(diff["schedule"], diff["num_train_timesteps"]),
                         ckpt["text_encoder"], {k: ckpt[k] for k in ("train_config", "step", "history", "data", "text_vocab")},
                         ckpt.get("text_encoder_state"))
+
+
+# ----------------------------------------------------------------------------------- the evaluator
+def _evaluator_recipes():
+    from .evaluator import EvaluatorTrainConfig
+    return {"full": EvaluatorTrainConfig(data="synthetic:2000:1", steps=1500, batch_size=64, lr=5e-4, warmup=100, seed=0),
+            "smoke": EvaluatorTrainConfig(data="stub", steps=20, batch_size=16, lr=5e-4, warmup=5, seed=0)}
+
+
+def train_evaluator(profile: str = "smoke", progress: bool = True):
+    """Retrain the metrics' evaluator (``humous_lite.evaluator``) with its recorded recipe; ``(model, payload)``."""
+    from .evaluator import EvaluatorTrainConfig, train_evaluator as _train
+    recipes = _evaluator_recipes()
+    if profile not in recipes:
+        raise KeyError(f"profile: expected one of {sorted(recipes)}, got {profile!r}")
+    cfg = recipes[profile]
+    if cfg.data == "stub":
+        from .data import stub_path
+        cfg = EvaluatorTrainConfig(**{**cfg.to_dict(), "data": str(stub_path())})
+    return _train(cfg, progress=progress)
+
+
+def export_evaluator(payload: dict, where: str | None = None) -> Path:
+    """Ship an evaluator payload as ``checkpoints/evaluator.pt`` and record it in the manifest."""
+    path = CHECKPOINTS / "evaluator.pt"
+    save_checkpoint(path, payload)
+    manifest = json.loads(MANIFEST.read_text()) if MANIFEST.is_file() else {}
+    manifest["evaluator"] = {
+        "file": path.name, "sha256": sha256(path), "bytes": path.stat().st_size, "recipe": payload["train_config"],
+        "model_config": payload["model_config"], "data": payload["train_config"]["data"],
+        "seed": payload["train_config"]["seed"], "steps": payload["train_config"]["steps"],
+        "final_loss": payload["history"][-1]["loss"], "text_encoder": "minilm", "train_seconds": payload["seconds"],
+        "trained_on": where or f"{platform.machine()} CPU ({os.cpu_count()} cores), torch {torch.__version__}",
+    }
+    tmp = MANIFEST.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, MANIFEST)
+    return path
+
+
+def load_evaluator(path: str | os.PathLike | None = None):
+    """The shipped evaluator (sha256 checked against the manifest), or an evaluator file ``path``."""
+    from .evaluator import load_evaluator as _load
+    if path is None:
+        entry = manifest().get("evaluator")
+        if entry is None:
+            raise KeyError("evaluator: not shipped in this installation; train it with "
+                           "`humous zoo-train evaluator --profile full --export`")
+        path = CHECKPOINTS / entry["file"]
+        if sha256(path) != entry["sha256"]:
+            raise ValueError(f"{path}: sha256 differs from the manifest; rebuild it with "
+                             "`humous zoo-train evaluator --profile full --export`")
+    return _load(path)

@@ -44,9 +44,10 @@ class ChainResult:
         inside = ~plan.occupancy.is_free(root_xz)
         reach = []
         for seg, info in zip(plan.segments, self.segments):
-            if seg.action is not None:
-                got = info["joints"][seg.action_frame, seg.action.joint_index]
-                reach.append(float(np.linalg.norm(got - np.asarray(seg.action.position))))
+            if seg.action is not None:  # the closest the named joint comes to the point while it is held
+                frames = np.nonzero(seg.mask[:, seg.action.joint_index])[0]
+                got = info["joints"][frames, seg.action.joint_index]
+                reach.append(float(np.linalg.norm(got - np.asarray(seg.action.position), axis=-1).min()))
         disp = np.linalg.norm(np.diff(self.joints, axis=0), axis=-1).max(-1)  # (M-1,) largest joint step per frame
         pops = []
         for k, tr in enumerate(self.transitions):

@@ -14,8 +14,10 @@ paper leaves open, and what we chose:
   point's segment walks along its path piece and then performs the action for ``ActionPoint.frames``
   frames; a path too long for that is first cut into walk-only segments of whole 2 s intervals.
 - *Standing spot.* The root walks to the free cell nearest to the action point's floor position (for a
-  pelvis target such as sitting, the point itself when it is free). The named joint is constrained to
-  the action position half-way through the action.
+  pelvis target such as sitting, the point itself when it is free). The named joint is held at the
+  action position for ``ActionPoint.hold`` frames (9, about half a second) around the middle of the
+  action: a single frame would be one entry among the root's many in the reward's mean, and is easily
+  traded away.
 - *Canonical frames.* The model only makes motions that start at the xz origin facing +Z (the HumanML3D
   features integrate the root from there), so each segment's scene-space hint is expressed in the frame
   where the segment starts at the origin facing along its first path leg: canonical = R_y(-yaw)(p - o).
@@ -49,6 +51,7 @@ class ActionPoint:
     position: tuple
     text: str
     frames: int = 80
+    hold: int = 9      # frames around the action frame on which the joint is held at the position
 
     def __post_init__(self):
         self.joint_index = joint_index(self.joint)
@@ -58,6 +61,8 @@ class ActionPoint:
         self.position = tuple(p.tolist())
         if not isinstance(self.frames, int) or self.frames < 1:
             raise ValueError(f"frames: expected a positive number of frames, got {self.frames!r}")
+        if not isinstance(self.hold, int) or not 1 <= self.hold <= self.frames:
+            raise ValueError(f"hold: expected 1 to frames = {self.frames} frames, got {self.hold!r}")
 
 
 @dataclass
@@ -228,7 +233,8 @@ def _segment(caption, piece, corners, speed, interval, prev_yaw, pelvis_height, 
     action_frame = None
     if action is not None:
         action_frame = walk_frames + action.frames // 2
-        mask[action_frame, action.joint_index] = True
-        pos[action_frame, action.joint_index] = action.position
+        held = slice(action_frame - action.hold // 2, action_frame - action.hold // 2 + action.hold)
+        mask[held, action.joint_index] = True
+        pos[held, action.joint_index] = action.position
     return Segment(caption, length, piece[0].copy(), yaw, pos, mask, piece, action, action_frame,
                    [f for f in frames if f < length])
