@@ -29,7 +29,7 @@ from humous_lite.data.hints import Hint, make_hints
 from humous_lite.metrics import control_errors, foot_skating_ratio
 from humous_lite.probes import probe
 from humous_lite.probes import probe_cases as library_probe_cases
-from humous_lite.refine import RefineConfig, refine
+from humous_lite.refine import PAPER, RefineConfig, refine
 
 
 def probe_cases(spec: str, limit: int, max_frames: int):
@@ -51,15 +51,15 @@ DENSITIES = [1, 2, 5, 25, 100]
 
 def variants(args) -> dict:
     """The refinement variants compared (fast defaults unless --steps says otherwise)."""
-    base = dict(steps=args.steps, warmup=min(50, max(args.steps // 4, 1)))
+    base = dict(steps=args.steps, warmup=min(25, max(args.steps // 4, 1)))
     return {
         "ours": RefineConfig(**base),                                            # the library's defaults
         "ours_no_skate_term": RefineConfig(**base, skate_weight=0.0),            # the paper's loss exactly
         "random_noreg": RefineConfig(**base, init="random", gamma=0.0),          # the naive refinement
         "random_reg": RefineConfig(**base, init="random"),
         "inversion_noreg": RefineConfig(**base, gamma=0.0),
-        "paper": RefineConfig(skate_weight=0.0),                                 # 400 iterations, DDIM-10
-        "paper_with_skate_term": RefineConfig(),
+        "paper": PAPER,                                                          # 400 iterations, DDIM-10
+        "paper_with_skate_term": RefineConfig(steps=400, warmup=50),
     }
 
 
