@@ -92,6 +92,10 @@ def test_shipped_checkpoints_match_manifest():
         total += path.stat().st_size
         for key in ("recipe", "seed", "final_loss", "trained_on", "data", "steps"):
             assert key in entry, (name, key)
+        if name == "evaluator":  # the metrics' evaluator, not a motion model
+            ev = zoo.load_evaluator()
+            assert ev.meta["train_config"]["steps"] == entry["steps"]
+            continue
         model = zoo.load(name)
         assert model.meta["step"] == entry["steps"]
         if entry.get("base"):  # a spatial branch is only valid on the base it was trained on
