@@ -1,0 +1,75 @@
+"""OmniControl's spatial guidance (Xie et al. 2024), for the OmniControl-lite baseline of Table 1.
+
+Inside every denoising step, the sample is pulled toward the hint by gradient steps on
+
+    G(mu) = sum over constrained (frame, joint) entries of ||T(denormalise(mu)) - hint||_2   (not squared)
+
+    mu <- mu - s * sigma^2 * grad G(mu),   the gradient of frame 0 zeroed (every motion starts at the origin)
+
+with sigma^2 the step's posterior variance floored at 0.01, s = 20 / (the largest number of keyframes of
+any joint), K_g = 10 iterations per step and 500 once the sample is nearly clean (t < 10). OmniControl runs
+this inside DDPM's 1000 steps; the lite baseline runs it inside DDIM (eta = 0), where the "posterior
+variance" of the jump from t to t_prev is DDPM's formula for that jump, (1 - abar_prev) / (1 - abar_t) *
+(1 - abar_t / abar_prev), which is 0 on the last step (to abar = 1) and so takes the floor there.
+"""
+from __future__ import annotations
+
+import torch
+from tqdm.auto import tqdm
+
+from .data.hints import Hint, validate_hint
+from .diffusion import DDIMScheduler, guided
+from .representation import features_to_joints
+
+
+def guidance_objective(mu: torch.Tensor, hint: Hint, normalizer) -> torch.Tensor:
+    """G(mu) per sample ``(B,)``: the sum of per-entry Euclidean distances (m) at the hint's entries."""
+    joints = features_to_joints(normalizer.denormalize(mu))
+    d2 = ((joints - hint.positions) ** 2).sum(-1)
+    d = torch.where(d2 > 0, torch.sqrt(d2.clamp_min(1e-30)), torch.zeros_like(d2))
+    return (d * hint.mask.to(d.dtype)).flatten(1).sum(1)
+
+
+def guidance_step(mu: torch.Tensor, hint: Hint, normalizer, step_size: float, iterations: int) -> torch.Tensor:
+    """``iterations`` gradient steps of size ``step_size`` on G, frame 0 left alone."""
+    for _ in range(iterations):
+        x = mu.detach().requires_grad_(True)
+        g, = torch.autograd.grad(guidance_objective(x, hint, normalizer).sum(), x)
+        g[:, 0] = 0.0
+        mu = (x - step_size * g).detach()
+    return mu
+
+
+@torch.no_grad()
+def guided_ddim_sample(model, captions, lengths, hint: Hint, steps: int = 10, guidance: float = 2.5,
+                       iterations: tuple[int, int] = (10, 500), scale: float | None = None, floor: float = 0.01,
+                       x_T: torch.Tensor | None = None, seed: int = 0, progress: bool = False):
+    """DDIM sampling of ``model`` (a spatial model: the hint also goes through its branch, as in
+    OmniControl) with spatial guidance after every step. Returns features ``(B, N, 263)`` and joints."""
+    lengths = torch.as_tensor(lengths, dtype=torch.long)
+    n = int(lengths.max())
+    validate_hint(hint, lengths)
+    hint = hint[:, :n]
+    mask = torch.arange(n)[None] < lengths[:, None]
+    if scale is None:
+        per_joint = hint.mask.sum(1).max()  # the largest number of keyframes of any joint in the batch
+        scale = 20.0 / max(int(per_joint), 1)
+    text = model.encoder().encode(list(captions))
+    den = guided(model.denoiser(text, mask, hint if model.spatial else None), guidance)
+    sched = DDIMScheduler(model.diffusion)
+    sched.set_timesteps(steps)
+    ac = model.diffusion.alphas_cumprod
+    if x_T is None:
+        x_T = torch.randn(len(captions), n, model.model.config.feature_dim, generator=torch.Generator().manual_seed(seed))
+    x = x_T
+    frame_mask = mask[..., None].to(x.dtype)
+    for t in tqdm(sched.timesteps.tolist(), desc="guided DDIM", disable=not progress, leave=False):
+        tt = torch.full((len(x),), t, dtype=torch.long)
+        x = sched.step(den(x, tt), t, x).prev_sample * frame_mask
+        prev = sched.previous_timestep(t)
+        ab, ab_prev = ac[t].item(), (ac[prev].item() if prev >= 0 else 1.0)
+        var = max((1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev), floor)
+        with torch.enable_grad():
+            x = guidance_step(x, hint, model.normalizer, scale * var, iterations[1] if prev < 10 else iterations[0])
+        x = x * frame_mask
+    return x, features_to_joints(model.normalizer.denormalize(x))
