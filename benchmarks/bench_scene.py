@@ -50,6 +50,7 @@ def main():
     ap.add_argument("--skate-weight", type=float, default=None)
     ap.add_argument("--q", type=int, default=20)
     ap.add_argument("--j", type=int, default=40)
+    ap.add_argument("--split-actions", action="store_true", help="in-place action segments (plan_chain(split_actions=True))")
     ap.add_argument("--out", default=None, help="save the chained joints and the plan's path (.npz)")
     args = ap.parse_args()
     result = {"threads": torch.get_num_threads(), "astar": astar_timings()}
@@ -58,7 +59,7 @@ def main():
         occ = floor_occupancy(furnished_room(), cell=0.05)
         start, points = default_action_points()
         t = time.perf_counter()
-        plan = plan_chain(occ, start, points)
+        plan = plan_chain(occ, start, points, split_actions=args.split_actions)
         plan_s = time.perf_counter() - t
         extra = {} if args.skate_weight is None else {"skate_weight": args.skate_weight}
         cfg = RefineConfig(steps=args.steps, **extra)
@@ -66,6 +67,7 @@ def main():
         res = chain(model, plan, cfg, q=args.q, j=args.j, transition_config=tcfg, progress=False)
         rep = res.report(plan)
         result["chain"] = {"model": args.model, "action_points": len(points), "segments": len(plan.segments),
+                           "split_actions": args.split_actions, "captions": [s.caption for s in plan.segments],
                            "segment_frames": [s.length for s in plan.segments], "plan_seconds": round(plan_s, 3),
                            "refine_steps": args.steps, "transition_steps": args.transition_steps,
                            "config": cfg.to_dict(), **rep,

@@ -218,6 +218,18 @@ def test_plan_through_the_furnished_room():
     assert planning_grid(occ, 0.15).sum() > occ.blocked.sum()
 
 
+def test_split_actions_gives_in_place_action_segments():
+    occ = floor_occupancy(furnished_room(), cell=0.05)
+    start, points = default_action_points()
+    joined, split = plan_chain(occ, start, points), plan_chain(occ, start, points, split_actions=True)
+    acts = [s for s in split.segments if s.action is not None]
+    assert len(acts) == 4 and len(split.segments) > len(joined.segments)
+    for s in acts:
+        assert s.caption == s.action.text and s.length == s.action.frames
+        assert s.keyframes == [0] and np.allclose(s.positions[0, 0, [0, 2]], s.origin_xz)
+    np.testing.assert_allclose(split.path[-1], joined.path[-1])
+
+
 def test_action_point_errors():
     with pytest.raises(ValueError, match="joint"):
         ActionPoint("left_knee", (0, 1, 0), "a person waves")

@@ -167,8 +167,15 @@ def _cut(path: np.ndarray, at: float):
 
 def plan_chain(occupancy: Occupancy, start_xz, action_points: list[ActionPoint], speed: float = 1.0,
                interval_s: float = 2.0, max_frames: int = 196, clearance: float = 0.15,
-               walk_text: str = "a person walks forward", pelvis_height: float = WALK_PELVIS_HEIGHT) -> ChainPlan:
+               walk_text: str = "a person walks forward", pelvis_height: float = WALK_PELVIS_HEIGHT,
+               split_actions: bool = False) -> ChainPlan:
     """Plan the route through ``action_points`` from ``start_xz`` and cut it into segments with hints.
+
+    ``split_actions``: give each action its own in-place segment (caption: the action text) after a
+    walk-only segment to the standing spot, instead of one segment "walks forward and then <action>".
+    The shipped model acts composite captions out in place (it does not walk first), so splitting keeps
+    every segment's caption one that it follows; the price is one more junction per action point. A walk
+    shorter than one waypoint interval stays in the action's segment.
 
     Raises :class:`~humous_lite.scene.astar.NoPathError` when an action point cannot be reached.
     """
@@ -206,10 +213,16 @@ def plan_chain(occupancy: Occupancy, start_xz, action_points: list[ActionPoint],
             segments.append(_segment(walk_text, head, corners, speed, interval, yaw, pelvis_height, None))
             yaw = segments[-1].yaw
             route.append(head[1:])
-        seg = _segment(walk_caption_with(a.text), piece, corners, speed, interval, yaw, pelvis_height, a)
+        if split_actions and path_length(piece) / speed * FPS >= interval - 1e-6:
+            walk = _segment(walk_text, piece, corners, speed, interval, yaw, pelvis_height, None)
+            segments.append(walk)
+            route.append(piece[1:])
+            seg = _segment(a.text, goal[None], corners, speed, interval, walk.yaw, pelvis_height, a)
+        else:
+            seg = _segment(walk_caption_with(a.text), piece, corners, speed, interval, yaw, pelvis_height, a)
+            route.append(piece[1:])
         segments.append(seg)
         yaw = seg.yaw
-        route.append(piece[1:])
         here, here_cell = goal, tuple(goal_cell)
     return ChainPlan(occupancy, plan_blocked, start, segments, np.vstack(route), goals)
 
