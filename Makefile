@@ -49,6 +49,9 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_mdm.py
 	$(BIN)/python benchmarks/bench_t2m_quality.py
 	$(BIN)/python benchmarks/bench_control.py
+	$(BIN)/python benchmarks/bench_refine.py --mode quality
+	$(BIN)/python benchmarks/bench_refine.py --mode speed
+	$(BIN)/python benchmarks/bench_scene.py
 
 clean:
 	rm -rf build .pytest_cache
