@@ -50,7 +50,7 @@ def main():
     ap.add_argument("--skate-weight", type=float, default=None)
     ap.add_argument("--q", type=int, default=20)
     ap.add_argument("--j", type=int, default=40)
-    ap.add_argument("--split-actions", action="store_true", help="in-place action segments (plan_chain(split_actions=True))")
+    ap.add_argument("--joined-actions", action="store_true", help="one 'walks ... and then <action>' segment per action point")
     ap.add_argument("--out", default=None, help="save the chained joints and the plan's path (.npz)")
     args = ap.parse_args()
     result = {"threads": torch.get_num_threads(), "astar": astar_timings()}
@@ -59,7 +59,7 @@ def main():
         occ = floor_occupancy(furnished_room(), cell=0.05)
         start, points = default_action_points()
         t = time.perf_counter()
-        plan = plan_chain(occ, start, points, split_actions=args.split_actions)
+        plan = plan_chain(occ, start, points, split_actions=not args.joined_actions)
         plan_s = time.perf_counter() - t
         extra = {} if args.skate_weight is None else {"skate_weight": args.skate_weight}
         cfg = RefineConfig(steps=args.steps, **extra)
@@ -67,7 +67,7 @@ def main():
         res = chain(model, plan, cfg, q=args.q, j=args.j, transition_config=tcfg, progress=False)
         rep = res.report(plan)
         result["chain"] = {"model": args.model, "action_points": len(points), "segments": len(plan.segments),
-                           "split_actions": args.split_actions, "captions": [s.caption for s in plan.segments],
+                           "split_actions": not args.joined_actions, "captions": [s.caption for s in plan.segments],
                            "segment_frames": [s.length for s in plan.segments], "plan_seconds": round(plan_s, 3),
                            "refine_steps": args.steps, "transition_steps": args.transition_steps,
                            "config": cfg.to_dict(), **rep,
@@ -76,7 +76,8 @@ def main():
                                       "junction_ratio_at_most_1.5": bool(max(rep["junction_step_ratio"]) <= 1.5),
                                       "foot_skating_below_0.1": bool(rep["foot_skating"] < 0.1)}}
         if args.out:
-            np.savez_compressed(args.out, joints=res.joints, path=plan.path)
+            np.savez_compressed(args.out, joints=res.joints, path=plan.path,
+                                **{f"segment_{k}": s["joints"] for k, s in enumerate(res.segments)})
     print(json.dumps(result, indent=2))
 
 

@@ -197,7 +197,7 @@ def test_canonical_frame_round_trip():
 def test_plan_through_the_furnished_room():
     occ = floor_occupancy(furnished_room(), cell=0.05)
     start, points = default_action_points()
-    plan = plan_chain(occ, start, points)
+    plan = plan_chain(occ, start, points, split_actions=False)
     assert sum(s.action is not None for s in plan.segments) == 4
     for seg in plan.segments:
         assert seg.length <= 196 and seg.mask[0, 0]
@@ -221,7 +221,7 @@ def test_plan_through_the_furnished_room():
 def test_split_actions_gives_in_place_action_segments():
     occ = floor_occupancy(furnished_room(), cell=0.05)
     start, points = default_action_points()
-    joined, split = plan_chain(occ, start, points), plan_chain(occ, start, points, split_actions=True)
+    joined, split = plan_chain(occ, start, points, split_actions=False), plan_chain(occ, start, points)
     acts = [s for s in split.segments if s.action is not None]
     assert len(acts) == 4 and len(split.segments) > len(joined.segments)
     for s in acts:

@@ -48,11 +48,14 @@ class ChainResult:
                 frames = np.nonzero(seg.mask[:, seg.action.joint_index])[0]
                 got = info["joints"][frames, seg.action.joint_index]
                 reach.append(float(np.linalg.norm(got - np.asarray(seg.action.position), axis=-1).min()))
-        disp = np.linalg.norm(np.diff(self.joints, axis=0), axis=-1).max(-1)  # (M-1,) largest joint step per frame
+        def steps(j):  # largest joint displacement of each frame pair, (M-1,)
+            return np.linalg.norm(np.diff(j, axis=0), axis=-1).max(-1)
+        disp = steps(self.joints)
         pops = []
         for k, tr in enumerate(self.transitions):
-            a, b = self.segments[k], self.segments[k + 1]
-            inside_max = max(disp[a["start"]:tr["start"] - 1].max(initial=0), disp[tr["end"]:b["end"] - 1].max(initial=0))
+            # the junction (the spliced transition and its two seams) against the two segments as generated:
+            # a walk segment of 2Q + 1 frames keeps a single frame in the splice, so its own steps are the reference
+            inside_max = max(steps(self.segments[k]["joints"]).max(), steps(self.segments[k + 1]["joints"]).max())
             at = disp[max(tr["start"] - 1, 0):tr["end"]].max()
             pops.append(float(at / max(inside_max, 1e-9)))
         return {"frames": len(self.joints), "root_frames_in_obstacles": int(inside.sum()),

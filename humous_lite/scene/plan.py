@@ -168,14 +168,16 @@ def _cut(path: np.ndarray, at: float):
 def plan_chain(occupancy: Occupancy, start_xz, action_points: list[ActionPoint], speed: float = 1.0,
                interval_s: float = 2.0, max_frames: int = 196, clearance: float = 0.15,
                walk_text: str = "a person walks forward", pelvis_height: float = WALK_PELVIS_HEIGHT,
-               split_actions: bool = False) -> ChainPlan:
+               split_actions: bool = True) -> ChainPlan:
     """Plan the route through ``action_points`` from ``start_xz`` and cut it into segments with hints.
 
-    ``split_actions``: give each action its own in-place segment (caption: the action text) after a
-    walk-only segment to the standing spot, instead of one segment "walks forward and then <action>".
-    The shipped model acts composite captions out in place (it does not walk first), so splitting keeps
-    every segment's caption one that it follows; the price is one more junction per action point. A walk
-    shorter than one waypoint interval stays in the action's segment.
+    ``split_actions`` (default): give each action its own in-place segment (caption: the action text)
+    after a walk-only segment to the standing spot; ``False``: one segment "walks forward and then
+    <action>". The shipped model acts composite captions out in place (it does not walk first), so
+    splitting keeps every caption one that it follows; the price is one more junction per action point.
+    Measured on the default room (issue 6 note): root frames in obstacles 60 -> 0, the worst action point
+    37 cm -> 0.1 cm, foot skating 0.18 -> 0.05. A walk shorter than one waypoint interval stays in the
+    action's segment.
 
     Raises :class:`~humous_lite.scene.astar.NoPathError` when an action point cannot be reached.
     """
