@@ -19,14 +19,14 @@ from tqdm.auto import tqdm
 
 from .data.hints import Hint, validate_hint
 from .diffusion import DDIMScheduler, guided
+from .refine import safe_sqrt
 from .representation import features_to_joints
 
 
 def guidance_objective(mu: torch.Tensor, hint: Hint, normalizer) -> torch.Tensor:
     """G(mu) per sample ``(B,)``: the sum of per-entry Euclidean distances (m) at the hint's entries."""
     joints = features_to_joints(normalizer.denormalize(mu))
-    d2 = ((joints - hint.positions) ** 2).sum(-1)
-    d = torch.where(d2 > 0, torch.sqrt(d2.clamp_min(1e-30)), torch.zeros_like(d2))
+    d = safe_sqrt(((joints - hint.positions) ** 2).sum(-1))
     return (d * hint.mask.to(d.dtype)).flatten(1).sum(1)
 
 

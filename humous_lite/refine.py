@@ -92,6 +92,12 @@ def ddim_chain(denoise, z: torch.Tensor, scheduler: DDIMScheduler, checkpointing
 
 
 # -------------------------------------------------------------------------------------------- reward
+def safe_sqrt(d2: torch.Tensor) -> torch.Tensor:
+    """sqrt of squared distances whose gradient stays finite at 0 (sqrt's derivative there is infinite):
+    the root is taken only where the distance is positive."""
+    return torch.where(d2 > 0, torch.sqrt(d2.clamp_min(1e-30)), torch.zeros_like(d2))
+
+
 def reward(joints: torch.Tensor, hint: Hint, kind: str = "l2") -> torch.Tensor:
     """Per-sample distance ``(B,)`` between joints ``(B, N, 22, 3)`` and the hint, over its constrained entries.
 
@@ -105,9 +111,7 @@ def reward(joints: torch.Tensor, hint: Hint, kind: str = "l2") -> torch.Tensor:
                          "refinement needs at least one target per sample")
     diff = (joints - hint.positions) * m[..., None]
     if kind == "l2":
-        d2 = (diff ** 2).sum(-1)
-        # sqrt has an infinite derivative at 0: take it only where the distance is positive
-        per = torch.where(d2 > 0, torch.sqrt(d2.clamp_min(1e-30)), torch.zeros_like(d2)) * m
+        per = safe_sqrt((diff ** 2).sum(-1)) * m
     elif kind == "l1":
         per = diff.abs().sum(-1) / 3
     elif kind == "mse":
@@ -130,9 +134,7 @@ def foot_contact_loss(features: torch.Tensor, joints: torch.Tensor, lengths) -> 
     contact = features[..., :-1, 259:263].detach().clamp(0, 1)             # (B, N-1, 4)
     feet = joints[..., [7, 10, 8, 11], :][..., [0, 2]]
     step = feet[:, 1:] - feet[:, :-1]
-    d2 = (step ** 2).sum(-1)
-    # sqrt has an infinite derivative at 0 (a foot standing still): take it only where it moved
-    speed = torch.where(d2 > 0, torch.sqrt(d2.clamp_min(1e-30)), torch.zeros_like(d2)) * 20.0  # (B, N-1, 4) m/s
+    speed = safe_sqrt((step ** 2).sum(-1)) * 20.0                           # (B, N-1, 4) m/s; a planted foot: 0
     n = joints.shape[1]
     valid = (torch.arange(n - 1)[None] < (torch.as_tensor(lengths)[:, None] - 1)).to(joints.dtype)
     return (contact * speed * valid[..., None]).sum((1, 2)) / (4 * valid.sum(1)).clamp_min(1)

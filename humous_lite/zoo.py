@@ -197,12 +197,21 @@ def export(name: str, payload: dict, where: str | None = None) -> Path:
         **({"final_cycle_loss": payload["history"][-1]["cycle_loss"]} if payload["history"] and "cycle_loss" in payload["history"][-1] else {}),
         **({"base": payload["train_config"]["base"], "base_sha256": manifest.get(payload["train_config"]["base"], {}).get("sha256")}
            if payload.get("kind") == "spatial" else {}),
-        "trained_on": where or f"{platform.machine()} CPU ({os.cpu_count()} cores), torch {torch.__version__}",
+        "trained_on": where or _this_machine(),
     }
-    tmp = MANIFEST.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, MANIFEST)
+    _write_manifest(manifest)
     return path
+
+
+def _write_manifest(entries: dict):
+    """Atomically: a temporary file, then a rename."""
+    tmp = MANIFEST.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(entries, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, MANIFEST)
+
+
+def _this_machine() -> str:
+    return f"{platform.machine()} CPU ({os.cpu_count()} cores), torch {torch.__version__}"
 
 
 def manifest() -> dict:
@@ -265,11 +274,9 @@ def export_evaluator(payload: dict, where: str | None = None) -> Path:
         "model_config": payload["model_config"], "data": payload["train_config"]["data"],
         "seed": payload["train_config"]["seed"], "steps": payload["train_config"]["steps"],
         "final_loss": payload["history"][-1]["loss"], "text_encoder": "minilm", "train_seconds": payload["seconds"],
-        "trained_on": where or f"{platform.machine()} CPU ({os.cpu_count()} cores), torch {torch.__version__}",
+        "trained_on": where or _this_machine(),
     }
-    tmp = MANIFEST.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, MANIFEST)
+    _write_manifest(manifest)
     return path
 
 
