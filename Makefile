@@ -2,13 +2,14 @@
 #   make            create .venv, install, execute every notebook into build/notebooks/
 #   make test       the full test suite (unit, conformance, notebooks, browser)
 #   make lab        open JupyterLab on notebooks/
+#   make reproduce  the paper's Tables 1 and 2 into results/full/ (PROFILE=smoke|full|paper)
 PYTHON ?= python3.11
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 PROFILE ?= full
 STAMP  := $(VENV)/.installed
 
-.PHONY: all install notebooks test lab data stub bench browser-deps clean
+.PHONY: all install notebooks test lab data stub bench browser-deps clean reproduce
 
 all: notebooks
 
@@ -34,6 +35,10 @@ browser-deps:
 
 test: $(STAMP) browser-deps
 	TQDM_DISABLE=1 MPLBACKEND=Agg $(BIN)/python -m pytest -q -ra
+
+# the paper's Tables 1 and 2 into results/$(PROFILE)/ (full: under an hour on 2 cores; resumable)
+reproduce: $(STAMP)
+	$(BIN)/humous reproduce --profile $(PROFILE)
 
 lab: $(STAMP)
 	$(BIN)/jupyter lab notebooks/

@@ -15,7 +15,8 @@ Table 1 (Sec. 4), in lite form on the same data and model sizes:
 Table 2 (Sec. 4.1), every row the full method with one part removed: ``no_cycle`` (``spatial_nocycle``),
 ``no_spatial`` (the text-only MDM refined with F, inversion from ""), ``no_initialization`` (random
 start), ``no_regularization`` (gamma = 0); ``full`` is ``ours``. ``unrefined_*`` are the models' plain
-DDIM-10 samples.
+DDIM-10 samples (``unrefined_spatial`` with the cycle loss, ``unrefined_nocycle`` without: the learning
+part alone, as Sec. 4.1 describes its first ablations).
 """
 from __future__ import annotations
 
@@ -40,6 +41,7 @@ METHODS = {
     "no_initialization": ("spatial_cycle", "refine", {"init": "random"}, True),
     "no_regularization": ("spatial_cycle", "refine", {"gamma": 0.0}, True),
     "unrefined_spatial": ("spatial_cycle", "sample", {}, True),
+    "unrefined_nocycle": ("spatial_nocycle", "sample", {}, True),
     "unrefined_text": ("mdm_t2m", "sample", {}, False),
 }
 TABLE1 = ("ours", "omnicontrol_lite", "dno_lite")

@@ -4,6 +4,7 @@
     humous stub                                            regenerate data_stubs/humanml3d from its recipe
     humous notebooks [--profile smoke|full] [--out build]  execute the notebook sequence with papermill
     humous zoo-train mdm_t2m --profile full --export      retrain a shipped checkpoint from its recipe
+    humous reproduce [--profile smoke|full|paper]          the paper's Tables 1 and 2 into results/<profile>/
 """
 from __future__ import annotations
 
@@ -59,6 +60,20 @@ def _notebooks(args):
     print("\nexecuted notebooks:")
     for target, seconds in done:
         print(f"  {target}  ({seconds:.1f} s)")
+    print(f"total {sum(s for _, s in done):.1f} s")
+    results = REPO / "results" / "full"
+    print(f"evaluation results (Tables 1 and 2, plots): {results}"
+          + ("" if (results / "tables.md").is_file() else "  (not there yet: run `humous reproduce --profile full`)"))
+
+
+def _reproduce(args):
+    from .evaluation import evaluate
+    results = evaluate(args.profile, out=args.out, data=args.data, device=args.device)
+    out = Path(args.out) if args.out else REPO / "results" / args.profile
+    print(f"\n{results['cases']} cases, {len(results['generation_seconds'])} methods, {results['wall_seconds']:.0f} s")
+    for c in results["claims"]:
+        print(f"  {c['verdict']:<32} {c['claim']}")
+    print(f"results: {out}  (results.json, table1.csv, table2.csv, tables.md, error_vs_density.png, skating_vs_error.png)")
 
 
 def _zoo_train(args):
@@ -102,6 +117,12 @@ def main(argv=None):
     p.add_argument("--export", action="store_true", help="write the float16 weights into humous_lite/checkpoints/")
     p.add_argument("--where", default=None, help="where it was trained, for the manifest")
     p.set_defaults(func=_zoo_train)
+    p = sub.add_parser("reproduce", help="the paper's evaluation (Tables 1 and 2) into results/<profile>/; resumable")
+    p.add_argument("--profile", choices=("smoke", "full", "paper"), default="full")
+    p.add_argument("--out", default=None, help="results folder (default results/<profile>)")
+    p.add_argument("--data", default=None, help="split spec (default: the evaluator's training data)")
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=_reproduce)
     args = parser.parse_args(argv)
     args.func(args)
     return 0

@@ -1,0 +1,4 @@
+PROFILE: full
+SEED: 0
+LIVE_EXAMPLE: true
+SHOW_SOLUTION: false

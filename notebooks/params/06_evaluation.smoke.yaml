@@ -1,0 +1,4 @@
+PROFILE: smoke
+SEED: 0
+LIVE_EXAMPLE: true
+SHOW_SOLUTION: true

@@ -1,0 +1,88 @@
+"""The evaluation protocol and the reproduce run (issue 7): statistics, verdicts, the smoke profile, resuming."""
+import json
+
+import numpy as np
+import pytest
+
+from humous_lite import evaluation as ev
+from humous_lite.metrics import r_precision
+
+
+def test_per_sample_r_precision_matches_guo_batches_in_expectation():
+    rng = np.random.default_rng(0)
+    t = rng.normal(size=(160, 16))
+    m = t + rng.normal(scale=1.6, size=t.shape)  # a noisy match: R-precision well between chance and 1
+    batch = np.mean([r_precision(t, m, seed=s) for s in range(200)], axis=0)
+    per = ev.r_precision_per_sample(t, m, draws=40).mean(0)
+    print(f"\nbatches of 32: {np.round(batch, 3)}, per sample: {np.round(per, 3)}")
+    assert 0.2 < batch[2] < 0.95
+    assert np.abs(per - batch).max() < 0.03
+    assert (ev.r_precision_per_sample(t, t, draws=2) == 1).all()
+    with pytest.raises(ValueError, match="batch_size = 32"):
+        ev.r_precision_per_sample(t[:10], m[:10])
+
+
+def test_density_average_and_stratified_bootstrap():
+    density = np.array([1, 1, 1, 100])
+    per = {k: np.zeros(4) for k in ev.COLUMNS + ev.EXTRA}
+    per["avg_err"] = np.array([0.0, 0.0, 0.0, 1.0])
+    per["embedding"] = np.eye(4)
+    s = ev.summarize(per, np.arange(4), density, boot=200)
+    assert s["avg_err"]["value"] == pytest.approx(0.5)   # mean of the density means, not 0.25
+    assert s["avg_err"]["ci95"] == pytest.approx([0.5, 0.5])  # each stratum keeps its own cases
+    assert s["diversity"]["value"] == pytest.approx(np.sqrt(2))
+
+
+def test_verdicts():
+    assert ev.verdict({"value": -0.02, "ci95": [-0.03, -0.01]}, lower_is_better=True) == "holds"
+    assert ev.verdict({"value": -0.02, "ci95": [-0.03, 0.01]}, lower_is_better=True) == "holds (not significant)"
+    assert ev.verdict({"value": 0.02, "ci95": [0.01, 0.03]}, lower_is_better=True) == "reversed"
+    assert ev.verdict({"value": 0.02, "ci95": [0.01, 0.03]}, lower_is_better=False) == "holds"
+    assert ev.verdict({"value": 0.0, "ci95": [0.0, 0.0]}, lower_is_better=False).startswith("tie")
+    assert ev.paper_holds("avg_err", ("table2", "full", "no_cycle")) == "yes (0.0371 vs 0.0399)"
+    assert ev.paper_holds("foot_skating", ("table2", "no_initialization", "full")).startswith("no")
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="profile: expected one of"):
+        ev.evaluate("huge")
+    with pytest.raises(ValueError, match="device: only 'cpu'"):
+        ev.evaluate("smoke", device="cuda")
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    out = tmp_path_factory.mktemp("results")
+    return out, ev.evaluate("smoke", out=out, progress=False)
+
+
+def test_smoke_run_writes_every_output(smoke):
+    out, res = smoke
+    for name in ("results.json", "table1.csv", "table2.csv", "tables.md", "error_vs_density.png", "skating_vs_error.png"):
+        assert (out / name).stat().st_size > 100, name
+    stored = json.loads((out / "results.json").read_text())
+    assert set(stored["table1"]) == {"ours", "ours_paper_loss", "omnicontrol_lite", "dno_lite", "real"}
+    assert set(stored["table1"]["ours"]) == {"pelvis", "all", "average"}
+    md = (out / "tables.md").read_text()
+    for label in ("OmniControl-lite", "DNO-lite", "w/o cycle", "w/o spatial", "w/o initialization", "w/o regularization"):
+        assert label in md
+    real = res["table2"]["real"]
+    assert real["avg_err"]["value"] == 0 and real["foot_skating"]["value"] < 0.05  # ground truth meets its own hint
+    assert {c["id"] for c in res["claims"]} == {c[0] for c in ev.CLAIMS}
+    assert all(np.isfinite(res["table2"][m]["avg_err"]["value"]) for m in res["table2"])
+
+
+def test_smoke_run_resumes_from_partial_results(smoke):
+    out, res = smoke
+    partial = sorted((out / "partial").glob("*.npz"))
+    assert len(partial) == len(ev.PROFILES["smoke"].methods)   # 4 cases: one chunk per method
+    stamps = {p: p.stat().st_mtime_ns for p in partial}
+    victim = out / "partial" / "ours-000.npz"
+    np.savez(victim, **(dict(np.load(victim)) | {"fingerprint": np.array("stale")}))  # a chunk from another run
+    victim_stamp = victim.stat().st_mtime_ns
+    again = ev.evaluate("smoke", out=out, progress=False)
+    for p in partial:
+        if p != victim:
+            assert p.stat().st_mtime_ns == stamps[p], f"{p.name} was regenerated"
+    assert victim.stat().st_mtime_ns != victim_stamp  # the stale chunk was generated again ...
+    assert again["table1"]["ours"]["all"]["avg_err"] == res["table1"]["ours"]["all"]["avg_err"]  # ... identically
