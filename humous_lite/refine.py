@@ -179,7 +179,8 @@ def probability_regularizer(z: torch.Tensor, lengths=None, k: int = 4, num_permu
         if d < k:
             raise ValueError(f"z: sample {i} has {flat.numel()} values, fewer than one block of k = {k}")
         flat = flat[:d]
-        perms = torch.rand(num_permutations, d, generator=generator).argsort(1).to(z.device)  # S permutations at once
+        # S permutations: randperm is O(D) each, where sorting S x D random keys cost a fifth of an iteration
+        perms = torch.stack([torch.randperm(d, generator=generator) for _ in range(num_permutations)]).to(z.device)
         rows = torch.cat([flat[None], flat[perms]], 0)  # identity first, then the permutations
         lp = _log_p(rows, k)
         out.append(-(lp[0] + lp[1:].mean()))
