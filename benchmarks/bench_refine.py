@@ -38,13 +38,6 @@ def probe_cases(spec: str, limit: int, max_frames: int):
             for c in library_probe_cases(spec, "test", limit, max_frames)]
 
 
-def evaluate(joints, hint, cases, lengths):
-    e = control_errors(joints.numpy(), hint.positions.numpy(), hint.mask.numpy())
-    passed = [probe(f, j[:n].numpy(), lab) for (f, _, lab, n, _), j in zip(cases, joints)]
-    return {"avg_err": e["avg_err"], "traj_err_50cm": e["traj_err_50cm"], "probe_pass": float(np.mean(passed)),
-            "foot_skating": foot_skating_ratio(joints.numpy(), lengths.tolist())}
-
-
 JOINTS = ["pelvis", "left_foot", "right_foot", "head", "left_wrist", "right_wrist"]
 DENSITIES = [1, 2, 5, 25, 100]
 

@@ -74,6 +74,9 @@ def _reproduce(args):
     for c in results["claims"]:
         print(f"  {c['verdict']:<32} {c['claim']}")
     print(f"results: {out}  (results.json, table1.csv, table2.csv, tables.md, error_vs_density.png, skating_vs_error.png)")
+    if args.update_readme:
+        from .evaluation import update_readme
+        print("updated", update_readme(results))
 
 
 def _zoo_train(args):
@@ -122,6 +125,7 @@ def main(argv=None):
     p.add_argument("--out", default=None, help="results folder (default results/<profile>)")
     p.add_argument("--data", default=None, help="split spec (default: the evaluator's training data)")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--update-readme", action="store_true", help="write the tables into README.md's generated block")
     p.set_defaults(func=_reproduce)
     args = parser.parse_args(argv)
     args.func(args)

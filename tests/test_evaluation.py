@@ -86,3 +86,19 @@ def test_smoke_run_resumes_from_partial_results(smoke):
             assert p.stat().st_mtime_ns == stamps[p], f"{p.name} was regenerated"
     assert victim.stat().st_mtime_ns != victim_stamp  # the stale chunk was generated again ...
     assert again["table1"]["ours"]["all"]["avg_err"] == res["table1"]["ours"]["all"]["avg_err"]  # ... identically
+
+
+def test_readme_tables_are_generated_from_the_stored_results(tmp_path):
+    repo = ev.REPO
+    stored = repo / "results" / "full" / "results.json"
+    if not stored.is_file():
+        pytest.skip("results/full/results.json not shipped in this checkout")
+    block = ev.readme_block(json.loads(stored.read_text()))
+    assert block in (repo / "README.md").read_text(), "README's tables differ from results/full: run humous reproduce --profile full --update-readme"
+    readme = tmp_path / "README.md"
+    readme.write_text("intro\n" + ev.README_BEGIN + "\nold\n" + ev.README_END + "\nrest\n")
+    ev.update_readme(json.loads(stored.read_text()), readme)
+    assert readme.read_text() == "intro\n" + block + "\nrest\n"
+    readme.write_text("no markers\n")
+    with pytest.raises(ValueError, match="no generated block"):
+        ev.update_readme({}, readme)
