@@ -85,7 +85,9 @@ def test_smoke_run_resumes_from_partial_results(smoke):
         if p != victim:
             assert p.stat().st_mtime_ns == stamps[p], f"{p.name} was regenerated"
     assert victim.stat().st_mtime_ns != victim_stamp  # the stale chunk was generated again ...
-    assert again["table1"]["ours"]["all"]["avg_err"] == res["table1"]["ours"]["all"]["avg_err"]  # ... identically
+    # ... to float round-off (two threads reduce in varying order: repeated calls differ by about 4e-7 m)
+    a, b = again["table1"]["ours"]["all"]["avg_err"], res["table1"]["ours"]["all"]["avg_err"]
+    assert a["value"] == pytest.approx(b["value"], abs=1e-5) and a["ci95"] == pytest.approx(b["ci95"], abs=1e-5)
 
 
 def test_readme_tables_are_generated_from_the_stored_results(tmp_path):
