@@ -41,9 +41,9 @@ import csv
 import hashlib
 import json
 import os
-import platform
 import time
-from dataclasses import asdict, dataclass, field, replace
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -187,13 +187,19 @@ def chunks(cases: dict, size: int) -> list[np.ndarray]:
 
 # ------------------------------------------------------------------------------------------ generation
 def _fingerprint(profile: Profile, method: str, idx: np.ndarray, data: str) -> str:
-    blob = json.dumps([profile.to_dict(), method, idx.tolist(), data], sort_keys=True)
+    """What decides a chunk's motions; the run's other methods and its metric settings do not, so adding a
+    method or changing R-precision's draws reuses every stored chunk."""
+    decisive = {k: v for k, v in profile.to_dict().items() if k not in ("name", "methods", "rp_batch", "rp_draws")}
+    blob = json.dumps([decisive, method, idx.tolist(), data], sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def _save_atomic_npz(path: Path, **arrays):
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
+@contextmanager
+def _atomic(path: Path):
+    """Yield a temporary path beside ``path`` (same suffix, which numpy and matplotlib read as the format)
+    and rename it onto ``path`` once written: a reader never sees half a file."""
+    tmp = path.with_name(f"{path.stem}.tmp{path.suffix}")
+    yield tmp
     os.replace(tmp, path)
 
 
@@ -223,9 +229,10 @@ def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: 
                 t0 = time.time()
                 j = generate(method, [cases["caption"][i] for i in idx], lengths, cases["hint"][idx][:, :m],
                              profile.refine, seed=profile.seed + c)
-                _save_atomic_npz(path, joints=j[:, :m].numpy().astype(np.float32), fingerprint=np.array(key),
-                                 seconds=np.array(time.time() - t0))
-                stored = np.load(path)
+                with _atomic(path) as tmp:
+                    np.savez_compressed(tmp, joints=j[:, :m].numpy().astype(np.float32), fingerprint=np.array(key),
+                                        seconds=np.array(time.time() - t0))
+                stored = np.load(path)  # read back: a fresh and a resumed run see the same float32 values
             m = int(stored["joints"].shape[1])
             joints[method][idx, :m] = torch.from_numpy(stored["joints"])
             seconds[method] += float(stored["seconds"])
@@ -371,10 +378,6 @@ def departures(profile: Profile) -> list[str]:
     return out
 
 
-def _rows(mask_of, methods, per, density, settings) -> dict:
-    return {m: {s: summarize(per[m], np.nonzero(mask_of(s))[0], density) for s in settings} for m in methods if m in per}
-
-
 def evaluate(profile: str | Profile = "full", out=None, data: str | None = None, progress: bool = True,
              device: str = "cpu") -> dict:
     """Run the protocol for ``profile`` and write its results under ``out`` (default ``results/<profile>``).
@@ -404,24 +407,24 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
     per = {m: per_sample_metrics(gen["joints"][m], cases, evaluator, profile) for m in profile.methods}
     per["real"] = per_sample_metrics(cases["joints"], cases, evaluator, profile)
     density, joint = np.array(cases["density"]), np.array(cases["joint"])
-    everything = lambda s: np.ones(len(density), bool)  # noqa: E731
+    rows = np.arange(len(density))
+    where = lambda mask: np.nonzero(mask)[0]  # noqa: E731
     t1 = [m for m in TABLE1_METHODS if m in per] + ["real"]
     t2 = [m for m in TABLE2_METHODS + LEARNING_METHODS if m in per] + ["real"]
     results = {
         "profile": profile.to_dict(), "data": data, "cases": len(density), "machine": zoo._this_machine(),
         "threads": torch.get_num_threads(), "date": time.strftime("%Y-%m-%d"), "departures": departures(profile),
         "generation_seconds": {m: round(v, 1) for m, v in gen["seconds"].items()},
-        "table1": _rows(lambda s: joint == s if s != "average" else np.ones(len(joint), bool), t1, per, density,
-                        list(profile.joints) + ["average"]),
-        "table2": {m: v["all settings"] for m, v in _rows(everything, t2, per, density, ["all settings"]).items()},
-        "by_density": {m: {str(d): summarize(per[m], np.nonzero(density == d)[0], density) for d in profile.densities}
+        "table1": {m: {s: summarize(per[m], where(joint == s), density) for s in profile.joints}
+                   | {"average": summarize(per[m], rows, density)} for m in t1},
+        "table2": {m: summarize(per[m], rows, density) for m in t2},
+        "by_density": {m: {str(d): summarize(per[m], where(density == d), density) for d in profile.densities}
                        for m in list(profile.methods) + ["real"]},
         "embedding": {m: {"multimodal_distance": multimodal_distance(cases["text_emb"], per[m]["embedding"]),
                           "fid_vs_real": frechet_distance(per["real"]["embedding"], per[m]["embedding"])}
                       for m in profile.methods},
         "claims": [],
     }
-    rows = np.arange(len(density))
     for cid, text, metric, better, worse, paper_rows in CLAIMS:
         if better not in per or worse not in per:
             continue
@@ -471,9 +474,8 @@ def markdown_tables(results: dict) -> str:
 
 
 def _atomic_text(path: Path, text: str):
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    with _atomic(path) as tmp:
+        tmp.write_text(text)
 
 
 def _csv(rows: list[list]) -> str:
@@ -529,8 +531,8 @@ def plot(results: dict, out: Path):
     ax.legend(fontsize=6, ncol=2)
     ax.set_title(f"Error against density ({results['profile']['name']} profile)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / "error_vs_density.png.tmp.png")
-    os.replace(out / "error_vs_density.png.tmp.png", out / "error_vs_density.png")
+    with _atomic(out / "error_vs_density.png") as tmp:
+        fig.savefig(tmp)
     plt.close(fig)
     fig, ax = plt.subplots(figsize=(5.6, 4), dpi=100)
     rows = {m: c for m, c in results["table2"].items()} | {m: by_s["average"] for m, by_s in results["table1"].items()}
@@ -544,8 +546,8 @@ def plot(results: dict, out: Path):
     ax.legend(fontsize=6)
     ax.set_title("Foot skating against control error (95 % intervals)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / "skating_vs_error.png.tmp.png")
-    os.replace(out / "skating_vs_error.png.tmp.png", out / "skating_vs_error.png")
+    with _atomic(out / "skating_vs_error.png") as tmp:
+        fig.savefig(tmp)
     plt.close(fig)
 
 
