@@ -138,7 +138,9 @@ def speed_worker(batch: int, checkpointing: bool, iters: int, model_name: str):
     res = refine(model, ["a person walks forward"] * batch, lengths, hint, cfg, z_init=z, progress=False)
     secs = float(np.median([h["seconds"] for h in res.history[1:]]))
     # forward and backward through K steps with guidance (2 model calls per step), backward ~ 2x forward
-    flops = 3 * 2 * cfg.ddim_steps * model.model.flops_per_forward(n) * batch
+    # the cross-attention reads the condition token and the hinted frames only (SpatialMDM.key_tokens)
+    keys = 1 + int(hint.frame_mask[0].sum())
+    flops = 3 * 2 * cfg.ddim_steps * model.model.flops_per_forward(n, n_keys=keys) * batch
     a = torch.randn(1024, 1024)
     a @ a
     best = min(_timed(lambda: a @ a) for _ in range(5))

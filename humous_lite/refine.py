@@ -61,6 +61,7 @@ class RefineConfig:
     block: int = 4                   # k of Eq. 8
     early_stop_tol: float = 0.0      # stop when the mean reward improved by less than this fraction ...
     early_stop_every: int = 20       # ... over the last this many iterations (0 tolerance: never stop)
+    stop_below: float = 0.0          # per sample: freeze a sample once its reward is below this (m; 0: never)
     inversion_steps: int = 0         # K of the DDIM inversion (0: the same K as G)
     skate_weight: float = 0.3        # weight of MDM's foot-contact term (0: the paper's loss, Eq. 9)
     inversion_first_step: str = "skip"   # diffusion.ddim_invert: "skip" (from the chain's state at t_1), "model", "zero_eps"
@@ -172,19 +173,45 @@ def probability_regularizer(z: torch.Tensor, lengths=None, k: int = 4, num_permu
     """
     b, n, c = z.shape
     lengths = [n] * b if lengths is None else [int(v) for v in lengths]
-    out = []
-    for i, length in enumerate(lengths):
-        flat = z[i, :length].reshape(-1)
-        d = (flat.numel() // k) * k
+    sizes = [(length * c // k) * k for length in lengths]
+    for i, d in enumerate(sizes):
         if d < k:
-            raise ValueError(f"z: sample {i} has {flat.numel()} values, fewer than one block of k = {k}")
-        flat = flat[:d]
-        # S permutations: randperm is O(D) each, where sorting S x D random keys cost a fifth of an iteration
-        perms = torch.stack([torch.randperm(d, generator=generator) for _ in range(num_permutations)]).to(z.device)
-        rows = torch.cat([flat[None], flat[perms]], 0)  # identity first, then the permutations
+            raise ValueError(f"z: sample {i} has {lengths[i] * c} values, fewer than one block of k = {k}")
+    # One set of S permutations of the largest D per call, shared by the samples: a sample with fewer
+    # values takes, from each, the entries below its own D in the order they appear, which is again a
+    # uniformly random permutation (the relative order of any subset of a uniform permutation is uniform).
+    # Each sample's L_reg is the reference's estimator; only the samples' draws are no longer independent.
+    # randperm is O(D) each, where sorting S x D random keys cost a fifth of an iteration.
+    d_max = max(sizes)
+    shared = torch.stack([torch.randperm(d_max, generator=generator) for _ in range(num_permutations)]).to(z.device)
+    out = []
+    for i, (length, d) in enumerate(zip(lengths, sizes)):
+        flat = z[i, :length].reshape(-1)[:d]
+        perms = shared if d == d_max else shared[shared < d].reshape(num_permutations, d)
+        rows = torch.cat([flat[None], _permute(flat, perms)], 0)  # identity first, then the permutations
         lp = _log_p(rows, k)
         out.append(-(lp[0] + lp[1:].mean()))
     return torch.stack(out)
+
+
+class _Permute(torch.autograd.Function):
+    """``flat[perms]`` for permutations ``perms (S, D)``, with a backward that gathers through the inverse
+    permutations instead of scatter-adding (indexing's own backward, several times slower on a CPU)."""
+
+    @staticmethod
+    def forward(ctx, flat, perms):
+        ctx.save_for_backward(perms)
+        return flat[perms]
+
+    @staticmethod
+    def backward(ctx, grad):
+        (perms,) = ctx.saved_tensors
+        inverse = torch.empty_like(perms)
+        inverse.scatter_(1, perms, torch.arange(perms.shape[1], device=perms.device).expand_as(perms))
+        return grad.gather(1, inverse).sum(0), None
+
+
+_permute = _Permute.apply
 
 
 def decorrelation_regularizer(z: torch.Tensor, lengths=None, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -319,6 +346,12 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
     opt = torch.optim.Adam([z], lr=config.lr)
     frame_mask = mask[..., None].to(z.dtype)
     history, last_check = [], None
+    # Per-sample stopping (``stop_below``): a sample whose reward is under the threshold is frozen at the
+    # noise that reached it and leaves the batch, so the chain runs on the samples still moving only.
+    active = torch.arange(len(captions))
+    frozen = z_init.new_zeros(z_init.shape)
+    last_r, last_reg, last_skate = (torch.full((len(captions),), float("nan")) for _ in range(3))
+    sub = None  # (denoiser, goal, lengths, frame mask) of the active rows, rebuilt when the set shrinks
     params = [p for p in model.model.parameters()]
     flags = [p.requires_grad for p in params]
     for p in params:
@@ -327,15 +360,21 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
         bar = tqdm(range(config.steps), desc="refining noise", disable=not progress)
         for it in bar:
             t0 = time.perf_counter()
-            x0 = ddim_chain(den, z, sched, config.checkpointing) * frame_mask
+            if sub is None:
+                a = active
+                sub = (den, goal, lengths, frame_mask) if len(a) == len(captions) else \
+                    (_denoiser(model, text[a], mask[a], hint[a], config.guidance, spatial), goal[a], lengths[a], frame_mask[a])
+            den_a, goal_a, len_a, fm_a = sub
+            z_a = z if len(active) == len(captions) else z[active]
+            x0 = ddim_chain(den_a, z_a, sched, config.checkpointing) * fm_a
             feats = model.normalizer.denormalize(x0)
             joints = features_to_joints(feats)
-            r = reward(joints, goal, config.reward)
-            skate = foot_contact_loss(feats, joints, lengths) if config.skate_weight > 0 else torch.zeros_like(r)
+            r = reward(joints, goal_a, config.reward)
+            skate = foot_contact_loss(feats, joints, len_a) if config.skate_weight > 0 else torch.zeros_like(r)
             if config.regularizer == "probability" and config.gamma > 0:
-                reg = probability_regularizer(z, lengths, config.block, config.num_permutations, gen)
+                reg = probability_regularizer(z_a, len_a, config.block, config.num_permutations, gen)
             elif config.regularizer == "decorrelation" and config.gamma > 0:
-                reg = decorrelation_regularizer(z, lengths, gen)
+                reg = decorrelation_regularizer(z_a, len_a, gen)
             else:
                 reg = torch.zeros_like(r)
             loss = (r + config.gamma * reg + config.skate_weight * skate).sum()  # a sum: each sample's gradient is its own
@@ -346,14 +385,26 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
                 if config.normalize_grad:
                     grad = grad / grad.flatten(1).norm(dim=1).clamp_min(1e-12)[:, None, None]
                 z.grad.copy_(grad)
+                last_r[active], last_reg[active], last_skate[active] = r.detach(), reg.detach(), skate.detach()
+                done = active[r.detach() < config.stop_below] if config.stop_below > 0 else active[:0]
+                frozen[done] = z[done]  # the noise whose reward was just measured
             for group in opt.param_groups:
                 group["lr"] = lr_at(it, config)
             opt.step()
             with torch.no_grad():
+                if len(done):
+                    active = active[~torch.isin(active, done)]
+                    sub = None
+                if len(active) < len(captions):  # Adam's momentum would still move the frozen rows
+                    keep = torch.ones(len(captions), dtype=torch.bool)
+                    keep[active] = False
+                    z[keep] = frozen[keep]
                 z_norm = torch.stack([z[i, :lengths[i]].std() for i in range(len(z))])
-            history.append({"step": it, "reward": r.detach().tolist(), "reg": reg.detach().tolist(), "skate": skate.detach().tolist(),
-                            "z_std": z_norm.tolist(), "seconds": time.perf_counter() - t0})
-            bar.set_postfix(reward=f"{float(r.detach().mean()):.4f}")
+            history.append({"step": it, "reward": last_r.tolist(), "reg": last_reg.tolist(), "skate": last_skate.tolist(),
+                            "z_std": z_norm.tolist(), "active": len(r), "seconds": time.perf_counter() - t0})
+            bar.set_postfix(reward=f"{float(last_r.mean()):.4f}", active=len(r))
+            if not len(active):
+                break
             if config.early_stop_tol > 0 and (it + 1) % config.early_stop_every == 0:
                 now = float(r.mean())
                 if last_check is not None and now > last_check * (1 - config.early_stop_tol):

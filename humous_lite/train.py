@@ -58,6 +58,10 @@ class TrainConfig:
     cycle_weight: float = 0.0        # lambda of Eq. 6 (0: no cycle loss)
     t_thre: int = 200                # Eq. 6: the cycle loss applies where t <= t_thre
     new_layer_lr_scale: float = 1.0  # learning-rate factor of the layers with no pretrained weights (see below)
+    # MDM's geometric losses (Tevet et al. 2023, Sec. 3), on global joints through T: see geometric_losses
+    pos_weight: float = 0.0          # lambda_pos: joint positions, m^2
+    vel_weight: float = 0.0          # lambda_vel: joint velocities, (m/s)^2
+    foot_weight: float = 0.0         # lambda_foot: foot speed where the ground truth is in contact, (m/s)^2
 
     def to_dict(self):
         return asdict(self)
@@ -145,6 +149,34 @@ def cycle_loss(x0_hat: torch.Tensor, hint: Hint, normalizer: Normalizer, t: torc
     per_sample = (dist * m).flatten(1).sum(1) / m.flatten(1).sum(1).clamp_min(1.0)
     gate = (t <= t_thre).to(joints.dtype)
     return (per_sample * gate).sum() / (gate.sum() + 1e-10)
+
+
+def geometric_losses(x0_hat: torch.Tensor, x0: torch.Tensor, mask: torch.Tensor, normalizer: Normalizer) -> dict:
+    """MDM's geometric losses L_pos, L_vel, L_foot (Tevet et al. 2023, Eq. 4-6 there), scalars for the batch.
+
+    Both motions are denormalised and lifted to *global* joints with T; over the real frames (``mask
+    (B, N)``): L_pos = mean squared joint distance (m^2), L_vel = mean squared error of joint velocities
+    (frame differences x 20 fps, (m/s)^2), L_foot = mean squared speed of the foot joints 7, 10, 8, 11 at
+    the frames where the *ground truth* is in contact (its channels 259..262).
+
+    Why global joints: in the 263 features the root's motion is 4 of 263 channels, so the x0 loss of Eq. 3
+    barely sees a root-velocity error that, integrated over a clip, puts the body metres away. MDM computes
+    these losses on the joints its representation holds (for HumanML3D it leaves them off); we take T's
+    global joints because walking at the captioned speed is exactly what the text-only model got wrong.
+    """
+    j_hat = features_to_joints(normalizer.denormalize(x0_hat))
+    with torch.no_grad():
+        feats = normalizer.denormalize(x0)
+        j = features_to_joints(feats)
+    m = mask.to(j.dtype)
+    m2 = m[:, 1:] * m[:, :-1]
+    pos = ((j_hat - j) ** 2).sum(-1).mean(-1)                                   # (B, N)
+    v_hat, v = (j_hat[:, 1:] - j_hat[:, :-1]) * 20.0, (j[:, 1:] - j[:, :-1]) * 20.0
+    vel = ((v_hat - v) ** 2).sum(-1).mean(-1)                                    # (B, N-1)
+    contact = (feats[:, :-1, 259:263] > 0.5).to(j.dtype)                         # (B, N-1, 4)
+    foot = ((v_hat[:, :, [7, 10, 8, 11]] ** 2).sum(-1) * contact).mean(-1)       # (B, N-1)
+    return {"pos": (pos * m).sum() / m.sum().clamp_min(1), "vel": (vel * m2).sum() / m2.sum().clamp_min(1),
+            "foot": (foot * m2).sum() / m2.sum().clamp_min(1)}
 
 
 def load_base(spec: str):
@@ -238,7 +270,7 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
     model.train()
     desc = "training MDM" if spatial is None else f"training spatial branch ({config.injection}, cycle {config.cycle_weight:g})"
     bar = tqdm(total=last, initial=state.step, desc=desc, disable=not progress)
-    t0, seen, running, running_cycle = time.perf_counter(), 0, [], []
+    t0, seen, running, running_cycle, running_geo = time.perf_counter(), 0, [], [], []
     while state.step < last:
         step = state.step
         dataset.set_epoch(step)  # each step's crops and captions are a pure function of (seed, step)
@@ -259,6 +291,10 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         if spatial is None:
             pred = model(xt, t, text, mask, generator=gen)
             loss = diff_loss = GaussianDiffusion.x0_loss(pred, x0, mask)
+            if config.pos_weight or config.vel_weight or config.foot_weight:
+                geo = geometric_losses(pred, x0, mask, dataset.normalizer)
+                loss = loss + config.pos_weight * geo["pos"] + config.vel_weight * geo["vel"] + config.foot_weight * geo["foot"]
+                running_geo.append([geo[k].item() for k in ("pos", "vel", "foot")])
         else:
             with torch.no_grad():
                 gt = features_to_joints(dataset.normalizer.denormalize(x0))
@@ -286,7 +322,9 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
                                   "grad_norm": float(grad_norm), "samples_per_s": seen / (time.perf_counter() - t0)})
             if running_cycle:
                 state.history[-1]["cycle_loss"] = float(np.mean(running_cycle))
-            running, running_cycle = [], []
+            if running_geo:
+                state.history[-1].update(zip(("pos_loss", "vel_loss", "foot_loss"), np.mean(running_geo, 0).tolist()))
+            running, running_cycle, running_geo = [], [], []
             bar.set_postfix(loss=f"{state.history[-1]['loss']:.4f}")
         bar.update(1)
         if out is not None and (state.step % save_every == 0 or state.step == last):

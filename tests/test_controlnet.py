@@ -44,6 +44,54 @@ def test_zero_initialised_branch_reproduces_the_pretrained_mdm(injection, batch)
     assert model.branch.layers[0].linear1.weight.requires_grad and not base.layers[0].linear1.weight.requires_grad
 
 
+@pytest.mark.parametrize("injection", ["cross_attention", "additive"])
+def test_zero_init_holds_for_a_frame_conditioned_base(injection, batch):
+    """The branch copies the base's conditioning rule too (``MDMConfig.frame_condition``)."""
+    x, t, text, mask, hint = batch
+    torch.manual_seed(0)
+    base = MDM(MDMConfig(**{**SMALL.to_dict(), "frame_condition": True})).eval()
+    model = SpatialMDM(base, np.zeros((22, 3)), np.ones((22, 3)), injection).eval()
+    with torch.no_grad():
+        assert (model(x, t, text, mask, hint=hint) - base(x, t, text, mask)).abs().max() < 1e-6
+        # and the conditioning rule matters: the same weights without it give other numbers
+        plain = copy.deepcopy(base)
+        plain.config = MDMConfig(**SMALL.to_dict())
+        assert (plain(x, t, text, mask) - base(x, t, text, mask)).abs().max() > 1e-3
+
+
+def test_gathered_keys_equal_the_masked_attention():
+    """The cross-attention reads only the K valid keys (SpatialMDM.key_tokens): same output as all N + 1
+    tokens with the padding mask."""
+    from humous_lite.models.controlnet import CrossAttentionInjection
+    torch.manual_seed(0)
+    inj = CrossAttentionInjection(32, 2, 0.0).eval()
+    with torch.no_grad():
+        inj.attn.out_proj.weight.normal_()
+    h, b = torch.randn(3, 41, 32), torch.randn(3, 41, 32)
+    off = torch.ones(3, 41, dtype=torch.bool)
+    off[:, 0] = False
+    off[0, [5, 17, 30]] = False
+    off[1, 9] = False  # sample 2: the condition token only
+    index, k_off = SpatialMDM.key_tokens(off)
+    assert index.shape == (3, 4) and k_off.sum().item() == 3 * 4 - (4 + 2 + 1)
+    full = (torch.arange(41).expand(3, 41), off)
+    with torch.no_grad():
+        torch.testing.assert_close(inj(h, b, (index, k_off)), inj(h, b, full), atol=1e-5, rtol=1e-5)
+
+
+def test_batched_guidance_equals_two_calls(batch):
+    """guided(..., batched=True) stacks cond and uncond rows into one call: same x0 to round-off."""
+    from humous_lite.diffusion import guided
+    x, t, text, mask, hint = batch
+    t2m = zoo.load("spatial_cycle")
+    den = t2m.denoiser(text, mask, hint)
+    with torch.no_grad():
+        two, one = guided(den, 2.5)(x, t), guided(den, 2.5, batched=True)(x, t)
+    assert (two - one).abs().max() < 1e-4
+    with pytest.raises(ValueError, match="expected 3 or 6 rows"):
+        den(torch.cat([x, x[:1]]), torch.cat([t, t[:1]]))
+
+
 def _trained_like(model):
     """Give the zero-initialised injections random weights, as training would."""
     g = torch.Generator().manual_seed(1)

@@ -60,6 +60,27 @@ def test_probability_regularizer_lengths_and_odd_sizes():
                                probability_regularizer(z, lengths=[40, 13], generator=torch.Generator().manual_seed(0)))
 
 
+def test_shared_permutations_and_their_backward():
+    """The samples share one set of permutations (a shorter sample keeps the entries below its size, in
+    order: still a permutation); the gather's custom backward equals indexing's own."""
+    from humous_lite.refine import _permute
+    g = torch.Generator().manual_seed(0)
+    shared = torch.stack([torch.randperm(50, generator=g) for _ in range(6)])
+    sub = shared[shared < 20].reshape(6, 20)
+    assert torch.equal(sub.sort(1).values, torch.arange(20).expand(6, 20))
+    flat = torch.randn(50, requires_grad=True, dtype=torch.float64)
+    w = torch.randn(6, 50, dtype=torch.float64)
+    (grad_custom,) = torch.autograd.grad((_permute(flat, shared) * w).sum(), flat)
+    (grad_index,) = torch.autograd.grad((flat[shared] * w).sum(), flat)
+    torch.testing.assert_close(grad_custom, grad_index)
+    torch.testing.assert_close(_permute(flat, shared), flat[shared])
+    # a sample's value does not depend on which other samples share the call when lengths are equal
+    z = _z(4, (3, 30, 263))
+    alone = probability_regularizer(z[:1], generator=torch.Generator().manual_seed(5))
+    together = probability_regularizer(z, generator=torch.Generator().manual_seed(5))
+    torch.testing.assert_close(together[:1], alone)
+
+
 def test_decorrelation_regularizer_sees_smooth_noise():
     z = _z(3, (1, 128, 263))
     smooth = torch.cumsum(z, 1) / torch.arange(1, 129, dtype=z.dtype)[None, :, None].sqrt()
@@ -130,6 +151,33 @@ def test_refinement_reduces_the_reward_text_only(t2m):
     # seeded: the same config gives the same numbers
     again = refine(t2m, ["a person walks forward"] * 2, [n, n], h, cfg, spatial=False, progress=False)
     torch.testing.assert_close(again.z, res.z)
+
+
+def test_per_sample_stop_freezes_converged_samples(t2m):
+    """``stop_below``: a sample under the threshold keeps the noise that reached it and leaves the batch;
+    the others go on exactly as they would in a batch of their own."""
+    n = 40
+    j = torch.zeros(2, n, 22, 3)
+    j[:, :, 0, 1] = 0.9
+    j[:, :, 0, 2] = torch.linspace(0, 1.5, n)
+    h = make_hints(j, [n, n], joint=0, density=2, generator=torch.Generator().manual_seed(0))
+    caps = ["a person walks forward"] * 2
+    z0 = torch.randn(2, n, 263, generator=torch.Generator().manual_seed(3))
+    cfg = RefineConfig(steps=6, ddim_steps=4, warmup=2, init="random", gamma=0.0)
+    free = refine(t2m, caps, [n, n], h, cfg, spatial=False, progress=False, z_init=z0)
+    r0 = free.history[0]["reward"]
+    thr = (r0[0] + r0[1]) / 2  # between the two first rewards: exactly one sample stops at once
+    stopped = refine(t2m, caps, [n, n], h, RefineConfig(**{**cfg.to_dict(), "stop_below": thr}), spatial=False,
+                     progress=False, z_init=z0)
+    low = int(r0[1] < r0[0])
+    torch.testing.assert_close(stopped.z[low], z0[low])           # frozen at the noise it was measured at
+    assert [h_["active"] for h_ in stopped.history][:2] == [2, 1]
+    assert all(h_["reward"][low] == r0[low] for h_ in stopped.history)
+    # every sample below a huge threshold: one iteration, nothing moves
+    done = refine(t2m, caps, [n, n], h, RefineConfig(**{**cfg.to_dict(), "stop_below": 100.0}), spatial=False,
+                  progress=False, z_init=z0)
+    assert len(done.history) == 1
+    torch.testing.assert_close(done.z, z0)
 
 
 def test_foot_contact_loss_sees_sliding_feet_only():

@@ -36,6 +36,27 @@ def test_mdm_shapes_mask_and_null_condition():
     assert 0.35e9 < full.flops_per_forward(196) < 0.5e9
 
 
+def test_geometric_losses_zero_on_ground_truth_and_in_metres():
+    from humous_lite.data.humanml3d import HumanML3D, collate
+    from humous_lite.train import geometric_losses
+    ds = HumanML3D(stub_path(), "train", seed=0)
+    b = collate([ds[i] for i in range(4)])
+    x0, mask = b["motion"], b["mask"]
+    same = geometric_losses(x0, x0, mask, ds.normalizer)
+    # L_foot is not zero on real data either: HumanML3D's contact label allows 4.5 cm per frame
+    assert float(same["pos"]) < 1e-10 and float(same["vel"]) < 1e-10 and 0 <= float(same["foot"]) < 0.1
+    # an extra forward root speed of v m/frame: every joint velocity is off by 20 v m/s (L_vel = (20 v)^2),
+    # and the position error grows along the clip (L_pos well above v^2)
+    feats = ds.normalizer.denormalize(x0).clone()
+    feats[:, :, 2] += 0.01
+    geo = geometric_losses(ds.normalizer.normalize(feats), x0, mask, ds.normalizer)
+    assert abs(float(geo["vel"]) - 0.2 ** 2) < 0.01
+    assert float(geo["pos"]) > 100 * 0.01 ** 2
+    # the weighted terms enter training and are logged
+    out = train(_cfg(pos_weight=0.1, vel_weight=0.1, foot_weight=0.1, steps=4), SMALL, progress=False)
+    assert {"pos_loss", "vel_loss", "foot_loss"} <= set(out["history"][-1])
+
+
 def _cfg(**kw):
     base = dict(data=str(stub_path()), steps=8, batch_size=4, warmup=2, log_every=2, seed=3, text_encoder="bow")
     return TrainConfig(**{**base, **kw})

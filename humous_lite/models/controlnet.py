@@ -46,7 +46,7 @@ from torch import nn
 
 from ..data.hints import Hint, HintNormalizer
 from ..skeleton import NUM_JOINTS
-from .mdm import MDM
+from .mdm import MDM, no_fastpath
 
 INJECTIONS = ("cross_attention", "additive")
 
@@ -65,6 +65,7 @@ class SpatialBranch(nn.Module):
         self.text_proj = copy.deepcopy(base.text_proj)
         self.layers = copy.deepcopy(base.layers)
         self.dropout = nn.Dropout(c.dropout)
+        self.frame_condition = c.frame_condition
         self.register_buffer("pos_table", base.pos_table.clone(), persistent=False)
         self.register_buffer("time_table", base.time_table.clone(), persistent=False)
         for p in self.parameters():  # the copy is trainable even when the source MDM is frozen
@@ -77,6 +78,8 @@ class SpatialBranch(nn.Module):
         feats = torch.cat([self.normalizer(hint), hint.mask.to(x.dtype)], -1)
         tokens = self.input_proj(x) + self.hint_proj(feats) * frame_on  # frames without control get no hint feature
         cond = self.time_mlp(self.time_table[t]) + self.text_proj(text)
+        if self.frame_condition:  # as the MDM it copies
+            tokens = tokens + cond[:, None]
         h = torch.cat([cond[:, None], tokens], 1)
         h = self.dropout(h + self.pos_table[: h.shape[1]])
         outs = []
@@ -94,8 +97,12 @@ class CrossAttentionInjection(nn.Module):
         nn.init.zeros_(self.attn.out_proj.weight)
         nn.init.zeros_(self.attn.out_proj.bias)
 
-    def forward(self, h, b, key_off):
-        out, _ = self.attn(self.norm(h), b, b, key_padding_mask=key_off, need_weights=False)
+    def forward(self, h, b, keys):
+        """``keys = (index (B, K), off (B, K))``: the K key tokens of each sample and which are padding."""
+        index, off = keys
+        if index.shape[1] < b.shape[1]:
+            b = b.gather(1, index[..., None].expand(-1, -1, b.shape[-1]))
+        out, _ = self.attn(self.norm(h), b, b, key_padding_mask=off, need_weights=False)
         return h + out
 
 
@@ -106,7 +113,7 @@ class AdditiveInjection(nn.Module):
         nn.init.zeros_(self.linear.weight)
         nn.init.zeros_(self.linear.bias)
 
-    def forward(self, h, b, key_off):
+    def forward(self, h, b, keys):
         return h + self.linear(b)
 
 
@@ -153,7 +160,21 @@ class SpatialMDM(nn.Module):
         key_off[:, 1:] = ~hint.frame_mask
         if pad is not None:
             key_off |= pad
-        return {"outs": outs, "key_off": key_off, "keep": keep}
+        return {"outs": outs, "key_off": key_off, "keys": self.key_tokens(key_off), "keep": keep}
+
+    @staticmethod
+    def key_tokens(key_off: torch.Tensor):
+        """The cross-attention keys, gathered: ``(index (B, K), off (B, K))`` with K the most valid keys of
+        any sample (the condition token and the hinted frames). A masked key adds exactly nothing to the
+        softmax, so attending to the K gathered tokens equals attending to all N + 1 with the mask, at
+        K / (N + 1) of the cost: 6 instead of 197 keys for 5 keyframes of a 196-frame motion."""
+        valid = ~key_off
+        k = int(valid.sum(1).max())
+        if k == key_off.shape[1]:
+            return torch.arange(k, device=key_off.device).expand(key_off.shape[0], k), key_off
+        # stable sort: the valid tokens first, in their order
+        index = torch.argsort((~valid).to(torch.int8), dim=1, stable=True)[:, :k]
+        return index, key_off.gather(1, index)
 
     def forward(self, x, t, text, mask=None, hint: Hint | None = None, uncond=False,
                 generator: torch.Generator | None = None):
@@ -165,20 +186,24 @@ class SpatialMDM(nn.Module):
             raise ValueError("hint: a SpatialMDM needs a hint (positions, mask); pass an all-False mask for none")
         if hint.positions.shape[:2] != (b, n):
             raise ValueError(f"hint.positions: expected (B={b}, N={n}, 22, 3) like x, got {tuple(hint.positions.shape)}")
-        branch = self.branch_outputs(x, t, hint, text, mask, uncond, generator)
-        base = self.base
-        h = base.embed_motion(x, base.embed_condition(t, text, ~branch["keep"]))
-        pad = MDM.key_padding(mask, b, n, x.device)
-        for layer, inject, out in zip(base.layers, self.inject, branch["outs"]):
-            h = inject(layer(h, src_key_padding_mask=pad), out, branch["key_off"])
+        with no_fastpath():
+            branch = self.branch_outputs(x, t, hint, text, mask, uncond, generator)
+            base = self.base
+            h = base.embed_motion(x, base.embed_condition(t, text, ~branch["keep"]))
+            pad = MDM.key_padding(mask, b, n, x.device)
+            for layer, inject, out in zip(base.layers, self.inject, branch["outs"]):
+                h = inject(layer(h, src_key_padding_mask=pad), out, branch["keys"])
         return base.output_proj(h[:, 1:])
 
     def num_parameters(self, trainable_only: bool = False) -> int:
         return sum(p.numel() for p in (self.trainable_parameters() if trainable_only else self.parameters()))
 
-    def flops_per_forward(self, n_frames: int | None = None) -> int:
-        """Main MDM + branch + injections for one clip (multiply-adds count 2)."""
+    def flops_per_forward(self, n_frames: int | None = None, n_keys: int | None = None) -> int:
+        """Main MDM + branch + injections for one clip (multiply-adds count 2). ``n_keys``: the
+        cross-attention's keys (the condition token and the hinted frames; default all N + 1 tokens)."""
         c = self.config
         n = (n_frames or c.max_frames) + 1
-        inj = 2 * n * 4 * c.d_model ** 2 + 4 * n * n * c.d_model if self.injection == "cross_attention" else 2 * n * c.d_model ** 2
+        k = n if n_keys is None else n_keys
+        inj = 2 * (2 * n + 2 * k) * c.d_model ** 2 + 4 * n * k * c.d_model if self.injection == "cross_attention" \
+            else 2 * n * c.d_model ** 2
         return int(2 * self.base.flops_per_forward(n_frames) + c.num_layers * inj)

@@ -15,6 +15,12 @@ GFLOP per training sample. MDM itself uses d = 512 and 8 layers (17.9 M paramete
 every later stage multiplies this cost (the spatial branch doubles it, refinement back-propagates through
 10 DDIM steps 400 times), so the small size is deliberate. Training crops each batch to its longest clip
 (see ``train``), which removes most of the padding cost.
+
+``frame_condition``: MDM's encoder reads the condition only through its one extra token, so every frame
+has to fetch the text through attention. In this small model that is learnt slowly (the first shipped
+``mdm_t2m``, 4,000 steps, turned most jumps and kicks into standing). With ``frame_condition`` the same
+token is also added to every frame's input, as diffusion U-Nets add their timestep embedding to every
+feature map; the cost is one addition.
 """
 from __future__ import annotations
 
@@ -25,6 +31,21 @@ import torch
 from torch import nn
 
 from ..representation import FEATURE_DIM
+
+
+class no_fastpath:
+    """Runs the block with PyTorch's fused inference path of nn.TransformerEncoderLayer and
+    nn.MultiheadAttention switched off (restored afterwards). Under ``torch.no_grad`` with a padding mask
+    that path runs a masked softmax that measured 1.6-2x slower on a 2-core CPU than the regular layers,
+    which call scaled_dot_product_attention (DDIM-10 sampling of 32 motions: 4.3 s -> 2.1-2.5 s for
+    ``mdm_t2m``, 9.6 s -> 5.8-6.1 s for ``spatial_cycle``; same numbers to 1e-6)."""
+
+    def __enter__(self):
+        self.before = torch.backends.mha.get_fastpath_enabled()
+        torch.backends.mha.set_fastpath_enabled(False)
+
+    def __exit__(self, *exc):
+        torch.backends.mha.set_fastpath_enabled(self.before)
 
 
 @dataclass
@@ -38,6 +59,7 @@ class MDMConfig:
     cond_drop_prob: float = 0.1
     max_frames: int = 196
     feature_dim: int = FEATURE_DIM
+    frame_condition: bool = False    # also add the condition token to every frame token (see the module docstring)
 
     def to_dict(self):
         return asdict(self)
@@ -97,7 +119,10 @@ class MDM(nn.Module):
         return emb[:, None]
 
     def embed_motion(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        h = torch.cat([cond, self.input_proj(x)], dim=1)
+        frames = self.input_proj(x)
+        if self.config.frame_condition:
+            frames = frames + cond
+        h = torch.cat([cond, frames], dim=1)
         return self.dropout(h + self.pos_table[: h.shape[1]])
 
     @staticmethod
@@ -117,8 +142,9 @@ class MDM(nn.Module):
             raise ValueError(f"x: expected shape (B, N <= {self.config.max_frames}, {self.config.feature_dim}), got {tuple(x.shape)}")
         h = self.embed_motion(x, self.embed_condition(t, text, uncond, generator))
         pad = self.key_padding(mask, b, n, x.device)
-        for layer in self.layers:
-            h = layer(h, src_key_padding_mask=pad)
+        with no_fastpath():
+            for layer in self.layers:
+                h = layer(h, src_key_padding_mask=pad)
         return self.output_proj(h[:, 1:])
 
     def num_parameters(self) -> int:
