@@ -51,6 +51,8 @@ def variants(args) -> dict:
         "random_noreg": RefineConfig(**base, init="random", gamma=0.0),          # the naive refinement
         "random_reg": RefineConfig(**base, init="random"),
         "inversion_noreg": RefineConfig(**base, gamma=0.0),
+        "ours_stop": RefineConfig(**base, stop_below=0.005),                     # samples under 5 mm leave the batch
+        "ours_long_stop": RefineConfig(steps=2 * args.steps, warmup=base["warmup"], stop_below=0.005),
         "paper": PAPER,                                                          # 400 iterations, DDIM-10
         "paper_with_skate_term": RefineConfig(steps=400, warmup=50),
     }
@@ -115,6 +117,7 @@ def quality(args):
         curve = [float(np.mean(h["reward"])) for h in res.history]
         out["results"][name] = evaluate(res.joints, hint, cases, lengths, settings) | {
             "iterations": len(res.history), "seconds": round(time.time() - t0, 1),
+            "sample_iterations": int(sum(h["active"] for h in res.history)),
             "s_per_iteration": round(float(np.median([h["seconds"] for h in res.history])), 3),
             "z_std": round(float(np.mean(res.history[-1]["z_std"])), 4),
             "reward_at": {str(k): round(curve[k - 1], 4) for k in (10, 20, 30, 40, 60, 100, 200, 400) if k <= len(curve)},

@@ -25,6 +25,12 @@ The paper's optimiser settings are incomplete: "Adam ... learning rate from 1e-5
 1e-5 moves it by at most 4e-3 in 400 steps, which changes nothing; we follow motion DNO instead (lr 5e-2,
 linear warm-up, cosine decay, each sample's gradient normalised to unit norm). The sweep behind the
 defaults is in the issue note and ``benchmarks/bench_refine.py``.
+
+Cost. Every iteration runs G forward and backward: 10 DDIM steps x 2 (guidance) calls of the spatial
+model. What keeps it down: the spatial branch's cross-attention reads only the condition token and the
+hinted frames (``SpatialMDM.key_tokens``), the regulariser's permutations are drawn once per call for
+the whole batch, and ``stop_below`` takes each sample out of the batch once its reward is under a
+threshold (the sparse hints are met within tens of iterations, the dense ones take all of them).
 """
 from __future__ import annotations
 
@@ -406,7 +412,7 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
             if not len(active):
                 break
             if config.early_stop_tol > 0 and (it + 1) % config.early_stop_every == 0:
-                now = float(r.mean())
+                now = float(last_r.mean())  # all samples, the frozen ones at their last reward
                 if last_check is not None and now > last_check * (1 - config.early_stop_tol):
                     break
                 last_check = now
