@@ -152,7 +152,7 @@ def cycle_loss(x0_hat: torch.Tensor, hint: Hint, normalizer: Normalizer, t: torc
 
 
 def geometric_losses(x0_hat: torch.Tensor, x0: torch.Tensor, mask: torch.Tensor, normalizer: Normalizer) -> dict:
-    """MDM's geometric losses L_pos, L_vel, L_foot (Tevet et al. 2023, Eq. 4-6 there), scalars for the batch.
+    """MDM's geometric losses L_pos, L_vel, L_foot (Tevet et al. 2023, Sec. 3), scalars for the batch.
 
     Both motions are denormalised and lifted to *global* joints with T; over the real frames (``mask
     (B, N)``): L_pos = mean squared joint distance (m^2), L_vel = mean squared error of joint velocities

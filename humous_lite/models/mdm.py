@@ -20,7 +20,10 @@ every later stage multiplies this cost (the spatial branch doubles it, refinemen
 has to fetch the text through attention. In this small model that is learnt slowly (the first shipped
 ``mdm_t2m``, 4,000 steps, turned most jumps and kicks into standing). With ``frame_condition`` the same
 token is also added to every frame's input, as diffusion U-Nets add their timestep embedding to every
-feature map; the cost is one addition.
+feature map; the cost is one addition. Measured (``benchmarks/bench_t2m_quality.py``, 160 held-out
+captions, DDIM-50, CFG 2.5): 0.525 of the probes passed after 1,000 steps and 0.656 after 2,000, against
+0.506 for the shipped token-only model after 4,000; jumps still fail and locomotion skates more (0.33
+against 0.15). Off by default, so the shipped recipe retrains identically.
 """
 from __future__ import annotations
 
