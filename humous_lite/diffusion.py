@@ -236,26 +236,16 @@ def _grid(k: int, T: int, spacing: str) -> torch.Tensor:
 
 
 # ------------------------------------------------------------------------------------------ loops
-def guided(denoise, scale: float, batched: bool = False):
+def guided(denoise, scale: float):
     """Classifier-free guidance on x0 predictions: x0 = x0_uncond + s (x0_cond - x0_uncond).
 
     ``denoise(x, t, uncond: bool)`` evaluates the model with the text condition or with the null
-    condition; scale 1 is the conditional model alone, 0 the unconditional one.
-
-    ``batched``: one model call on the batch stacked twice (conditional rows first, then unconditional),
-    with ``uncond`` a ``(2B,)`` bool tensor; ``denoise`` must accept 2B rows
-    (:meth:`~humous_lite.zoo.TextToMotion.denoiser` does). Same numbers up to float round-off, and every
-    layer runs once on twice the rows instead of twice, which halves the per-call overhead.
+    condition; scale 1 is the conditional model alone, 0 the unconditional one. The two calls stay
+    separate: one call on the batch stacked twice measured slower on a 2-core CPU (a refinement
+    iteration at batch 32: 26.2 s against 22.9 s).
     """
     if scale == 1.0:
         return lambda x, t: denoise(x, t, False)
-    if batched:
-        def fb(x, t):
-            b = x.shape[0]
-            uncond = torch.arange(2 * b, device=x.device) >= b
-            cond, unc = denoise(torch.cat([x, x]), torch.cat([t, t]), uncond).chunk(2)
-            return unc + scale * (cond - unc)
-        return fb
 
     def f(x, t):
         cond, uncond = denoise(x, t, False), denoise(x, t, True)

@@ -190,10 +190,13 @@ def probability_regularizer(z: torch.Tensor, lengths=None, k: int = 4, num_permu
     # randperm is O(D) each, where sorting S x D random keys cost a fifth of an iteration.
     d_max = max(sizes)
     shared = torch.stack([torch.randperm(d_max, generator=generator) for _ in range(num_permutations)]).to(z.device)
+    subsets = {d_max: shared}
     out = []
     for i, (length, d) in enumerate(zip(lengths, sizes)):
         flat = z[i, :length].reshape(-1)[:d]
-        perms = shared if d == d_max else shared[shared < d].reshape(num_permutations, d)
+        if d not in subsets:
+            subsets[d] = shared[shared < d].reshape(num_permutations, d)
+        perms = subsets[d]
         rows = torch.cat([flat[None], _permute(flat, perms)], 0)  # identity first, then the permutations
         lp = _log_p(rows, k)
         out.append(-(lp[0] + lp[1:].mean()))

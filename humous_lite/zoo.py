@@ -96,31 +96,17 @@ class TextToMotion:
         return isinstance(self.model, SpatialMDM)
 
     def denoiser(self, text: torch.Tensor, mask: torch.Tensor | None = None, hint: Hint | None = None):
-        """``denoise(x_t, t, uncond) -> x0_hat`` for the diffusion loops, with this text batch (and hint).
-
-        ``x_t`` may also hold the batch twice over (2B rows, as ``guided(..., batched=True)`` passes it):
-        the text, mask and hint are then stacked twice too."""
-        if self.spatial and hint is None:
+        """``denoise(x_t, t, uncond) -> x0_hat`` for the diffusion loops, with this text batch (and hint)."""
+        if not self.spatial:
+            def f(x, t, uncond=False):
+                return self.model(x, t, text, mask, uncond=uncond)
+            return f
+        if hint is None:
             raise ValueError("hint: this model has a spatial branch and needs a hint (positions, mask)")
-        single = (text, mask, hint)
-        double = []
 
-        def conditions(rows):
-            if rows == len(text):
-                return single
-            if rows != 2 * len(text):
-                raise ValueError(f"x: expected {len(text)} or {2 * len(text)} rows (the text batch, or it twice), got {rows}")
-            if not double:
-                double.extend([torch.cat([text, text]), None if mask is None else torch.cat([mask, mask]),
-                               None if hint is None else Hint(torch.cat([hint.positions] * 2), torch.cat([hint.mask] * 2))])
-            return double
-
-        def f(x, t, uncond=False):
-            tx, m, h = conditions(x.shape[0])
-            if not self.spatial:
-                return self.model(x, t, tx, m, uncond=uncond)
-            return self.model(x, t, tx, m, hint=h, uncond=uncond)
-        return f
+        def g(x, t, uncond=False):
+            return self.model(x, t, text, mask, hint=hint, uncond=uncond)
+        return g
 
     @torch.no_grad()
     def sample(self, captions: list[str], lengths, steps: int = 50, guidance: float = 2.5, seed: int = 0,

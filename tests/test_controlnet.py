@@ -79,19 +79,6 @@ def test_gathered_keys_equal_the_masked_attention():
         torch.testing.assert_close(inj(h, b, (index, k_off)), inj(h, b, full), atol=1e-5, rtol=1e-5)
 
 
-def test_batched_guidance_equals_two_calls(batch):
-    """guided(..., batched=True) stacks cond and uncond rows into one call: same x0 to round-off."""
-    from humous_lite.diffusion import guided
-    x, t, text, mask, hint = batch
-    t2m = zoo.load("spatial_cycle")
-    den = t2m.denoiser(text, mask, hint)
-    with torch.no_grad():
-        two, one = guided(den, 2.5)(x, t), guided(den, 2.5, batched=True)(x, t)
-    assert (two - one).abs().max() < 1e-4
-    with pytest.raises(ValueError, match="expected 3 or 6 rows"):
-        den(torch.cat([x, x[:1]]), torch.cat([t, t[:1]]))
-
-
 def _trained_like(model):
     """Give the zero-initialised injections random weights, as training would."""
     g = torch.Generator().manual_seed(1)

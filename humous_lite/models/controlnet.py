@@ -150,7 +150,7 @@ class SpatialMDM(nn.Module):
 
     def branch_outputs(self, x, t, hint: Hint, text: torch.Tensor, mask: torch.Tensor | None = None, uncond=False,
                        generator: torch.Generator | None = None):
-        """P's per-layer outputs, the cross-attention key mask and the text-dropout decision for a batch."""
+        """P's per-layer outputs, the gathered cross-attention keys and the text-dropout decision for a batch."""
         b, n = x.shape[:2]
         # the MDM's own rule; the frozen base is in eval mode, so the training flag comes from here
         keep = self.base.text_keep(text, uncond, generator, training=self.training)
@@ -160,7 +160,7 @@ class SpatialMDM(nn.Module):
         key_off[:, 1:] = ~hint.frame_mask
         if pad is not None:
             key_off |= pad
-        return {"outs": outs, "key_off": key_off, "keys": self.key_tokens(key_off), "keep": keep}
+        return {"outs": outs, "keys": self.key_tokens(key_off), "keep": keep}
 
     @staticmethod
     def key_tokens(key_off: torch.Tensor):
