@@ -148,11 +148,42 @@ def speed_worker(batch: int, checkpointing: bool, iters: int, model_name: str):
     a @ a
     best = min(_timed(lambda: a @ a) for _ in range(5))
     rate = 2 * 1024 ** 3 / best
+    ceiling = kernel_ceiling(model.model.config, batch, n + 1)
     print(json.dumps({"batch": batch, "checkpointing": checkpointing, "s_per_iteration": round(secs, 3),
                       "s_per_iteration_per_sample": round(secs / batch, 4),
                       "gflops_per_s": round(flops / secs / 1e9, 1), "matmul_gflops_per_s": round(rate / 1e9, 1),
                       "fraction_of_matmul": round(flops / secs / rate, 3),
+                      "kernel_ceiling_gflops_per_s": round(ceiling["gflops_per_s"], 1),
+                      "kernel_rates_gflops_per_s": ceiling["rates"],
+                      "fraction_of_kernel_ceiling": round(flops / secs / ceiling["gflops_per_s"] / 1e9, 3),
                       "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}))
+
+
+def kernel_ceiling(config, batch: int, tokens: int) -> dict:
+    """The FLOP rate this machine reaches on the model's own kernels, one transformer layer's mix.
+
+    Each layer of width d multiplies (batch * tokens, d) activations by d x 3d (query, key, value),
+    d x d (attention output), d x ff and ff x d (feed-forward) weights, and runs attention with head
+    dimension d / heads. Each kernel is timed alone (forward; the backward's transposed products are
+    assumed to run at the same rate), and the ceiling is their FLOP-weighted harmonic mean: the rate
+    of a chain that did nothing but these kernels. Far below the 1024^2 rate for d = 128.
+    """
+    d, ff, h = config.d_model, config.ff_size, config.num_heads
+    m = batch * tokens
+    x, y = torch.randn(m, d), torch.randn(m, ff)
+    weights = {"qkv": torch.randn(d, 3 * d), "attn_out": torch.randn(d, d), "ff_in": torch.randn(d, ff)}
+    kernels = {name: (lambda w=w: x @ w, 2 * m * w.shape[0] * w.shape[1]) for name, w in weights.items()}
+    w_out = torch.randn(ff, d)
+    kernels["ff_out"] = (lambda: y @ w_out, 2 * m * ff * d)
+    q = torch.randn(batch, h, tokens, d // h)
+    kernels["attention"] = (lambda: torch.nn.functional.scaled_dot_product_attention(q, q, q), 4 * batch * tokens * tokens * d)
+    rates, seconds, total = {}, 0.0, 0
+    for name, (fn, flop) in kernels.items():
+        fn()
+        t = min(_timed(fn) for _ in range(5))
+        rates[name] = round(flop / t / 1e9, 1)
+        seconds, total = seconds + t, total + flop
+    return {"gflops_per_s": total / seconds / 1e9, "rates": rates}
 
 
 def _timed(fn):

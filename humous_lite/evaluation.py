@@ -186,11 +186,29 @@ def chunks(cases: dict, size: int) -> list[np.ndarray]:
 
 
 # ------------------------------------------------------------------------------------------ generation
+#: the sources and files that decide what a method generates (hashed into every chunk's fingerprint)
+GENERATING_CODE = ("refine.py", "baselines.py", "diffusion.py", "guidance.py", "representation.py", "zoo.py",
+                   "text.py", "models/mdm.py", "models/controlnet.py", "data/hints.py", "checkpoints/manifest.json")
+
+
+def code_version(root: Path | None = None) -> str:
+    """sha256 (16 hex digits) of the package files in ``GENERATING_CODE``: a change to refinement, the
+    samplers, the models or the shipped weights (their sha256 is in the manifest) changes it, so a resumed
+    run regenerates its stored chunks instead of mixing motions of two code versions. An edit that
+    changes no number (a docstring) regenerates them too: the safe side."""
+    root = Path(__file__).resolve().parent if root is None else Path(root)
+    h = hashlib.sha256()
+    for name in GENERATING_CODE:
+        h.update(name.encode() + b"\0" + (root / name).read_bytes())
+    return h.hexdigest()[:16]
+
+
 def _fingerprint(profile: Profile, method: str, idx: np.ndarray, data: str) -> str:
-    """What decides a chunk's motions; the run's other methods and its metric settings do not, so adding a
-    method or changing R-precision's draws reuses every stored chunk."""
+    """What decides a chunk's motions: the profile's generation settings, the method, the cases, the data
+    and the code (:func:`code_version`). The run's other methods and its metric settings do not, so adding
+    a method or changing R-precision's draws reuses every stored chunk."""
     decisive = {k: v for k, v in profile.to_dict().items() if k not in ("name", "methods", "rp_batch", "rp_draws")}
-    blob = json.dumps([decisive, method, idx.tolist(), data], sort_keys=True)
+    blob = json.dumps([decisive, method, idx.tolist(), data, code_version()], sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 

@@ -1,5 +1,6 @@
 """The evaluation protocol and the reproduce run (issue 7): statistics, verdicts, the smoke profile, resuming."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -104,3 +105,16 @@ def test_readme_tables_are_generated_from_the_stored_results(tmp_path):
     readme.write_text("no markers\n")
     with pytest.raises(ValueError, match="no generated block"):
         ev.update_readme({}, readme)
+
+
+def test_code_version_follows_the_generating_code(tmp_path):
+    """A stored chunk's fingerprint includes the code that made it: editing refinement changes the version."""
+    import shutil
+    root = tmp_path / "pkg"
+    for name in ev.GENERATING_CODE:
+        (root / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(Path(ev.__file__).parent / name, root / name)
+    before = ev.code_version(root)
+    assert before == ev.code_version() and len(before) == 16
+    (root / "refine.py").write_text((root / "refine.py").read_text() + "\n# changed\n")
+    assert ev.code_version(root) != before
