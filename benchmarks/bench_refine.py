@@ -11,7 +11,7 @@ Speed (``--mode speed``): seconds per refinement iteration and per sample for ba
 196-frame clips through DDIM-10 with guidance, the FLOP rate against the measured matrix-multiply rate,
 and peak resident memory with and without gradient checkpointing (each case in a fresh process).
 
-    python benchmarks/bench_refine.py --mode quality [--samples 30] [--steps 60] [--variants ours random_noreg paper]
+    python benchmarks/bench_refine.py --mode quality [--samples 30] [--steps 400] [--variants ours random_noreg paper]
     python benchmarks/bench_refine.py --mode speed
 """
 import argparse
@@ -44,15 +44,15 @@ DENSITIES = [1, 2, 5, 25, 100]
 
 def variants(args) -> dict:
     """The refinement variants compared (fast defaults unless --steps says otherwise)."""
-    base = dict(steps=args.steps, warmup=min(25, max(args.steps // 4, 1)))
+    base = dict(steps=args.steps, warmup=min(RefineConfig().warmup, max(args.steps // 4, 1)))
     return {
         "ours": RefineConfig(**base),                                            # the library's defaults
         "ours_no_skate_term": RefineConfig(**base, skate_weight=0.0),            # the paper's loss exactly
         "random_noreg": RefineConfig(**base, init="random", gamma=0.0),          # the naive refinement
         "random_reg": RefineConfig(**base, init="random"),
         "inversion_noreg": RefineConfig(**base, gamma=0.0),
-        "ours_stop": RefineConfig(**base, stop_below=0.005),                     # samples under 5 mm leave the batch
-        "ours_long_stop": RefineConfig(steps=2 * args.steps, warmup=base["warmup"], stop_below=0.005),
+        "ours_no_stop": RefineConfig(**base, stop_below=0.0),                    # every sample runs every iteration
+        "ours_dno_lr": RefineConfig(**base, lr=5e-2),                            # motion DNO's learning rate
         "paper": PAPER,                                                          # 400 iterations, DDIM-10
         "paper_with_skate_term": RefineConfig(steps=400, warmup=50),
     }
@@ -137,7 +137,7 @@ def speed_worker(batch: int, checkpointing: bool, iters: int, model_name: str):
     pos = pos * mask[..., None]
     hint = Hint(pos, mask)
     z = torch.randn(batch, n, 263, generator=torch.Generator().manual_seed(0))
-    cfg = RefineConfig(steps=iters, init="random", checkpointing=checkpointing)
+    cfg = RefineConfig(steps=iters, init="random", checkpointing=checkpointing, stop_below=0.0)
     res = refine(model, ["a person walks forward"] * batch, lengths, hint, cfg, z_init=z, progress=False)
     secs = float(np.median([h["seconds"] for h in res.history[1:]]))
     # forward and backward through K steps with guidance (2 model calls per step), backward ~ 2x forward
@@ -212,7 +212,7 @@ def main():
     ap.add_argument("--model", default="spatial_cycle")
     ap.add_argument("--samples", type=int, default=30)
     ap.add_argument("--max-frames", type=int, default=120)
-    ap.add_argument("--steps", type=int, default=60)
+    ap.add_argument("--steps", type=int, default=RefineConfig().steps)
     ap.add_argument("--variants", nargs="+", default=["ours", "random_noreg"])
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--progress", action="store_true")

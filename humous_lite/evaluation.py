@@ -382,12 +382,18 @@ def departures(profile: Profile) -> list[str]:
     else:
         out.append(f"{profile.samples_per_cell} test motion(s) per (joint, density) cell, "
                    f"{profile.samples_per_cell * len(profile.joints) * len(profile.densities)} in all (paper: the whole test set)")
+        if profile.samples_per_cell < 5:
+            out.append("at this sample size a verdict marked 'not significant' is no evidence either way (runs that "
+                       "differ only in random draws can flip it)")
     if profile.max_frames is not None:
         out.append(f"only test motions of at most {profile.max_frames} frames, at their real lengths (paper: 196-frame generation)")
     else:
         out.append("real test lengths uncut (at most 196 frames, as in the paper; padding is not scored)")
     if profile.refine.steps != 400:
         out.append(f"{profile.refine.steps} refinement iterations (paper: 400), warm-up {profile.refine.warmup}")
+    if profile.refine.stop_below > 0:
+        out.append(f"a sample leaves the optimisation once its reward is under {profile.refine.stop_below * 1000:g} mm "
+                   "(paper: every sample runs every iteration)")
     if profile.refine.ddim_steps != 10:
         out.append(f"DDIM-{profile.refine.ddim_steps} (paper: DDIM-10)")
     if profile.joints != JOINT_SETTINGS or profile.densities != DENSITIES:

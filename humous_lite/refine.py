@@ -22,9 +22,14 @@ The pieces:
 
 The paper's optimiser settings are incomplete: "Adam ... learning rate from 1e-5" is a fine-tuning rate
 (ControlNet++ and OmniControl fine-tune with 1e-5). Optimising a noise tensor whose entries are O(1) with
-1e-5 moves it by at most 4e-3 in 400 steps, which changes nothing; we follow motion DNO instead (lr 5e-2,
-linear warm-up, cosine decay, each sample's gradient normalised to unit norm). The sweep behind the
-defaults is in the issue note and ``benchmarks/bench_refine.py``.
+1e-5 moves it by at most 4e-3 in 400 steps, which changes nothing; we follow motion DNO instead (linear
+warm-up, cosine decay, each sample's gradient normalised to unit norm) with twice its lr 5e-2. The
+defaults were measured with ``benchmarks/bench_refine.py`` (30 test motions, one of the 30 (joint,
+density) settings each, 2-core CPU): 100 iterations at lr 5e-2 reached 3.5 cm average error; 200 with
+``stop_below`` 5 mm 2.7 cm; 400 at lr 0.1 with ``stop_below`` 1.3 cm (the unrefined spatial model:
+43 cm). lr 0.1 beat 5e-2 at 40 iterations too (6.2 vs 7.1 cm). With ``stop_below`` the paper's 400
+iterations cost about half of 400 x batch sample-iterations: the sparse hints are met within tens of
+iterations, the dense ones (25 %, 100 % of the frames) take most of them.
 
 Cost. Every iteration runs G forward and backward: 10 DDIM steps x 2 (guidance) calls of the spatial
 model. What keeps it down: the spatial branch's cross-attention reads only the condition token and the
@@ -52,10 +57,10 @@ LN2 = math.log(2.0)
 
 @dataclass
 class RefineConfig:
-    steps: int = 100                 # Adam iterations (the paper: 400, see PAPER)
+    steps: int = 400                 # Adam iterations (the paper's 400; stop_below makes most samples leave early)
     ddim_steps: int = 10             # K of G(z) (the paper's 10)
-    lr: float = 5e-2
-    warmup: int = 25                 # linear warm-up iterations, then cosine decay to 0
+    lr: float = 0.1                  # twice motion DNO's 5e-2 (measured better at 40, 200 and 400 iterations)
+    warmup: int = 50                 # linear warm-up iterations, then cosine decay to 0
     gamma: float = 0.01              # weight of the regulariser
     regularizer: str = "probability"  # "probability" (Tang et al.), "decorrelation" (motion DNO) or "none"
     init: str = "inversion_empty"    # "inversion_empty" (the paper's), "inversion_text" or "random"
@@ -67,7 +72,7 @@ class RefineConfig:
     block: int = 4                   # k of Eq. 8
     early_stop_tol: float = 0.0      # stop when the mean reward improved by less than this fraction ...
     early_stop_every: int = 20       # ... over the last this many iterations (0 tolerance: never stop)
-    stop_below: float = 0.0          # per sample: freeze a sample once its reward is below this (m; 0: never)
+    stop_below: float = 0.005        # per sample: freeze a sample once its reward is below this (m; 0: never)
     inversion_steps: int = 0         # K of the DDIM inversion (0: the same K as G)
     skate_weight: float = 0.3        # weight of MDM's foot-contact term (0: the paper's loss, Eq. 9)
     inversion_first_step: str = "skip"   # diffusion.ddim_invert: "skip" (from the chain's state at t_1), "model", "zero_eps"
@@ -77,8 +82,8 @@ class RefineConfig:
         return asdict(self)
 
 
-#: the paper's settings: 400 iterations through DDIM-10, its loss only (no foot-contact term)
-PAPER = RefineConfig(steps=400, warmup=50, skate_weight=0.0)
+#: the paper's settings: 400 iterations through DDIM-10 for every sample, its loss only (no foot-contact term)
+PAPER = RefineConfig(steps=400, warmup=50, skate_weight=0.0, stop_below=0.0)
 
 
 # ---------------------------------------------------------------------------------------------- G(z)
