@@ -62,8 +62,9 @@ def main():
         plan = plan_chain(occ, start, points, split_actions=not args.joined_actions)
         plan_s = time.perf_counter() - t
         extra = {} if args.skate_weight is None else {"skate_weight": args.skate_weight}
-        cfg = RefineConfig(steps=args.steps, **extra)
-        tcfg = RefineConfig(steps=args.transition_steps, **extra)
+        # a quarter of the iterations as warm-up, as the notebooks do (the default's 50 is for 400)
+        cfg = RefineConfig(steps=args.steps, warmup=max(args.steps // 4, 1), **extra)
+        tcfg = RefineConfig(steps=args.transition_steps, warmup=max(args.transition_steps // 4, 1), **extra)
         res = chain(model, plan, cfg, q=args.q, j=args.j, transition_config=tcfg, progress=False)
         rep = res.report(plan)
         result["chain"] = {"model": args.model, "action_points": len(points), "segments": len(plan.segments),

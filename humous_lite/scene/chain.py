@@ -88,7 +88,7 @@ def synthesize_segments(model, plan: ChainPlan, config: RefineConfig, progress: 
     return out, res
 
 
-def chain(model, plan: ChainPlan, config: RefineConfig = RefineConfig(steps=100), q: int = 20, j: int = 40,
+def chain(model, plan: ChainPlan, config: RefineConfig = RefineConfig(steps=100, warmup=25), q: int = 20, j: int = 40,
           transition_config: RefineConfig | None = None, transition_caption: str = "a person walks forward",
           progress: bool = True) -> ChainResult:
     """The whole Sec. 3.5: segments with F, then every junction refined with Eq. 10, spliced into one motion."""
