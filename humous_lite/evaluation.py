@@ -203,12 +203,12 @@ def code_version(root: Path | None = None) -> str:
     return h.hexdigest()[:16]
 
 
-def _fingerprint(profile: Profile, method: str, idx: np.ndarray, data: str) -> str:
+def _fingerprint(profile: Profile, method: str, idx: np.ndarray, data: str, code: str) -> str:
     """What decides a chunk's motions: the profile's generation settings, the method, the cases, the data
-    and the code (:func:`code_version`). The run's other methods and its metric settings do not, so adding
+    and the code (``code``: :func:`code_version`, hashed once per run). The run's other methods and its metric settings do not, so adding
     a method or changing R-precision's draws reuses every stored chunk."""
     decisive = {k: v for k, v in profile.to_dict().items() if k not in ("name", "methods", "rp_batch", "rp_draws")}
-    blob = json.dumps([decisive, method, idx.tolist(), data, code_version()], sort_keys=True)
+    blob = json.dumps([decisive, method, idx.tolist(), data, code], sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -231,6 +231,7 @@ def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: 
     partial.mkdir(parents=True, exist_ok=True)
     n = cases["joints"].shape[1]
     groups = chunks(cases, profile.chunk)
+    code = code_version()  # once per run, not per chunk
     joints, seconds = {}, {}
     bar = tqdm(total=len(profile.methods) * len(groups), desc=f"evaluation ({profile.name})", disable=not progress)
     for method in profile.methods:
@@ -239,7 +240,7 @@ def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: 
         for c, idx in enumerate(groups):
             bar.set_postfix(method=method, chunk=f"{c + 1}/{len(groups)}")
             path = partial / f"{method}-{c:03d}.npz"
-            key = _fingerprint(profile, method, idx, data)
+            key = _fingerprint(profile, method, idx, data, code)
             stored = np.load(path) if path.is_file() else None
             if stored is None or str(stored["fingerprint"]) != key:
                 lengths = cases["length"][idx]
