@@ -3,7 +3,10 @@
 Held-out test captions of single-action synthetic motions (the test split of the data the checkpoint was
 trained on), generated at their real lengths with DDIM-50 and classifier-free guidance; each sample is
 checked with its action family's physical probe (``humous_lite.probes``). The same probes on the real test
-motions show what the probes themselves let through. Also: the foot-skating ratio of generated locomotion.
+motions show what the probes themselves let through. Also: the foot-skating ratio of generated locomotion,
+and the jitter of the samples against the real motions (mean |second difference| of the joint positions,
+cm per frame^2): residual noise can pass a probe by itself (a jittering pelvis "rises" 8 cm), so a pass
+rate only counts next to a jitter close to the data's.
 
     python benchmarks/bench_t2m_quality.py [--checkpoint PATH] [--steps 50] [--guidance 2.5] [--limit 160]
 """
@@ -46,7 +49,8 @@ def main():
             cases.append((fam, whole[0].text, m.labels, len(m.joints) - 1, m.joints))
     cases = cases[: args.limit]
     results = defaultdict(lambda: {"n": 0, "pass": 0, "gt_pass": 0})
-    skate, t0 = [], time.time()
+    skate, jitter, gt_jitter, t0 = [], [], [], time.time()
+    d2 = lambda j: float(np.abs(np.diff(j, 2, axis=0)).mean() * 100)
     for i in range(0, len(cases), args.batch):
         chunk = cases[i:i + args.batch]
         lengths = [c[3] for c in chunk]
@@ -56,6 +60,8 @@ def main():
             r["n"] += 1
             r["pass"] += probe(fam, j[:n_frames], labels)
             r["gt_pass"] += probe(fam, gt, labels)
+            jitter.append(d2(j[:n_frames]))
+            gt_jitter.append(d2(gt))
             if fam in ("walk", "run"):
                 skate.append(foot_skating_ratio(j[:n_frames]))
     total = sum(r["n"] for r in results.values())
@@ -65,6 +71,7 @@ def main():
         "ground_truth_pass_rate": round(sum(r["gt_pass"] for r in results.values()) / max(total, 1), 3),
         "per_family": {f: {**r, "rate": round(r["pass"] / r["n"], 3)} for f, r in sorted(results.items())},
         "locomotion_foot_skating": round(float(np.mean(skate)), 4) if skate else None,
+        "jitter_cm": round(float(np.mean(jitter)), 3), "ground_truth_jitter_cm": round(float(np.mean(gt_jitter)), 3),
         "seconds": round(time.time() - t0, 1),
     }
     print(json.dumps(out, indent=2))

@@ -44,12 +44,14 @@ def test_zero_initialised_branch_reproduces_the_pretrained_mdm(injection, batch)
     assert model.branch.layers[0].linear1.weight.requires_grad and not base.layers[0].linear1.weight.requires_grad
 
 
+@pytest.mark.parametrize("options", [{"frame_condition": True},
+                                     {"frame_condition": True, "text_norm": True}])
 @pytest.mark.parametrize("injection", ["cross_attention", "additive"])
-def test_zero_init_holds_for_a_frame_conditioned_base(injection, batch):
-    """The branch copies the base's conditioning rule too (``MDMConfig.frame_condition``)."""
+def test_zero_init_holds_for_a_frame_conditioned_base(injection, options, batch):
+    """The branch copies the base's conditioning rule too (``MDMConfig.frame_condition``, ``text_norm``)."""
     x, t, text, mask, hint = batch
     torch.manual_seed(0)
-    base = MDM(MDMConfig(**{**SMALL.to_dict(), "frame_condition": True})).eval()
+    base = MDM(MDMConfig(**{**SMALL.to_dict(), **options})).eval()
     model = SpatialMDM(base, np.zeros((22, 3)), np.ones((22, 3)), injection).eval()
     with torch.no_grad():
         assert (model(x, t, text, mask, hint=hint) - base(x, t, text, mask)).abs().max() < 1e-6

@@ -36,6 +36,20 @@ def test_mdm_shapes_mask_and_null_condition():
     assert 0.35e9 < full.flops_per_forward(196) < 0.5e9
 
 
+def test_text_norm_gives_the_text_the_scale_of_the_other_conditions():
+    """``text_norm``: the unit-norm sentence embedding, projected, is layer-normalised (norm sqrt(d) at
+    initialisation, like the timestep embedding's order of magnitude) instead of arriving about 5x smaller."""
+    torch.manual_seed(0)
+    text = torch.nn.functional.normalize(torch.randn(4, 384), dim=1)  # MiniLM's embeddings have norm 1
+    plain, normed = MDM(SMALL), MDM(MDMConfig(**{**SMALL.to_dict(), "text_norm": True}))
+    with torch.no_grad():
+        e = normed.text_proj(text)
+        torch.testing.assert_close(e.norm(dim=1), torch.full((4,), 32 ** 0.5), rtol=2e-2, atol=0)  # LayerNorm eps
+        assert plain.text_proj(text).norm(dim=1).max() < 0.5 * e.norm(dim=1).min()
+    # older checkpoints (no text_norm) keep their parameter names
+    assert "text_proj.weight" in plain.state_dict() and "text_proj.0.weight" in normed.state_dict()
+
+
 def test_geometric_losses_zero_on_ground_truth_and_in_metres():
     from humous_lite.data.humanml3d import HumanML3D, collate
     from humous_lite.train import geometric_losses

@@ -24,6 +24,19 @@ feature map; the cost is one addition. Measured (``benchmarks/bench_t2m_quality.
 captions, DDIM-50, CFG 2.5): 0.525 of the probes passed after 1,000 steps and 0.656 after 2,000, against
 0.506 for the shipped token-only model after 4,000; jumps still fail and locomotion skates more (0.33
 against 0.15). Off by default, so the shipped recipe retrains identically.
+
+``text_norm``: the sentence embeddings have norm 1, so the projected text is the weakest part of the
+condition token. In the shipped ``mdm_t2m`` (4,000 steps) it has norm 2.2-3.0, against 6-10 for the timestep
+embedding and 8 for a positional encoding, and captions of different actions are only 1.1-3.5 apart
+("jumps" - "kicks": 1.1). A LayerNorm after the projection gives it norm sqrt(d) from the first step.
+Measured as above after 1,000 steps: frame_condition + text_norm 0.606 of the probes (frame_condition alone
+0.525); token only + text_norm 0.487. Off by default.
+
+Why x0 and not v: predicting v (x0_hat = sqrt(abar) x_t - sqrt(1 - abar) v, Salimans & Ho 2022, or
+Karras et al.'s skip with a smaller data scale) was tried for 1,000 steps and left noise in every sample
+(joint jitter, the mean |second difference| of positions, 5-8 cm per frame^2 against 0.55 in the data and
+2.8 for the shipped x0 model): a skip hands the network the 263-channel noise to cancel through its
+128-channel stream, which it cannot.
 """
 from __future__ import annotations
 
@@ -63,6 +76,7 @@ class MDMConfig:
     max_frames: int = 196
     feature_dim: int = FEATURE_DIM
     frame_condition: bool = False    # also add the condition token to every frame token (see the module docstring)
+    text_norm: bool = False          # LayerNorm after the text projection (see the module docstring)
 
     def to_dict(self):
         return asdict(self)
@@ -87,6 +101,8 @@ class MDM(nn.Module):
         self.register_buffer("time_table", sinusoidal_table(num_train_timesteps, c.d_model), persistent=False)
         self.time_mlp = nn.Sequential(nn.Linear(c.d_model, c.d_model), nn.SiLU(), nn.Linear(c.d_model, c.d_model))
         self.text_proj = nn.Linear(c.text_dim, c.d_model)
+        if c.text_norm:  # an nn.Sequential only when asked, so older checkpoints keep their key names
+            self.text_proj = nn.Sequential(self.text_proj, nn.LayerNorm(c.d_model))
         self.dropout = nn.Dropout(c.dropout)
         # a list (not nn.TransformerEncoder) so that the spatial branch can act between layers
         self.layers = nn.ModuleList(
