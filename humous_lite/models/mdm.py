@@ -29,8 +29,9 @@ against 0.15). Off by default, so the shipped recipe retrains identically.
 condition token. In the shipped ``mdm_t2m`` (4,000 steps) it has norm 2.2-3.0, against 6-10 for the timestep
 embedding and 8 for a positional encoding, and captions of different actions are only 1.1-3.5 apart
 ("jumps" - "kicks": 1.1). A LayerNorm after the projection gives it norm sqrt(d) from the first step.
-Measured as above after 1,000 steps: frame_condition + text_norm 0.606 of the probes (frame_condition alone
-0.525); token only + text_norm 0.487. Off by default.
+Measured as above: frame_condition + text_norm 0.606 of the probes after 1,000 steps and 0.675 after 2,000
+(frame_condition alone 0.525 and 0.656); token only + text_norm 0.487 after 1,000. Jumps still fail, and the
+samples jitter (3.96 cm per frame^2 after 2,000 steps against 0.55 in the data). Off by default.
 
 Why x0 and not v: predicting v (x0_hat = sqrt(abar) x_t - sqrt(1 - abar) v, Salimans & Ho 2022, or
 Karras et al.'s skip with a smaller data scale) was tried for 1,000 steps and left noise in every sample
