@@ -205,8 +205,8 @@ def code_version(root: Path | None = None) -> str:
 
 def _fingerprint(profile: Profile, method: str, idx: np.ndarray, data: str, code: str) -> str:
     """What decides a chunk's motions: the profile's generation settings, the method, the cases, the data
-    and the code (``code``: :func:`code_version`, hashed once per run). The run's other methods and its metric settings do not, so adding
-    a method or changing R-precision's draws reuses every stored chunk."""
+    and the code (``code``: :func:`code_version`, hashed once per run). The run's other methods and its
+    metric settings do not, so adding a method or changing R-precision's draws reuses every stored chunk."""
     decisive = {k: v for k, v in profile.to_dict().items() if k not in ("name", "methods", "rp_batch", "rp_draws")}
     blob = json.dumps([decisive, method, idx.tolist(), data, code], sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]

@@ -38,7 +38,7 @@ def test_mdm_shapes_mask_and_null_condition():
 
 def test_text_norm_gives_the_text_the_scale_of_the_other_conditions():
     """``text_norm``: the unit-norm sentence embedding, projected, is layer-normalised (norm sqrt(d) at
-    initialisation, like the timestep embedding's order of magnitude) instead of arriving about 5x smaller."""
+    initialisation, the timestep embedding's order of magnitude) instead of arriving several times smaller."""
     torch.manual_seed(0)
     text = torch.nn.functional.normalize(torch.randn(4, 384), dim=1)  # MiniLM's embeddings have norm 1
     plain, normed = MDM(SMALL), MDM(MDMConfig(**{**SMALL.to_dict(), "text_norm": True}))

@@ -33,11 +33,12 @@ Measured as above: frame_condition + text_norm 0.606 of the probes after 1,000 s
 (frame_condition alone 0.525 and 0.656); token only + text_norm 0.487 after 1,000. Jumps still fail, and the
 samples jitter (3.96 cm per frame^2 after 2,000 steps against 0.55 in the data). Off by default.
 
-Why x0 and not v: predicting v (x0_hat = sqrt(abar) x_t - sqrt(1 - abar) v, Salimans & Ho 2022, or
-Karras et al.'s skip with a smaller data scale) was tried for 1,000 steps and left noise in every sample
-(joint jitter, the mean |second difference| of positions, 5-8 cm per frame^2 against 0.55 in the data and
-2.8 for the shipped x0 model): a skip hands the network the 263-channel noise to cancel through its
-128-channel stream, which it cannot.
+Why x0 and not v: predicting v (x0_hat = sqrt(abar) x_t - sqrt(1 - abar) v, Salimans & Ho 2022) was tried
+for 1,000 steps and left noise in every sample (the normalised features' mean |second difference| 2.09
+against 0.125 in the data; one-step error at t = 300 0.18 against 0.15 for the x0 model). Karras et al.'s
+skip with a smaller data scale (0.22, 0.39) still jittered 5.0-8.2 cm per frame^2 (joint positions; the data
+0.55, the shipped x0 model 2.8). A skip hands the network the 263-channel noise to cancel through its
+128-channel stream, which these runs did not learn to do.
 """
 from __future__ import annotations
 
