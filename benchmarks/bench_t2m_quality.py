@@ -6,7 +6,11 @@ checked with its action family's physical probe (``humous_lite.probes``). The sa
 motions show what the probes themselves let through. Also: the foot-skating ratio of generated locomotion,
 and the jitter of the samples against the real motions (mean |second difference| of the joint positions,
 cm per frame^2): residual noise can pass a probe by itself (a jittering pelvis "rises" 8 cm), so a pass
-rate only counts next to a jitter close to the data's.
+rate only counts next to a jitter close to the data's. For the same reason the probes are run a second time
+on the samples (and the real motions) low-pass filtered along time (a Gaussian of SMOOTH_SIGMA frames,
+which removes frame-to-frame shaking but keeps a jump's 7-10 frame flight): a pass that survives the filter
+is not noise. Foot skating is given for the samples, the filtered samples (what is left is sliding, not
+shaking) and the real motions.
 
     python benchmarks/bench_t2m_quality.py [--checkpoint PATH] [--steps 50] [--guidance 2.5] [--limit 160]
 """
@@ -24,6 +28,15 @@ from humous_lite.data.synthetic import generate_motion
 from humous_lite.metrics import foot_skating_ratio
 from humous_lite.probes import FAMILIES, family_of, probe
 from humous_lite.train import resolve_data
+
+# frames at 20 fps: the filter's gain is 0 for a 2-frame period, 0.06 for 4 frames, 0.5 for 8, 0.9 for 20
+SMOOTH_SIGMA = 1.5
+
+
+def smooth(joints: np.ndarray) -> np.ndarray:
+    """``(N, 22, 3)`` joints low-pass filtered along time (see SMOOTH_SIGMA)."""
+    from scipy.ndimage import gaussian_filter1d
+    return gaussian_filter1d(joints, SMOOTH_SIGMA, axis=0, mode="nearest")
 
 
 def main():
@@ -48,8 +61,8 @@ def main():
             whole = [c for c in m.captions if c.start == 0 and c.end == 0]
             cases.append((fam, whole[0].text, m.labels, len(m.joints) - 1, m.joints))
     cases = cases[: args.limit]
-    results = defaultdict(lambda: {"n": 0, "pass": 0, "gt_pass": 0})
-    skate, jitter, gt_jitter, t0 = [], [], [], time.time()
+    results = defaultdict(lambda: {"n": 0, "pass": 0, "gt_pass": 0, "pass_smoothed": 0, "gt_pass_smoothed": 0})
+    skate, jitter, gt_jitter, t0 = defaultdict(list), [], [], time.time()
     d2 = lambda j: float(np.abs(np.diff(j, 2, axis=0)).mean() * 100)
     for i in range(0, len(cases), args.batch):
         chunk = cases[i:i + args.batch]
@@ -60,17 +73,26 @@ def main():
             r["n"] += 1
             r["pass"] += probe(fam, j[:n_frames], labels)
             r["gt_pass"] += probe(fam, gt, labels)
+            r["pass_smoothed"] += probe(fam, smooth(j[:n_frames]), labels)
+            r["gt_pass_smoothed"] += probe(fam, smooth(gt), labels)
             jitter.append(d2(j[:n_frames]))
             gt_jitter.append(d2(gt))
             if fam in ("walk", "run"):
-                skate.append(foot_skating_ratio(j[:n_frames]))
+                skate["sample"].append(foot_skating_ratio(j[:n_frames]))
+                skate["sample_smoothed"].append(foot_skating_ratio(smooth(j[:n_frames])))
+                skate["ground_truth"].append(foot_skating_ratio(gt))
     total = sum(r["n"] for r in results.values())
     out = {
         "checkpoint": args.checkpoint or "zoo:mdm_t2m", "sampler": f"DDIM-{args.steps}", "guidance": args.guidance,
         "samples": total, "pass_rate": round(sum(r["pass"] for r in results.values()) / max(total, 1), 3),
         "ground_truth_pass_rate": round(sum(r["gt_pass"] for r in results.values()) / max(total, 1), 3),
+        "smoothing_sigma_frames": SMOOTH_SIGMA,
+        "pass_rate_smoothed": round(sum(r["pass_smoothed"] for r in results.values()) / max(total, 1), 3),
+        "ground_truth_pass_rate_smoothed": round(sum(r["gt_pass_smoothed"] for r in results.values()) / max(total, 1), 3),
         "per_family": {f: {**r, "rate": round(r["pass"] / r["n"], 3)} for f, r in sorted(results.items())},
-        "locomotion_foot_skating": round(float(np.mean(skate)), 4) if skate else None,
+        **({"locomotion_foot_skating": round(float(np.mean(skate["sample"])), 4),
+            "locomotion_foot_skating_smoothed": round(float(np.mean(skate["sample_smoothed"])), 4),
+            "ground_truth_locomotion_foot_skating": round(float(np.mean(skate["ground_truth"])), 4)} if skate else {}),
         "jitter_cm": round(float(np.mean(jitter)), 3), "ground_truth_jitter_cm": round(float(np.mean(gt_jitter)), 3),
         "seconds": round(time.time() - t0, 1),
     }
