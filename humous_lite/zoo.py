@@ -33,12 +33,14 @@ MANIFEST = CHECKPOINTS / "manifest.json"
 
 RECIPES: dict[str, dict[str, tuple[TrainConfig, MDMConfig]]] = {
     "mdm_t2m": {
-        # shipped: 2,000 synthetic motions, MiniLM text, cosine schedule
-        "full": (TrainConfig(data="synthetic:2000:1", steps=4000, batch_size=64, lr=3e-4, warmup=100,
-                             ema_decay=0.995, seed=0), MDMConfig()),
+        # shipped: 2,000 synthetic motions, MiniLM text, cosine schedule; the condition on every frame, the
+        # text layer-normalised, lr 1e-3 (with 3e-4 and the token-only condition: 0.506 of the probes, no
+        # jumps; see models/mdm.py)
+        "full": (TrainConfig(data="synthetic:2000:1", steps=4000, batch_size=64, lr=1e-3, warmup=100,
+                             ema_decay=0.995, seed=0), MDMConfig(frame_condition=True, text_norm=True)),
         # for tests and workshops: seconds on the committed data stub
         "smoke": (TrainConfig(data="stub", steps=30, batch_size=16, lr=3e-4, warmup=5, ema_decay=0.9,
-                              log_every=5, seed=0), MDMConfig()),
+                              log_every=5, seed=0), MDMConfig(frame_condition=True, text_norm=True)),
     },
 }
 

@@ -22,16 +22,26 @@ has to fetch the text through attention. In this small model that is learnt slow
 token is also added to every frame's input, as diffusion U-Nets add their timestep embedding to every
 feature map; the cost is one addition. Measured (``benchmarks/bench_t2m_quality.py``, 160 held-out
 captions, DDIM-50, CFG 2.5): 0.525 of the probes passed after 1,000 steps and 0.656 after 2,000, against
-0.506 for the shipped token-only model after 4,000; jumps still fail and locomotion skates more (0.33
-against 0.15). Off by default, so the shipped recipe retrains identically.
+0.506 for the first shipped (token-only) model after 4,000; jumps still fail and locomotion skates more
+(0.33 against 0.15).
 
 ``text_norm``: the sentence embeddings have norm 1, so the projected text is the weakest part of the
-condition token. In the shipped ``mdm_t2m`` (4,000 steps) it has norm 2.2-3.0, against 6-10 for the timestep
-embedding and 8 for a positional encoding, and captions of different actions are only 1.1-3.5 apart
-("jumps" - "kicks": 1.1). A LayerNorm after the projection gives it norm sqrt(d) from the first step.
+condition token. In the first shipped ``mdm_t2m`` (4,000 steps) it has norm 2.2-3.0, against 6-10 for
+the timestep embedding and 8 for a positional encoding, and captions of different actions are only 1.1-3.5
+apart ("jumps" - "kicks": 1.1). A LayerNorm after the projection gives it norm sqrt(d) from the first step.
 Measured as above: frame_condition + text_norm 0.606 of the probes after 1,000 steps and 0.675 after 2,000
 (frame_condition alone 0.525 and 0.656); token only + text_norm 0.487 after 1,000. Jumps still fail, and the
-samples jitter (3.96 cm per frame^2 after 2,000 steps against 0.55 in the data). Off by default.
+samples jitter (3.96 cm per frame^2 after 2,000 steps against 0.55 in the data).
+
+Both options are off in ``MDMConfig()`` (older checkpoints record their own config) and on in the shipped
+``mdm_t2m``, whose recipe (``zoo.RECIPES``) also raises the learning rate from 3e-4 to 1e-3: after 1,000
+steps lr 1e-3 passed 0.706 of the probes, lr 3e-4 0.606 (0.675 after 2,000). After 4,000 steps: 0.850
+(136 of 160; the real motions 1.00), jumps 10 of 11, kicks 6/8, spins 5/6, turns 5/5, walks 60/77, runs
+12/15; 0.831 with the samples low-pass filtered, so the passes are not shaking. What it still does badly:
+it jitters (3.85 cm per frame^2, the data 0.55) and its feet slide (locomotion foot skating 0.449, 0.331
+after the filter; the real motions 0.0; the first shipped model 0.150 at 0.506 of the probes). MDM's
+geometric losses (``TrainConfig.pos_weight`` etc., 0.1 each, same recipe otherwise) trade the one for the
+other: jitter 1.62, skating 0.234, but 0.662 of the probes (jumps 2/11, kicks 0/8).
 
 Why x0 and not v: predicting v (x0_hat = sqrt(abar) x_t - sqrt(1 - abar) v, Salimans & Ho 2022) was tried
 for 1,000 steps and left noise in every sample (the normalised features' mean |second difference| 2.09
