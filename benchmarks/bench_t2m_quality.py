@@ -71,24 +71,22 @@ def main():
         for (fam, text, labels, n_frames, gt), j in zip(chunk, joints.numpy()):
             r = results[fam]
             r["n"] += 1
-            r["pass"] += probe(fam, j[:n_frames], labels)
-            r["gt_pass"] += probe(fam, gt, labels)
-            r["pass_smoothed"] += probe(fam, smooth(j[:n_frames]), labels)
-            r["gt_pass_smoothed"] += probe(fam, smooth(gt), labels)
-            jitter.append(d2(j[:n_frames]))
+            sample = j[:n_frames]
+            for key, motion in (("pass", sample), ("gt_pass", gt), ("pass_smoothed", smooth(sample)),
+                                ("gt_pass_smoothed", smooth(gt))):
+                r[key] += probe(fam, motion, labels)
+            jitter.append(d2(sample))
             gt_jitter.append(d2(gt))
             if fam in ("walk", "run"):
-                skate["sample"].append(foot_skating_ratio(j[:n_frames]))
-                skate["sample_smoothed"].append(foot_skating_ratio(smooth(j[:n_frames])))
-                skate["ground_truth"].append(foot_skating_ratio(gt))
+                for key, motion in (("sample", sample), ("sample_smoothed", smooth(sample)), ("ground_truth", gt)):
+                    skate[key].append(foot_skating_ratio(motion))
     total = sum(r["n"] for r in results.values())
+    rate = lambda key: round(sum(r[key] for r in results.values()) / max(total, 1), 3)
     out = {
         "checkpoint": args.checkpoint or "zoo:mdm_t2m", "sampler": f"DDIM-{args.steps}", "guidance": args.guidance,
-        "samples": total, "pass_rate": round(sum(r["pass"] for r in results.values()) / max(total, 1), 3),
-        "ground_truth_pass_rate": round(sum(r["gt_pass"] for r in results.values()) / max(total, 1), 3),
+        "samples": total, "pass_rate": rate("pass"), "ground_truth_pass_rate": rate("gt_pass"),
         "smoothing_sigma_frames": SMOOTH_SIGMA,
-        "pass_rate_smoothed": round(sum(r["pass_smoothed"] for r in results.values()) / max(total, 1), 3),
-        "ground_truth_pass_rate_smoothed": round(sum(r["gt_pass_smoothed"] for r in results.values()) / max(total, 1), 3),
+        "pass_rate_smoothed": rate("pass_smoothed"), "ground_truth_pass_rate_smoothed": rate("gt_pass_smoothed"),
         "per_family": {f: {**r, "rate": round(r["pass"] / r["n"], 3)} for f, r in sorted(results.items())},
         **({"locomotion_foot_skating": round(float(np.mean(skate["sample"])), 4),
             "locomotion_foot_skating_smoothed": round(float(np.mean(skate["sample_smoothed"])), 4),
