@@ -36,6 +36,21 @@ Where the paper is silent or loose, and what we chose:
   also keeps the start exact, but slows the start: neither gets a gradient until the other moves.
 - Classifier-free guidance: the unconditional pass drops the text in both the MDM and P but keeps the
   hint, as OmniControl does.
+
+What the branch alone does (the shipped ``spatial_cycle`` on the ``mdm_t2m`` of 2026-12-15; synthetic
+test motions, DDIM-10, CFG 2.5; notebook 03, section 5 plots it). With the pelvis given at every frame,
+the x0 estimate of the first step is 0.66 m from the hint (text-only 1.47 m), 0.33 m at the third,
+and then the error creeps back up to 0.37 m (text-only 0.52 m): the first steps set the trajectory and
+the later ones follow x_t. One-step tests say why: built from noised ground truth, x_t at t = 50 gives
+an x0 estimate 7 cm from the hint; built from the same motion with a consistently wrong root trajectory
+(speed scaled, yaw rate and ground velocity offset, the joint velocities moved with them; 0.86 m off on
+average), the estimate lands 0.32 m from the hint and 0.62 m from the wrong trajectory. Training only
+ever shows x_t that agrees with the hint. Three changes, each 600 steps against the same 600-step
+baseline (dense / one-keyframe pelvis error 0.44 / 0.41 m after sampling), did not help: such perturbed
+x_t for half of the batch (0.51 / 0.57 m), velocity cues derived from the hint as extra branch inputs
+(0.47 / 0.46 m), a 3x learning rate (0.44 / 0.48 m); a guidance term that amplifies the hint
+(``x0 + s (D(hint) - D(no hint))``, no training) made the shipped model worse (s = 1: 0.41 / 0.57 m
+against 0.38 / 0.48 m). The paper reports the same of its model used alone (Sec. 3.4) and refines.
 """
 from __future__ import annotations
 
