@@ -53,6 +53,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_data.py
 	$(BIN)/python benchmarks/bench_mdm.py
 	$(BIN)/python benchmarks/bench_t2m_quality.py
+	$(BIN)/python benchmarks/bench_noise_leak.py
 	$(BIN)/python benchmarks/bench_control.py
 	$(BIN)/python benchmarks/bench_refine.py --mode quality
 	$(BIN)/python benchmarks/bench_refine.py --mode speed

@@ -43,6 +43,20 @@ after the filter; the real motions 0.0; the first shipped model 0.150 at 0.506 o
 geometric losses (``TrainConfig.pos_weight`` etc., 0.1 each, same recipe otherwise) trade the one for the
 other: jitter 1.62, skating 0.234, but 0.662 of the probes (jumps 2/11, kicks 0/8).
 
+Where the jitter and most of the sliding start (``benchmarks/bench_noise_leak.py``): at high noise the
+x0 estimate copies some of the noise. From noised test motions, the second differences of its leg
+channels follow the noise's with a coefficient of 0.076 at t = 900 (the best linear estimator: 0.002,
+because the data hardly changes from frame to frame), and along a DDIM-50 chain the leg flicker of the
+estimate rises from 0.30 at t = 999 to 0.75 by t = 600 and ends at 0.67 (the data 0.072): the later steps
+take the copied noise for motion and keep it. On 32 walks the toes then jump (root-relative second
+difference 16 cm against 1.5 in the data; at "standing" frames toe speed median 0.4 m/s, 90th percentile
+9 m/s) while the model's own toe-velocity channels say 0.05 m/s. The leak hardly falls with training
+(0.080 after 1,000 steps, 0.072-0.076 after 4,000; the first, token-only model 0.108). Two tries that
+did not help (the code was removed): the network reading sqrt(alpha_bar_t) x_t instead of x_t (nothing to
+copy at t = 999, but 0.095 at t = 900 after 1,000 steps: the network scales it back up), and L_foot only
+where t <= 200 (0.1, gated like Eq. 6; 4,000 steps): the late steps flicker less (0.40 at the end of the
+chain), but locomotion skating stays at 0.382 (0.319 filtered) and the probes fall to 0.781 (walks 51/77).
+
 Why x0 and not v: predicting v (x0_hat = sqrt(abar) x_t - sqrt(1 - abar) v, Salimans & Ho 2022) was tried
 for 1,000 steps and left noise in every sample (the normalised features' mean |second difference| 2.09
 against 0.125 in the data; one-step error at t = 300 0.18 against 0.15 for the x0 model). Karras et al.'s

@@ -1,0 +1,87 @@
+"""How much of the noise a text-to-motion checkpoint copies into its x0 estimate, printed as JSON.
+
+The shipped models jitter (bench_t2m_quality: 3.85 cm per frame^2, the data 0.55) and their feet
+slide. This benchmark measures where that starts, in seconds instead of a sampling benchmark's minutes,
+so that it can screen checkpoints during training:
+
+- ``one_step``: for the first test motions (their captions, CFG off) noised to x_t at several t, the
+  x0 estimate's *flicker* (mean |second difference along time| of the leg joints' "ric" channels,
+  normalised units, real frames only) and its *leak*: the least-squares coefficient of the estimate's
+  second differences on those of the noise. ``leak_linear`` is that coefficient for the best *linear*
+  estimator of a signal with the data's power at those frequencies (a P s / (a^2 P + 6 s^2), with
+  a = sqrt(alpha_bar), s = sqrt(1 - alpha_bar), P the data's variance of second differences and 6 the
+  noise's). At high noise it is near zero, because the data hardly changes from frame to frame; at low
+  noise a network that knows the data can leak less than it.
+- ``chain``: the flicker of the x0 estimate along a DDIM-50 chain with CFG 2.5 from seeded noise.
+
+    python benchmarks/bench_noise_leak.py [--checkpoint PATH] [--n 32]
+"""
+import argparse
+import json
+import time
+
+import torch
+
+from humous_lite import zoo
+from humous_lite.data.humanml3d import HumanML3D, collate
+from humous_lite.diffusion import DDIMScheduler, guided
+from humous_lite.train import resolve_data
+
+LEG_JOINTS = (4, 5, 7, 8, 10, 11)  # knees, ankles, toes
+LEG_CHANNELS = [4 + (j - 1) * 3 + a for j in LEG_JOINTS for a in range(3)]  # their ric channels
+ONE_STEP_T = (999, 950, 900, 800, 600, 400, 200, 50)
+
+
+def second_difference(x: torch.Tensor) -> torch.Tensor:
+    """``(B, N, 263)`` -> ``(B, N - 2, len(LEG_CHANNELS))``."""
+    return (x[:, 2:] - 2 * x[:, 1:-1] + x[:, :-2])[..., LEG_CHANNELS]
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--n", type=int, default=32)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    model = zoo.load(path=args.checkpoint) if args.checkpoint else zoo.load("mdm_t2m")
+    data = HumanML3D(resolve_data(model.meta["train_config"]["data"]), "test", random_crop=False)
+    b = collate([data[i] for i in range(min(args.n, len(data)))])
+    n = int(b["length"].max())
+    x0, mask = b["motion"][:, :n], b["mask"][:, :n]
+    keep = (mask[:, 2:] & mask[:, :-2])[..., None].float()
+
+    def flicker(x):
+        return float((second_difference(x).abs() * keep).sum() / (keep.sum() * len(LEG_CHANNELS)))
+
+    text = model.encoder().encode(b["caption"])
+    power = float((second_difference(x0) ** 2 * keep).sum() / (keep.sum() * len(LEG_CHANNELS)))
+    noise = torch.randn(x0.shape, generator=torch.Generator().manual_seed(args.seed))
+    out = {"checkpoint": args.checkpoint or "zoo:mdm_t2m", "motions": len(x0), "data_flicker": round(flicker(x0), 4),
+           "one_step": []}
+    abar = model.diffusion.alphas_cumprod
+    with torch.no_grad():
+        for t in ONE_STEP_T:
+            tt = torch.full((len(x0),), t)
+            pred = model.model(model.diffusion.q_sample(x0, tt, noise), tt, text, mask)
+            e, p = second_difference(noise) * keep, second_difference(pred) * keep
+            a, s = float(abar[t]) ** 0.5, (1 - float(abar[t])) ** 0.5
+            out["one_step"].append({"t": t, "flicker": round(flicker(pred), 4),
+                                    "leak": round(float((p * e).sum() / (e * e).sum()), 4),
+                                    "leak_linear": round(a * power * s / (a * a * power + 6 * s * s), 5)})
+        den = guided(model.denoiser(text, mask), 2.5)
+        sch = DDIMScheduler(model.diffusion)
+        sch.set_timesteps(50)
+        x = torch.randn(x0.shape, generator=torch.Generator().manual_seed(args.seed + 1))
+        out["chain"] = []
+        for t in sch.timesteps.tolist():
+            step = sch.step(den(x, torch.full((len(x),), t)), t, x)
+            out["chain"].append({"t": t, "flicker": round(flicker(step.pred_original_sample), 4)})
+            x = step.prev_sample
+    out["chain"] = out["chain"][::5] + out["chain"][-1:]
+    out["seconds"] = round(time.perf_counter() - t0, 1)
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
