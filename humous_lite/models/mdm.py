@@ -56,6 +56,9 @@ did not help (the code was removed): the network reading sqrt(alpha_bar_t) x_t i
 copy at t = 999, but 0.095 at t = 900 after 1,000 steps: the network scales it back up), and L_foot only
 where t <= 200 (0.1, gated like Eq. 6; 4,000 steps): the late steps flicker less (0.40 at the end of the
 chain), but locomotion skating stays at 0.382 (0.319 filtered) and the probes fall to 0.781 (walks 51/77).
+L_vel alone (``vel_weight`` 0.1, 4,000 steps) cuts the leak to a third (0.027 at t = 900; chain end 0.36),
+the jitter to 1.83 and the skating to 0.272 (0.234 filtered), but passes 0.731 of the probes (kicks 2/8,
+turns 2/5): the same trade as the three geometric losses together.
 
 Why x0 and not v: predicting v (x0_hat = sqrt(abar) x_t - sqrt(1 - abar) v, Salimans & Ho 2022) was tried
 for 1,000 steps and left noise in every sample (the normalised features' mean |second difference| 2.09
