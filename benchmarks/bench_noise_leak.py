@@ -24,7 +24,7 @@ import torch
 
 from humous_lite import zoo
 from humous_lite.data.humanml3d import HumanML3D, collate
-from humous_lite.diffusion import DDIMScheduler, guided
+from humous_lite.diffusion import DDIMScheduler, ddim_sample, guided
 from humous_lite.train import resolve_data
 
 LEG_JOINTS = (4, 5, 7, 8, 10, 11)  # knees, ankles, toes
@@ -70,14 +70,16 @@ def main():
                                     "leak": round(float((p * e).sum() / (e * e).sum()), 4),
                                     "leak_linear": round(a * power * s / (a * a * power + 6 * s * s), 5)})
         den = guided(model.denoiser(text, mask), 2.5)
+        out["chain"] = []
+
+        def recording(x, t):  # the library's DDIM loop, noting each step's x0 estimate
+            x0_hat = den(x, t)
+            out["chain"].append({"t": int(t[0]), "flicker": round(flicker(x0_hat), 4)})
+            return x0_hat
+
         sch = DDIMScheduler(model.diffusion)
         sch.set_timesteps(50)
-        x = torch.randn(x0.shape, generator=torch.Generator().manual_seed(args.seed + 1))
-        out["chain"] = []
-        for t in sch.timesteps.tolist():
-            step = sch.step(den(x, torch.full((len(x),), t)), t, x)
-            out["chain"].append({"t": t, "flicker": round(flicker(step.pred_original_sample), 4)})
-            x = step.prev_sample
+        ddim_sample(recording, torch.randn(x0.shape, generator=torch.Generator().manual_seed(args.seed + 1)), sch)
     out["chain"] = out["chain"][::5] + out["chain"][-1:]
     out["seconds"] = round(time.perf_counter() - t0, 1)
     print(json.dumps(out, indent=1))
