@@ -1,8 +1,10 @@
 """How much of the noise a text-to-motion checkpoint copies into its x0 estimate, printed as JSON.
 
-The shipped models jitter (bench_t2m_quality: 3.85 cm per frame^2, the data 0.55) and their feet
-slide. This benchmark measures where that starts, in seconds instead of a sampling benchmark's minutes,
-so that it can screen checkpoints during training:
+Transformer denoisers without an output filter jitter (``mdm_t2m_base``, bench_t2m_quality: 3.85 cm per
+frame^2, the data 0.55) and their feet slide. This benchmark measures where that starts, in seconds
+instead of a sampling benchmark's minutes, so that it can screen checkpoints during training (it is how
+the shipped ``mdm_t2m``'s output filter was found: leak at t = 900 0.076 for ``mdm_t2m_base``, -0.001
+with the filter; see models/mdm.py):
 
 - ``one_step``: for the first test motions (their captions, CFG off) noised to x_t at several t, the
   x0 estimate's *flicker* (mean |second difference along time| of the leg joints' "ric" channels,
@@ -15,6 +17,7 @@ so that it can screen checkpoints during training:
 - ``chain``: the flicker of the x0 estimate along a DDIM-50 chain with CFG 2.5 from seeded noise.
 
     python benchmarks/bench_noise_leak.py [--checkpoint PATH] [--n 32]
+    python benchmarks/bench_noise_leak.py --checkpoint humous_lite/checkpoints/mdm_t2m_base.pt   # stage 1
 """
 import argparse
 import json

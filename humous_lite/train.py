@@ -62,6 +62,10 @@ class TrainConfig:
     pos_weight: float = 0.0          # lambda_pos: joint positions, m^2
     vel_weight: float = 0.0          # lambda_vel: joint velocities, (m/s)^2
     foot_weight: float = 0.0         # lambda_foot: foot speed where the ground truth is in contact, (m/s)^2
+    # fine-tuning a text-to-motion MDM: start from the EMA weights of ``init`` (a zoo name or a checkpoint
+    # file) and train only the parameters whose names start with ``train_only`` (empty: all)
+    init: str = ""
+    train_only: str = ""
 
     def to_dict(self):
         return asdict(self)
@@ -232,7 +236,16 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         params = model.trainable_parameters()
     else:
         model = MDM(model_config)
-        params = list(model.parameters()) + (list(encoder.parameters()) if encoder.trainable else [])
+        if config.init:
+            _load_init(model, config, encoder, dataset)
+        if config.train_only:
+            for name, p in model.named_parameters():
+                p.requires_grad_(name.startswith(config.train_only))
+            params = [p for p in model.parameters() if p.requires_grad]
+            if not params:
+                raise ValueError(f"train_only: no parameter of the model starts with {config.train_only!r}")
+        else:
+            params = list(model.parameters()) + (list(encoder.parameters()) if encoder.trainable else [])
     if spatial is not None and config.new_layer_lr_scale != 1.0:
         # The zero-initialised injections and the hint projection start from nothing, while the branch's
         # copied layers start from the pretrained MDM: a rate that moves the new layers quickly wrecks the
@@ -267,7 +280,7 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
     last = min(config.steps, stop_after or config.steps)
     n = len(dataset)
     by_length = sorted(range(n), key=lambda i: (len(dataset.entries[i].features), i))
-    model.train()
+    _train_mode(model, config)
     desc = "training MDM" if spatial is None else f"training spatial branch ({config.injection}, cycle {config.cycle_weight:g})"
     bar = tqdm(total=last, initial=state.step, desc=desc, disable=not progress)
     t0, seen, running, running_cycle, running_geo = time.perf_counter(), 0, [], [], []
@@ -334,6 +347,36 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
     if out is not None:
         save_checkpoint(out, payload)
     return payload
+
+
+def _load_init(model: MDM, config: TrainConfig, encoder, dataset: HumanML3D):
+    """``config.init``'s EMA weights into ``model``. The two model configs may differ only in layers that
+    the initial model lacks (``output_filter``), which keep their initialisation. The data are normalised
+    with the initial model's statistics."""
+    base = load_base(config.init)
+    if base.text_encoder != encoder.identity:
+        raise CheckpointMismatch(f"init: {config.init!r} was trained with text encoder {base.text_encoder!r}, "
+                                 f"but text_encoder={config.text_encoder!r} gives {encoder.identity!r}")
+    if base.spatial:
+        raise CheckpointMismatch(f"init: {config.init!r} is a spatial model; expected a text-to-motion MDM")
+    diff = [k for k in config_differences(base.model.config.to_dict(), model.config.to_dict()) if not k.startswith("output_filter:")]
+    if diff or base.model.config.output_filter not in (0, model.config.output_filter):
+        raise CheckpointMismatch(f"init: {config.init!r} does not fit the model config (only output_filter may be added):\n  "
+                                 + "\n  ".join(diff or config_differences(base.model.config.to_dict(), model.config.to_dict())))
+    missing, unexpected = model.load_state_dict(base.model.state_dict(), strict=False)
+    assert not unexpected and all(k.startswith("output_filter.") for k in missing), (missing, unexpected)
+    if encoder.trainable:  # a learned text encoder starts where the initial model's ended
+        encoder.load_state_dict(base.text_state)
+    dataset.normalizer = base.normalizer
+
+
+def _train_mode(model, config: TrainConfig):
+    """Training mode; when only some parameters train, the frozen layers run without dropout (as at
+    inference), while the MDM's condition dropout (decided at the top module) stays on."""
+    model.train()
+    if config.train_only and not config.base:
+        for child in model.children():
+            child.eval()
 
 
 def _spatial_extras(config: TrainConfig, dataset: HumanML3D, encoder) -> dict:

@@ -6,8 +6,10 @@
 Shipped files live in ``humous_lite/checkpoints/`` next to ``manifest.json``, which records for each one
 its recipe, data version, seed, final loss, where it was trained, and the file's sha256 (checked on
 load). Weights are stored in float16 (inference only; training state is not shipped). Rebuild every
-shipped checkpoint with ``humous zoo-train NAME --profile full --export``, ``mdm_t2m`` first (the spatial
-branches ``spatial_nocycle``, ``spatial_cycle`` and ``spatial_additive`` are trained on top of it).
+shipped checkpoint with ``humous zoo-train NAME --profile full --export`` in this order: ``mdm_t2m_base``
+(the text-to-motion transformer), ``mdm_t2m`` (the same plus its output filter, fine-tuned from
+``mdm_t2m_base``), then the spatial branches ``spatial_nocycle``, ``spatial_cycle`` and ``spatial_additive``
+(trained on top of the frozen ``mdm_t2m``).
 """
 from __future__ import annotations
 
@@ -31,16 +33,25 @@ from .train import train as _train_loop
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 MANIFEST = CHECKPOINTS / "manifest.json"
 
+_T2M = MDMConfig(frame_condition=True, text_norm=True)
 RECIPES: dict[str, dict[str, tuple[TrainConfig, MDMConfig]]] = {
-    "mdm_t2m": {
-        # shipped: 2,000 synthetic motions, MiniLM text, cosine schedule; the condition on every frame, the
-        # text layer-normalised, lr 1e-3 (with 3e-4 and the token-only condition: 0.506 of the probes, no
-        # jumps; see models/mdm.py)
+    # stage 1 of the text-to-motion model: 2,000 synthetic motions, MiniLM text, cosine schedule; the
+    # condition on every frame, the text layer-normalised, lr 1e-3 (with 3e-4 and the token-only condition:
+    # 0.506 of the probes, no jumps; see models/mdm.py)
+    "mdm_t2m_base": {
         "full": (TrainConfig(data="synthetic:2000:1", steps=4000, batch_size=64, lr=1e-3, warmup=100,
-                             ema_decay=0.995, seed=0), MDMConfig(frame_condition=True, text_norm=True)),
+                             ema_decay=0.995, seed=0), _T2M),
         # for tests and workshops: seconds on the committed data stub
         "smoke": (TrainConfig(data="stub", steps=30, batch_size=16, lr=3e-4, warmup=5, ema_decay=0.9,
-                              log_every=5, seed=0), MDMConfig(frame_condition=True, text_norm=True)),
+                              log_every=5, seed=0), _T2M),
+    },
+    # stage 2, the shipped text-to-motion model: stage 1 plus the noise-gated output filter, fine-tuned
+    # together from stage 1's weights (the x0 estimate stops copying the noise; see models/mdm.py, OutputFilter)
+    "mdm_t2m": {
+        "full": (TrainConfig(data="synthetic:2000:1", steps=1000, batch_size=64, lr=3e-4, warmup=50,
+                             ema_decay=0.995, seed=0, init="mdm_t2m_base"), MDMConfig(**{**_T2M.to_dict(), "output_filter": 5})),
+        "smoke": (TrainConfig(data="stub", steps=30, batch_size=16, lr=3e-4, warmup=5, ema_decay=0.9,
+                              log_every=5, seed=0, init="mdm_t2m_base"), MDMConfig(**{**_T2M.to_dict(), "output_filter": 5})),
     },
 }
 

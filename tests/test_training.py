@@ -110,7 +110,7 @@ def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
 
 
 def test_smoke_recipe_loss_falls(tmp_path):
-    payload = zoo.train("mdm_t2m", "smoke", out=tmp_path / "smoke.pt", progress=False)
+    payload = zoo.train("mdm_t2m_base", "smoke", out=tmp_path / "smoke.pt", progress=False)
     losses = [h["loss"] for h in payload["history"]]
     assert len(losses) >= 4 and losses[-1] < 0.85 * losses[0], losses
     model = zoo.load(path=tmp_path / "smoke.pt")

@@ -208,7 +208,7 @@ class SpatialMDM(nn.Module):
             pad = MDM.key_padding(mask, b, n, x.device)
             for layer, inject, out in zip(base.layers, self.inject, branch["outs"]):
                 h = inject(layer(h, src_key_padding_mask=pad), out, branch["keys"])
-        return base.output_proj(h[:, 1:])
+        return base.decode(h, t, mask)
 
     def num_parameters(self, trainable_only: bool = False) -> int:
         return sum(p.numel() for p in (self.trainable_parameters() if trainable_only else self.parameters()))

@@ -34,12 +34,12 @@ Measured as above: frame_condition + text_norm 0.606 of the probes after 1,000 s
 samples jitter (3.96 cm per frame^2 after 2,000 steps against 0.55 in the data).
 
 Both options are off in ``MDMConfig()`` (older checkpoints record their own config) and on in the shipped
-``mdm_t2m``, whose recipe (``zoo.RECIPES``) also raises the learning rate from 3e-4 to 1e-3: after 1,000
+``mdm_t2m_base`` (stage 1 of the shipped ``mdm_t2m``, see the output filter below), whose recipe (``zoo.RECIPES``) also raises the learning rate from 3e-4 to 1e-3: after 1,000
 steps lr 1e-3 passed 0.706 of the probes, lr 3e-4 0.606 (0.675 after 2,000). After 4,000 steps: 0.850
 (136 of 160; the real motions 1.00), jumps 10 of 11, kicks 6/8, spins 5/6, turns 5/5, walks 60/77, runs
 12/15; 0.831 with the samples low-pass filtered, so the passes are not shaking. What it still does badly:
 it jitters (3.85 cm per frame^2, the data 0.55) and its feet slide (locomotion foot skating 0.449, 0.331
-after the filter; the real motions 0.0; the first shipped model 0.150 at 0.506 of the probes). MDM's
+after the low-pass filter; the real motions 0.0; the first shipped model 0.150 at 0.506 of the probes). MDM's
 geometric losses (``TrainConfig.pos_weight`` etc., 0.1 each, same recipe otherwise) trade the one for the
 other: jitter 1.62, skating 0.234, but 0.662 of the probes (jumps 2/11, kicks 0/8).
 
@@ -59,6 +59,34 @@ chain), but locomotion skating stays at 0.382 (0.319 filtered) and the probes fa
 L_vel alone (``vel_weight`` 0.1, 4,000 steps) cuts the leak to a third (0.027 at t = 900; chain end 0.36),
 the jitter to 1.83 and the skating to 0.272 (0.234 filtered), but passes 0.731 of the probes (kicks 2/8,
 turns 2/5): the same trade as the three geometric losses together.
+
+The output filter (``output_filter``, on in the shipped ``mdm_t2m``): ``OutputFilter`` gives the network
+what the leak above says it lacks, a cheap way to drop frame-to-frame change from its estimate at the noise
+levels where that change is noise. A per-channel 5-tap temporal filter on x0_hat, whose strength g(t) is an
+MLP of the timestep (zero at the start, so the filtered model starts as the unfiltered one). The shipped
+model is stage 1 (``mdm_t2m_base``: the recipe above, 4,000 steps) with the filter added and everything
+fine-tuned together for 1,000 steps at lr 3e-4 (``zoo.RECIPES["mdm_t2m"]``, 13 min on two threads).
+Measured with ``benchmarks/bench_noise_leak.py`` and ``bench_t2m_quality.py`` (three sampling seeds: 0,
+1000, 2000; the data: chain flicker 0.072, jitter 0.55, skating 0.0):
+
+==========================================  =========  =============  ===================  ===================  ================
+model                                       leak 900   chain flicker  probes passed        locomotion skating   jitter (cm/f^2)
+==========================================  =========  =============  ===================  ===================  ================
+stage 1 (``mdm_t2m_base``)                  0.076      0.67           0.850 0.863 0.894    0.449 0.442 0.458    3.85 3.95 3.85
+filter alone on frozen stage 1, 1,500 steps -0.003     0.20           0.775 0.800 0.831    0.329 0.321 0.371    1.16 1.17 1.16
+fine-tuned together (shipped ``mdm_t2m``)   -0.001     0.060          0.831 0.806 0.831    0.352 0.355 0.374    0.43 0.43 0.43
+==========================================  =========  =============  ===================  ===================  ================
+
+The leak is gone at every level (0.0009-0.006 from t = 999 to 50, under the linear estimator's bound), the
+chain no longer builds flicker (0.061 at t = 999, 0.10 at t = 600, 0.060 at the end) and the jitter falls
+ninefold, to below the data's. The cost is 3-6 points of the probes (kicks 5/8, 5/8, 6/8 against 6/8 each
+time; spins 4, 3, 2 of 6 against 5, 3, 5), and the feet still slide (0.35-0.37): what is left of the skating
+is sliding, not shaking (the low-pass filtered samples skate almost as much, 0.34-0.36). The filter learnt
+alone on the frozen stage 1 (``TrainConfig.train_only = "output_filter"``) removes the leak too but keeps
+more of the late-step flicker and loses more probes; its gate, opened only where t >= 200 or t >= 400 at
+inference, did not win the probes back (0.781, 0.769 at seed 0), so the lost passes are made at high noise.
+The filter acts on the output, not the input, because the copied noise reaches x0_hat through the residual
+stream of every layer, not only through the input projection.
 
 Why x0 and not v: predicting v (x0_hat = sqrt(abar) x_t - sqrt(1 - abar) v, Salimans & Ho 2022) was tried
 for 1,000 steps and left noise in every sample (the normalised features' mean |second difference| 2.09
@@ -106,6 +134,7 @@ class MDMConfig:
     feature_dim: int = FEATURE_DIM
     frame_condition: bool = False    # also add the condition token to every frame token (see the module docstring)
     text_norm: bool = False          # LayerNorm after the text projection (see the module docstring)
+    output_filter: int = 0           # taps of the noise-gated temporal filter on x0_hat (0: none; see OutputFilter)
 
     def to_dict(self):
         return asdict(self)
@@ -119,6 +148,43 @@ def sinusoidal_table(length: int, dim: int) -> torch.Tensor:
     pe[:, 0::2] = torch.sin(pos * div)
     pe[:, 1::2] = torch.cos(pos * div)
     return pe
+
+
+class OutputFilter(nn.Module):
+    """x0_hat + g(t) * (k * x0_hat): a per-channel temporal filter whose strength depends on the noise level
+    (see the module docstring for why the shipped model needs it and what it measured).
+
+    ``k`` is a depthwise convolution over frames, initialised to a binomial low-pass minus the identity
+    (so g = 1 is a plain smoothing, g = 0 the unfiltered estimate), and ``g(t) (B, 263)`` comes from an MLP
+    of the timestep's sinusoid whose last layer starts at zero: a model with the filter starts as the
+    model without it. Both are trained. Frames past a motion's length are replaced by its last real frame
+    before the convolution, so padding never leaks into the motion.
+    """
+
+    def __init__(self, channels: int, d_model: int, taps: int):
+        super().__init__()
+        if taps < 3 or taps % 2 == 0:
+            raise ValueError(f"output_filter: expected an odd number of taps >= 3 (or 0 for none), got {taps}")
+        binomial = torch.tensor([math.comb(taps - 1, i) for i in range(taps)], dtype=torch.float32)
+        kernel = binomial / binomial.sum()
+        kernel[taps // 2] -= 1.0
+        self.kernel = nn.Parameter(kernel.repeat(channels, 1))          # (C, taps)
+        self.gate = nn.Sequential(nn.Linear(d_model, d_model), nn.SiLU(), nn.Linear(d_model, channels))
+        nn.init.zeros_(self.gate[-1].weight)
+        nn.init.zeros_(self.gate[-1].bias)
+
+    def forward(self, x: torch.Tensor, t_sinusoid: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        b, n, c = x.shape
+        if mask is not None:
+            last = (mask.long().sum(1) - 1).clamp_min(0)                  # (B,)
+            index = torch.minimum(torch.arange(n, device=x.device)[None], last[:, None])
+            x_in = x.gather(1, index[..., None].expand(-1, -1, c))
+        else:
+            x_in = x
+        r = self.kernel.shape[1] // 2
+        y = nn.functional.pad(x_in.transpose(1, 2), (r, r), mode="replicate")
+        y = nn.functional.conv1d(y, self.kernel[:, None], groups=c).transpose(1, 2)
+        return x + self.gate(t_sinusoid)[:, None] * y
 
 
 class MDM(nn.Module):
@@ -138,6 +204,8 @@ class MDM(nn.Module):
             nn.TransformerEncoderLayer(c.d_model, c.num_heads, c.ff_size, c.dropout, activation="gelu", batch_first=True)
             for _ in range(c.num_layers))
         self.output_proj = nn.Linear(c.d_model, c.feature_dim)
+        if c.output_filter:
+            self.output_filter = OutputFilter(c.feature_dim, c.d_model, c.output_filter)
 
     def text_keep(self, text: torch.Tensor, uncond=False, generator: torch.Generator | None = None,
                   training: bool | None = None) -> torch.Tensor:
@@ -193,7 +261,14 @@ class MDM(nn.Module):
         with no_fastpath():
             for layer in self.layers:
                 h = layer(h, src_key_padding_mask=pad)
-        return self.output_proj(h[:, 1:])
+        return self.decode(h, t, mask)
+
+    def decode(self, h: torch.Tensor, t: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """The last layer's tokens ``(B, N + 1, d)`` -> x0_hat ``(B, N, 263)`` (the spatial model shares it)."""
+        x0 = self.output_proj(h[:, 1:])
+        if self.config.output_filter:
+            x0 = self.output_filter(x0, self.time_table[t], mask)
+        return x0
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -204,4 +279,5 @@ class MDM(nn.Module):
         n = (n_frames or c.max_frames) + 1
         per_layer = 2 * n * (4 * c.d_model ** 2 + 2 * c.d_model * c.ff_size) + 4 * n * n * c.d_model
         io = 2 * (n - 1) * 2 * c.feature_dim * c.d_model
-        return int(c.num_layers * per_layer + io)
+        filt = 2 * (n - 1) * c.feature_dim * (c.output_filter + 1) if c.output_filter else 0
+        return int(c.num_layers * per_layer + io + filt)
