@@ -37,7 +37,7 @@ Where the paper is silent or loose, and what we chose:
 - Classifier-free guidance: the unconditional pass drops the text in both the MDM and P but keeps the
   hint, as OmniControl does.
 
-What the branch alone does (the shipped ``spatial_cycle`` on the ``mdm_t2m`` of 2026-12-15; synthetic
+What the branch alone does (``spatial_cycle`` of 2026-12-15, trained on what is now ``mdm_t2m_base``; synthetic
 test motions, DDIM-10, CFG 2.5; notebook 03, section 5 plots it). With the pelvis given at every frame,
 the x0 estimate of the first step is 0.66 m from the hint (text-only 1.47 m), 0.33 m at the third,
 and then the error creeps back up to 0.37 m (text-only 0.52 m): the first steps set the trajectory and
