@@ -359,10 +359,13 @@ def _load_init(model: MDM, config: TrainConfig, encoder, dataset: HumanML3D):
                                  f"but text_encoder={config.text_encoder!r} gives {encoder.identity!r}")
     if base.spatial:
         raise CheckpointMismatch(f"init: {config.init!r} is a spatial model; expected a text-to-motion MDM")
-    diff = [k for k in config_differences(base.model.config.to_dict(), model.config.to_dict()) if not k.startswith("output_filter:")]
-    if diff or base.model.config.output_filter not in (0, model.config.output_filter):
+    theirs, mine = base.model.config.to_dict(), model.config.to_dict()
+    if theirs["output_filter"] == 0:  # a filter may be added; any other difference is a mismatch
+        theirs["output_filter"] = mine["output_filter"]
+    diff = config_differences(theirs, mine)
+    if diff:
         raise CheckpointMismatch(f"init: {config.init!r} does not fit the model config (only output_filter may be added):\n  "
-                                 + "\n  ".join(diff or config_differences(base.model.config.to_dict(), model.config.to_dict())))
+                                 + "\n  ".join(diff))
     missing, unexpected = model.load_state_dict(base.model.state_dict(), strict=False)
     assert not unexpected and all(k.startswith("output_filter.") for k in missing), (missing, unexpected)
     if encoder.trainable:  # a learned text encoder starts where the initial model's ended

@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import os
 import platform
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
@@ -34,6 +34,7 @@ CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 MANIFEST = CHECKPOINTS / "manifest.json"
 
 _T2M = MDMConfig(frame_condition=True, text_norm=True)
+_T2M_FILTERED = replace(_T2M, output_filter=5)
 RECIPES: dict[str, dict[str, tuple[TrainConfig, MDMConfig]]] = {
     # stage 1 of the text-to-motion model: 2,000 synthetic motions, MiniLM text, cosine schedule; the
     # condition on every frame, the text layer-normalised, lr 1e-3 (with 3e-4 and the token-only condition:
@@ -49,9 +50,9 @@ RECIPES: dict[str, dict[str, tuple[TrainConfig, MDMConfig]]] = {
     # together from stage 1's weights (the x0 estimate stops copying the noise; see models/mdm.py, OutputFilter)
     "mdm_t2m": {
         "full": (TrainConfig(data="synthetic:2000:1", steps=1000, batch_size=64, lr=3e-4, warmup=50,
-                             ema_decay=0.995, seed=0, init="mdm_t2m_base"), MDMConfig(**{**_T2M.to_dict(), "output_filter": 5})),
+                             ema_decay=0.995, seed=0, init="mdm_t2m_base"), _T2M_FILTERED),
         "smoke": (TrainConfig(data="stub", steps=30, batch_size=16, lr=3e-4, warmup=5, ema_decay=0.9,
-                              log_every=5, seed=0, init="mdm_t2m_base"), MDMConfig(**{**_T2M.to_dict(), "output_filter": 5})),
+                              log_every=5, seed=0, init="mdm_t2m_base"), _T2M_FILTERED),
     },
 }
 
