@@ -38,7 +38,9 @@ Where the paper is silent or loose, and what we chose:
   hint, as OmniControl does.
 
 What the branch alone does (``spatial_cycle`` of 2026-12-15, trained on what is now ``mdm_t2m_base``; synthetic
-test motions, DDIM-10, CFG 2.5; notebook 03, section 5 plots it). With the pelvis given at every frame,
+test motions, DDIM-10, CFG 2.5; notebook 03, section 5 plots it; the retrained branches of 2026-12-16 on the
+filtered ``mdm_t2m``: average error over all joints and densities 0.430 m against text-only 0.439 m, without
+the cycle loss 0.487 m, ``benchmarks/bench_control.py``). With the pelvis given at every frame,
 the x0 estimate of the first step is 0.66 m from the hint (text-only 1.47 m), 0.33 m at the third,
 and then the error creeps back up to 0.37 m (text-only 0.52 m): the first steps set the trajectory and
 the later ones follow x_t. One-step tests say why: built from noised ground truth, x_t at t = 50 gives
