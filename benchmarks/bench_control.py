@@ -11,6 +11,7 @@ bootstrap 95 % interval, and the per-step training-time overhead of the cycle lo
     python benchmarks/bench_control.py [--models mdm_t2m spatial_nocycle spatial_cycle] [--samples 32] [--steps 20]
 """
 import argparse
+import dataclasses
 import json
 import time
 
@@ -20,6 +21,7 @@ import torch
 from humous_lite import zoo
 from humous_lite.data.hints import DENSITIES, make_hints
 from humous_lite.data.humanml3d import HumanML3D, collate
+from humous_lite.foot_guidance import FootGuidance
 from humous_lite.metrics import control_errors, foot_skating_ratio
 from humous_lite.representation import features_to_joints
 from humous_lite.skeleton import CONTROLLABLE_JOINTS, JOINT_NAMES
@@ -92,7 +94,10 @@ def main():
     ap.add_argument("--densities", nargs="+", type=int, default=list(DENSITIES))
     ap.add_argument("--seed", type=int, default=10)
     ap.add_argument("--no-overhead", action="store_true")
+    ap.add_argument("--foot-guidance", default=None, metavar="K=V,...",
+                    help="sample with humous_lite.foot_guidance.FootGuidance ('default' or e.g. strength=0.3,t_max=400)")
     args = ap.parse_args()
+    fg = FootGuidance.from_spec(args.foot_guidance) if args.foot_guidance else None
     models = {m: (zoo.load(path=m) if m.endswith(".pt") else zoo.load(m)) for m in args.models}
     spec = next(iter(models.values())).meta["train_config"]["data"]
     captions, lengths, gt = test_batch(spec, args.samples)
@@ -106,7 +111,7 @@ def main():
             row = {}
             for name, model in models.items():
                 _, joints = model.sample(captions, lengths, steps=args.steps, guidance=args.guidance, seed=args.seed,
-                                         hint=hint if model.spatial else None)
+                                         hint=hint if model.spatial else None, foot_guidance=fg)
                 e = control_errors(joints.numpy(), hint.positions.numpy(), hint.mask.numpy())
                 sk = foot_skating_ratio(joints.numpy(), lengths.tolist())
                 row[name] = {k: round(v, 4) for k, v in e.items() if k != "per_sample"} | {"foot_skating": round(sk, 4)}
@@ -120,6 +125,7 @@ def main():
         summary[name]["per_joint_avg_err"] = {
             s: round(float(np.mean([per_setting[f"{s}@{d}"][name]["avg_err"] for d in args.densities])), 4) for s in args.settings}
     out = {"samples_per_setting": len(captions), "sampler": f"DDIM-{args.steps}", "guidance": args.guidance,
+           "foot_guidance": None if fg is None else dataclasses.asdict(fg),
            "settings": args.settings, "densities": args.densities, "summary": summary}
     names = list(models)
     text_only = [m for m in names if not models[m].spatial]

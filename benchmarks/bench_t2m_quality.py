@@ -13,8 +13,10 @@ is not noise. Foot skating is given for the samples, the filtered samples (what 
 shaking) and the real motions.
 
     python benchmarks/bench_t2m_quality.py [--checkpoint PATH] [--steps 50] [--guidance 2.5] [--limit 160]
+                                           [--seed 0] [--foot-guidance default | key=value,...]
 """
 import argparse
+import dataclasses
 import json
 import time
 from collections import defaultdict
@@ -25,6 +27,7 @@ import torch
 from humous_lite import zoo
 from humous_lite.data.humanml3d import load_entries
 from humous_lite.data.synthetic import generate_motion
+from humous_lite.foot_guidance import FootGuidance
 from humous_lite.metrics import foot_skating_ratio
 from humous_lite.probes import FAMILIES, family_of, probe
 from humous_lite.train import resolve_data
@@ -47,7 +50,10 @@ def main():
     ap.add_argument("--limit", type=int, default=160)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--foot-guidance", default=None, metavar="K=V,...",
+                    help="sample with humous_lite.foot_guidance.FootGuidance ('default' or e.g. strength=0.3,iterations=10)")
     args = ap.parse_args()
+    fg = FootGuidance.from_spec(args.foot_guidance) if args.foot_guidance else None
     model = zoo.load(path=args.checkpoint) if args.checkpoint else zoo.load("mdm_t2m")
     spec = model.meta["train_config"]["data"]
     root = resolve_data(spec)
@@ -67,7 +73,8 @@ def main():
     for i in range(0, len(cases), args.batch):
         chunk = cases[i:i + args.batch]
         lengths = [c[3] for c in chunk]
-        _, joints = model.sample([c[1] for c in chunk], lengths, steps=args.steps, guidance=args.guidance, seed=args.seed + i)
+        _, joints = model.sample([c[1] for c in chunk], lengths, steps=args.steps, guidance=args.guidance, seed=args.seed + i,
+                                 foot_guidance=fg)
         for (fam, text, labels, n_frames, gt), j in zip(chunk, joints.numpy()):
             r = results[fam]
             r["n"] += 1
@@ -84,6 +91,7 @@ def main():
     rate = lambda key: round(sum(r[key] for r in results.values()) / max(total, 1), 3)
     out = {
         "checkpoint": args.checkpoint or "zoo:mdm_t2m", "sampler": f"DDIM-{args.steps}", "guidance": args.guidance,
+        "foot_guidance": None if fg is None else dataclasses.asdict(fg),
         "samples": total, "pass_rate": rate("pass"), "ground_truth_pass_rate": rate("gt_pass"),
         "smoothing_sigma_frames": SMOOTH_SIGMA,
         "pass_rate_smoothed": rate("pass_smoothed"), "ground_truth_pass_rate_smoothed": rate("gt_pass_smoothed"),

@@ -125,9 +125,12 @@ class TextToMotion:
     @torch.no_grad()
     def sample(self, captions: list[str], lengths, steps: int = 50, guidance: float = 2.5, seed: int = 0,
                sampler: str = "ddim", eta: float = 0.0, progress: bool = False, x_T: torch.Tensor | None = None,
-               hint: Hint | None = None):
+               hint: Hint | None = None, foot_guidance=None):
         """Generate motions for ``captions`` with ``lengths`` (frames): returns normalised features
         ``(B, max_len, 263)`` and global joints ``(B, max_len, 22, 3)`` (frames past a length are padding).
+
+        ``foot_guidance``: a :class:`~humous_lite.foot_guidance.FootGuidance` plants the feet while
+        sampling (the estimate of each step is corrected; the model is unchanged); None: plain sampling.
 
         ``hint`` (spatial models only): positions ``(B, N >= max_len, 22, 3)`` and mask, checked with
         :func:`~humous_lite.data.hints.validate_hint`; frames past ``max_len`` must be unconstrained."""
@@ -154,6 +157,11 @@ class TextToMotion:
         if x_T is None:
             x_T = torch.randn(len(captions), n, self.model.config.feature_dim, generator=g)
         den = guided(self.denoiser(text, mask, hint), guidance)
+        if foot_guidance is not None:
+            from .foot_guidance import FootGuidance, with_foot_guidance
+            if not isinstance(foot_guidance, FootGuidance):
+                raise ValueError(f"foot_guidance: expected a FootGuidance or None, got {type(foot_guidance).__name__}")
+            den = with_foot_guidance(den, self.normalizer, mask, foot_guidance)
         if sampler == "ddim":
             sch = DDIMScheduler(self.diffusion)
             sch.set_timesteps(steps)
