@@ -35,7 +35,7 @@ CFG 2.5 unless given; strength 0.3, 10 iterations, sigma 2 unless given; 2026-12
 
 | sampling | seed | probe pass | walk | locomotion skating (low-passed) | jitter cm/f^2 | s (1 thread) |
 |---|---|---|---|---|---|---|
-| plain | 0 / 1000 / 2000 | 0.831 / 0.806 / 0.831 | 60/77 (seed 0) | 0.352 / 0.355 / 0.374 | 0.43 | 70 (2 threads) |
+| plain | 0 / 1000 / 2000 | 0.831 / 0.806 / 0.831 | 60/77 (seed 0) | 0.352 / 0.355 / 0.374 | 0.43 | 142 |
 | **default** (t_max 600) | 0 / 1000 / 2000 | 0.794 / 0.794 / 0.806 | 53 / 54 / 58 | **0.078 / 0.089 / 0.089** (0.10-0.11) | 0.35 | 175-185 |
 | t_max 999 | 0 | 0.781 | 52 | 0.071 (0.092) | 0.34 | 202 |
 | t_max 400 | 0 | 0.800 | 55 | 0.085 (0.111) | 0.36 | 162 |
@@ -44,12 +44,21 @@ CFG 2.5 unless given; strength 0.3, 10 iterations, sigma 2 unless given; 2026-12
 | t_max 600, strength 0.5, 5 iterations | 0 | 0.794 | 54 | 0.135 (0.149) | 0.36 | 156 |
 | default, CFG 3.0 | 0 | 0.825 | 60 | 0.094 (0.113) | 0.35 | 187 |
 | t_max 999, CFG 3.0 | 0 | 0.794 | 54 | 0.085 (0.102) | 0.35 | 211 |
+| hold_path | 0 | 0.875 | 64 | 0.182 (0.212) | 0.39 | 177 |
+| hold_path, 20 iterations, strength 0.5 | 0 | 0.875 | 64 | 0.143 (0.157) | 0.37 | 220 |
+| hold_path, t_max 400 | 0 | 0.850 | 60 | 0.168 (0.197) | 0.38 | 165 |
+
+(Times on one thread with another benchmark beside it; the same for the plain row.)
 
 So the guidance cuts the sliding about fourfold at a cost of 2-4 probe points, almost all of them walks
 that the later steps slow below the probe's 0.25 m/s (the root is held during the correction, but the
 model re-predicts it at the next step from legs that now step in place). What is left is about half
 sliding in contact and half swings that do not lift the toe above 5 cm (the model's own contact label is
 off there, so the term does not act; 24 test walks, 41 % of the remaining skating frames in contact).
+``hold_path`` tests that reading: after the first guided step the estimate's root channels are replaced by
+that step's, so later steps cannot slow the body. The walks are then kept (64 of 77, more than plain
+sampling's 60: the plain chain itself slows walks, root speed 0.78 m/s at t = 599 and 0.61 at the end), but
+the feet, planted against the faster body, slide twice as much as with the default.
 """
 from __future__ import annotations
 
@@ -73,6 +82,7 @@ class FootGuidance:
     sigma: float = 2.0         # frames: the low-pass of the correction along time
     t_max: int = 600           # applied at the denoising steps with t <= t_max
     move_root: bool = False    # True: the root channels are corrected too (the body then stops instead)
+    hold_path: bool = False    # experimental: after the first guided step, the root channels keep its estimate
 
     def __post_init__(self):
         if not 0.0 < self.strength <= 1.0:
@@ -134,7 +144,17 @@ def plant_feet(x0: torch.Tensor, normalizer, mask: torch.Tensor, config: FootGui
 def with_foot_guidance(denoise, normalizer, mask: torch.Tensor, config: FootGuidance = FootGuidance()):
     """Wrap ``denoise(x_t, t (B,)) -> x0_hat`` (after classifier-free guidance) so that its estimate is
     corrected by :func:`plant_feet` at the steps with t <= ``config.t_max``; works with any sampler loop."""
+    held = {}
+
     def f(x, t):
         x0 = denoise(x, t)
-        return plant_feet(x0, normalizer, mask, config) if int(t.max()) <= config.t_max else x0
+        if int(t.max()) > config.t_max:
+            return x0
+        if config.hold_path:
+            if "root" in held:
+                x0 = x0.clone()
+                x0[..., ROOT_CHANNELS] = held["root"]
+            else:
+                held["root"] = x0[..., ROOT_CHANNELS].clone()
+        return plant_feet(x0, normalizer, mask, config)
     return f

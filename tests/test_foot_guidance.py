@@ -78,6 +78,12 @@ def test_the_wrapper_applies_below_t_max_only(walk):
     den = with_foot_guidance(lambda x_t, t: xs, normalizer, mask, FootGuidance(t_max=400, iterations=2))
     assert torch.equal(den(xs, torch.tensor([900])), xs)
     assert not torch.equal(den(xs, torch.tensor([400])), xs)
+    # hold_path: the root channels of later steps are those of the first guided step
+    estimates = iter([xs, _slide(normalizer, x, extra=0.06)])
+    den = with_foot_guidance(lambda x_t, t: next(estimates), normalizer, mask,
+                             FootGuidance(t_max=400, iterations=1, hold_path=True))
+    first, second = den(xs, torch.tensor([400])), den(xs, torch.tensor([300]))
+    assert torch.equal(second[..., :4], first[..., :4]) and torch.equal(first[..., :4], xs[..., :4])
 
 
 @pytest.mark.parametrize("kwargs, name", [({"strength": 0.0}, "strength"), ({"strength": 1.5}, "strength"),
