@@ -104,6 +104,9 @@ class FootGuidance:
             kw = {k.strip(): ast.literal_eval(v.strip()) for k, v in (kv.split("=") for kv in spec.split(","))}
         except (ValueError, SyntaxError) as err:
             raise ValueError(f"foot guidance: expected 'default' or 'key=value,...', got {spec!r}") from err
+        fields = set(cls.__dataclass_fields__)
+        if set(kw) - fields:
+            raise ValueError(f"foot guidance: unknown setting(s) {sorted(set(kw) - fields)} in {spec!r}; expected some of {sorted(fields)}")
         return cls(**kw)
 
 

@@ -94,6 +94,15 @@ def test_bad_settings_name_the_argument(kwargs, name):
         FootGuidance(**kwargs)
 
 
+def test_settings_from_the_command_line():
+    assert FootGuidance.from_spec("default") == FootGuidance()
+    assert FootGuidance.from_spec("strength=0.5, t_max=400,hold_path=True") == FootGuidance(strength=0.5, t_max=400, hold_path=True)
+    with pytest.raises(ValueError, match="unknown setting"):
+        FootGuidance.from_spec("strenght=0.5")
+    with pytest.raises(ValueError, match="key=value"):
+        FootGuidance.from_spec("strength")
+
+
 def test_sampling_with_foot_guidance_is_seeded_and_plants_the_feet():
     model = zoo.load("mdm_t2m")
     caps, lengths = ["a person walks forward quickly."] * 2, [60, 48]
