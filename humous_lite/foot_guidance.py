@@ -47,6 +47,8 @@ CFG 2.5 unless given; strength 0.3, 10 iterations, sigma 2 unless given; 2026-12
 | hold_path | 0 | 0.875 | 64 | 0.182 (0.212) | 0.39 | 177 |
 | hold_path, 20 iterations, strength 0.5 | 0 | 0.875 | 64 | 0.143 (0.157) | 0.37 | 220 |
 | hold_path, t_max 400 | 0 | 0.850 | 60 | 0.168 (0.197) | 0.38 | 165 |
+| hold_path, release_t 400 | 0 | 0.794 | 53 | 0.084 (0.105) | 0.35 | 184 |
+| hold_path, release_t 200 | 0 | 0.806 | 55 | 0.083 (0.105) | 0.35 | 180 |
 
 (Times on one thread with another benchmark beside it; the same for the plain row.)
 
@@ -58,7 +60,10 @@ off there, so the term does not act; 24 test walks, 41 % of the remaining skatin
 ``hold_path`` tests that reading: after the first guided step the estimate's root channels are replaced by
 that step's, so later steps cannot slow the body. The walks are then kept (64 of 77, more than plain
 sampling's 60: the plain chain itself slows walks, root speed 0.78 m/s at t = 599 and 0.61 at the end), but
-the feet, planted against the faster body, slide twice as much as with the default.
+the feet, planted against the faster body, slide twice as much as with the default. Released at t = 200
+(``release_t``), the last steps slow the walks again (55 of 77) and the sliding returns to the default's:
+planted feet and the walking speed trade against each other at every setting tried, as if the legs' steps
+were too short for the body's speed.
 """
 from __future__ import annotations
 
@@ -83,6 +88,7 @@ class FootGuidance:
     t_max: int = 600           # applied at the denoising steps with t <= t_max
     move_root: bool = False    # True: the root channels are corrected too (the body then stops instead)
     hold_path: bool = False    # experimental: after the first guided step, the root channels keep its estimate
+    release_t: int = 0         # with hold_path: the hold ends at the steps with t < release_t
 
     def __post_init__(self):
         if not 0.0 < self.strength <= 1.0:
@@ -153,7 +159,7 @@ def with_foot_guidance(denoise, normalizer, mask: torch.Tensor, config: FootGuid
         x0 = denoise(x, t)
         if int(t.max()) > config.t_max:
             return x0
-        if config.hold_path:
+        if config.hold_path and int(t.max()) >= config.release_t:
             if "root" in held:
                 x0 = x0.clone()
                 x0[..., ROOT_CHANNELS] = held["root"]

@@ -84,6 +84,12 @@ def test_the_wrapper_applies_below_t_max_only(walk):
                              FootGuidance(t_max=400, iterations=1, hold_path=True))
     first, second = den(xs, torch.tensor([400])), den(xs, torch.tensor([300]))
     assert torch.equal(second[..., :4], first[..., :4]) and torch.equal(first[..., :4], xs[..., :4])
+    # released below release_t: the estimate's own root again
+    estimates = iter([xs, _slide(normalizer, x, extra=0.06), _slide(normalizer, x, extra=0.06)])
+    den = with_foot_guidance(lambda x_t, t: next(estimates), normalizer, mask,
+                             FootGuidance(t_max=400, iterations=1, hold_path=True, release_t=200))
+    first, held, released = (den(xs, torch.tensor([t])) for t in (400, 300, 100))
+    assert torch.equal(held[..., :4], first[..., :4]) and not torch.equal(released[..., :4], first[..., :4])
 
 
 @pytest.mark.parametrize("kwargs, name", [({"strength": 0.0}, "strength"), ({"strength": 1.5}, "strength"),
