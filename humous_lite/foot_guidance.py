@@ -62,8 +62,10 @@ that step's, so later steps cannot slow the body. The walks are then kept (64 of
 sampling's 60: the plain chain itself slows walks, root speed 0.78 m/s at t = 599 and 0.61 at the end), but
 the feet, planted against the faster body, slide twice as much as with the default. Released at t = 200
 (``release_t``), the last steps slow the walks again (55 of 77) and the sliding returns to the default's:
-planted feet and the walking speed trade against each other at every setting tried, as if the legs' steps
-were too short for the body's speed.
+planted feet and the walking speed trade against each other at every setting tried. Part of the reason
+is measured: the plain samples' strides are 11 % shorter than the data's at the same speed (toe forward
+excursion relative to the root 0.75 against 0.86 m at 0.95 m/s; 17 moving test walks), which planted feet
+can only match with a slower body; the share of contact frames agrees (0.76 against 0.75).
 """
 from __future__ import annotations
 
