@@ -30,19 +30,28 @@ left, whatever the scale of the gradient. The three choices are measured (24 tes
   0.30 m/s. With the root held, only the legs move relative to the body and the root speed stays
   (0.52 against 0.58).
 
+With CFG 3.0, which by itself passes as many probes as 2.5 (0.825 at seed 0) and skates as much, the
+default guidance keeps the probes and cuts the skating sevenfold: the setting that meets both of the
+text-to-motion targets (probes >= 0.80, locomotion skating < 0.08) on all three sampling seeds is
+``t2m.sample(captions, lengths, guidance=3.0, foot_guidance=FootGuidance())``. Without the guidance the
+model alone does not meet the skating target.
+
 Measured with ``benchmarks/bench_t2m_quality.py --foot-guidance ...`` (160 held-out captions, DDIM-50,
-CFG 2.5 unless given; strength 0.3, 10 iterations, sigma 2 unless given; 2026-12-16, shipped ``mdm_t2m``):
+CFG 2.5 unless given; strength 0.3, sigma 2, and 10 iterations unless given; 2026-12-16, shipped ``mdm_t2m``):
 
 | sampling | seed | probe pass | walk | locomotion skating (low-passed) | jitter cm/f^2 | s (1 thread) |
 |---|---|---|---|---|---|---|
 | plain | 0 / 1000 / 2000 | 0.831 / 0.806 / 0.831 | 60/77 (seed 0) | 0.352 / 0.355 / 0.374 | 0.43 | 142 |
-| **default** (t_max 600) | 0 / 1000 / 2000 | 0.794 / 0.794 / 0.806 | 53 / 54 / 58 | **0.078 / 0.089 / 0.089** (0.10-0.11) | 0.35 | 175-185 |
+| plain, CFG 3.0 | 0 | 0.825 | 61 | 0.376 (0.367) | 0.43 | 138 |
+| **default** (t_max 400, 20 iterations), **CFG 3.0** | 0 / 1000 / 2000 | **0.825 / 0.831 / 0.850** | 60 / 59 / 64 | **0.048 / 0.052 / 0.064** (0.066-0.086) | 0.35 | 187-202 |
+| default (t_max 400, 20 iterations) | 0 / 1000 / 2000 | 0.800 / 0.794 / 0.806 | 55 / 54 / 58 | 0.041 / 0.040 / 0.051 (0.061-0.078) | 0.35 | 193-198 |
+| t_max 600 | 0 / 1000 / 2000 | 0.794 / 0.794 / 0.806 | 53 / 54 / 58 | 0.078 / 0.089 / 0.089 (0.10-0.11) | 0.35 | 175-185 |
 | t_max 999 | 0 | 0.781 | 52 | 0.071 (0.092) | 0.34 | 202 |
-| t_max 400 | 0 | 0.800 | 55 | 0.085 (0.111) | 0.36 | 162 |
+| t_max 400 | 0 / 1000 | 0.800 / 0.787 | 55 / 53 | 0.085 / 0.091 (0.111 / 0.121) | 0.36 | 162-167 |
 | t_max 400, strength 0.5 | 0 | 0.800 | 55 | 0.092 (0.109) | 0.36 | 160 |
 | t_max 999, 6 iterations | 0 | 0.781 | 52 | 0.107 (0.126) | 0.36 | 178 |
 | t_max 600, strength 0.5, 5 iterations | 0 | 0.794 | 54 | 0.135 (0.149) | 0.36 | 156 |
-| default, CFG 3.0 | 0 | 0.825 | 60 | 0.094 (0.113) | 0.35 | 187 |
+| t_max 600, CFG 3.0 | 0 | 0.825 | 60 | 0.094 (0.113) | 0.35 | 187 |
 | t_max 999, CFG 3.0 | 0 | 0.794 | 54 | 0.085 (0.102) | 0.35 | 211 |
 | hold_path | 0 | 0.875 | 64 | 0.182 (0.212) | 0.39 | 177 |
 | hold_path, 20 iterations, strength 0.5 | 0 | 0.875 | 64 | 0.143 (0.157) | 0.37 | 220 |
@@ -52,16 +61,16 @@ CFG 2.5 unless given; strength 0.3, 10 iterations, sigma 2 unless given; 2026-12
 
 (Times on one thread with another benchmark beside it; the same for the plain row.)
 
-So the guidance cuts the sliding about fourfold at a cost of 2-4 probe points, almost all of them walks
-that the later steps slow below the probe's 0.25 m/s (the root is held during the correction, but the
-model re-predicts it at the next step from legs that now step in place). What is left is about half
+So the guidance cuts the sliding four- to ninefold at a cost of 2-4 probe points at CFG 2.5, almost all of
+them walks that the later steps slow below the probe's 0.25 m/s (the root is held during the correction, but the
+model re-predicts it at the next step from legs that now step in place). With t_max 600 and 10 iterations, what is left is about half
 sliding in contact and half swings that do not lift the toe above 5 cm (the model's own contact label is
 off there, so the term does not act; 24 test walks, 41 % of the remaining skating frames in contact).
 ``hold_path`` tests that reading: after the first guided step the estimate's root channels are replaced by
 that step's, so later steps cannot slow the body. The walks are then kept (64 of 77, more than plain
 sampling's 60: the plain chain itself slows walks, root speed 0.78 m/s at t = 599 and 0.61 at the end), but
-the feet, planted against the faster body, slide twice as much as with the default. Released at t = 200
-(``release_t``), the last steps slow the walks again (55 of 77) and the sliding returns to the default's:
+the feet, planted against the faster body, slide twice as much as with t_max 600. Released at t = 200
+(``release_t``), the last steps slow the walks again (55 of 77) and the sliding returns to t_max 600's:
 planted feet and the walking speed trade against each other at every setting tried. Part of the reason
 is measured: the plain samples' strides are 11 % shorter than the data's at the same speed (toe forward
 excursion relative to the root 0.75 against 0.86 m at 0.95 m/s; 17 moving test walks), which planted feet
@@ -85,9 +94,9 @@ FPS = 20.0
 class FootGuidance:
     """Settings of :func:`plant_feet` (see the module docstring for what each one does and why)."""
     strength: float = 0.3      # Polyak factor: each iteration aims to remove this fraction of S
-    iterations: int = 10       # gradient steps per denoising step
+    iterations: int = 20       # gradient steps per denoising step
     sigma: float = 2.0         # frames: the low-pass of the correction along time
-    t_max: int = 600           # applied at the denoising steps with t <= t_max
+    t_max: int = 400           # applied at the denoising steps with t <= t_max
     move_root: bool = False    # True: the root channels are corrected too (the body then stops instead)
     hold_path: bool = False    # experimental: after the first guided step, the root channels keep its estimate
     release_t: int = 0         # with hold_path: the hold ends at the steps with t < release_t
