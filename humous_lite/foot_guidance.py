@@ -53,24 +53,25 @@ CFG 2.5 unless given; strength 0.3, sigma 2, and 10 iterations unless given; 202
 | t_max 600, strength 0.5, 5 iterations | 0 | 0.794 | 54 | 0.135 (0.149) | 0.36 | 156 |
 | t_max 600, CFG 3.0 | 0 | 0.825 | 60 | 0.094 (0.113) | 0.35 | 187 |
 | t_max 999, CFG 3.0 | 0 | 0.794 | 54 | 0.085 (0.102) | 0.35 | 211 |
-| hold_path | 0 | 0.875 | 64 | 0.182 (0.212) | 0.39 | 177 |
-| hold_path, 20 iterations, strength 0.5 | 0 | 0.875 | 64 | 0.143 (0.157) | 0.37 | 220 |
+| hold_path, t_max 600 | 0 | 0.875 | 64 | 0.182 (0.212) | 0.39 | 177 |
+| hold_path, t_max 600, 20 iterations, strength 0.5 | 0 | 0.875 | 64 | 0.143 (0.157) | 0.37 | 220 |
 | hold_path, t_max 400 | 0 | 0.850 | 60 | 0.168 (0.197) | 0.38 | 165 |
-| hold_path, release_t 400 | 0 | 0.794 | 53 | 0.084 (0.105) | 0.35 | 184 |
-| hold_path, release_t 200 | 0 | 0.806 | 55 | 0.083 (0.105) | 0.35 | 180 |
+| hold_path, t_max 600, released below t = 400 | 0 | 0.794 | 53 | 0.084 (0.105) | 0.35 | 184 |
+| hold_path, t_max 600, released below t = 200 | 0 | 0.806 | 55 | 0.083 (0.105) | 0.35 | 180 |
 
 (Times on one thread with another benchmark beside it; the same for the plain row.)
 
 So the guidance cuts the sliding four- to ninefold at a cost of 2-4 probe points at CFG 2.5, almost all of
 them walks that the later steps slow below the probe's 0.25 m/s (the root is held during the correction, but the
-model re-predicts it at the next step from legs that now step in place). With t_max 600 and 10 iterations, what is left is about half
-sliding in contact and half swings that do not lift the toe above 5 cm (the model's own contact label is
+model re-predicts it at the next step from legs that now step in place). With t_max 600 and 10 iterations,
+what is left is about half sliding in contact and half swings that do not lift the toe above 5 cm (the model's own contact label is
 off there, so the term does not act; 24 test walks, 41 % of the remaining skating frames in contact).
-``hold_path`` tests that reading: after the first guided step the estimate's root channels are replaced by
-that step's, so later steps cannot slow the body. The walks are then kept (64 of 77, more than plain
-sampling's 60: the plain chain itself slows walks, root speed 0.78 m/s at t = 599 and 0.61 at the end), but
-the feet, planted against the faster body, slide twice as much as with t_max 600. Released at t = 200
-(``release_t``), the last steps slow the walks again (55 of 77) and the sliding returns to t_max 600's:
+"hold_path" tested that reading (an option written, measured and removed again): after the first guided
+step the estimate's root channels were replaced by that step's, so later steps could not slow the body.
+The walks are then kept (64 of 77, more than plain sampling's 60: the plain chain itself slows walks, root
+speed 0.78 m/s at t = 599 and 0.61 at the end), but the feet, planted against the faster body, slide twice
+as much as with t_max 600. Released below t = 200, the last steps slow the walks again (55 of 77) and the
+sliding returns to t_max 600's:
 planted feet and the walking speed trade against each other at every setting tried. Part of the reason
 is measured: the plain samples' strides are 11 % shorter than the data's at the same speed (toe forward
 excursion relative to the root 0.75 against 0.86 m at 0.95 m/s; 17 moving test walks), which planted feet
@@ -82,12 +83,10 @@ from dataclasses import dataclass
 
 import torch
 
+from .refine import foot_contact_loss
 from .representation import features_to_joints
 
-FEET = (7, 10, 8, 11)          # left ankle, left toe, right ankle, right toe (the order of channels 259..262)
-CONTACT_CHANNELS = slice(259, 263)
 ROOT_CHANNELS = slice(0, 4)    # yaw velocity, ground velocity (2), height
-FPS = 20.0
 
 
 @dataclass(frozen=True)
@@ -98,8 +97,6 @@ class FootGuidance:
     sigma: float = 2.0         # frames: the low-pass of the correction along time
     t_max: int = 400           # applied at the denoising steps with t <= t_max
     move_root: bool = False    # True: the root channels are corrected too (the body then stops instead)
-    hold_path: bool = False    # experimental: after the first guided step, the root channels keep its estimate
-    release_t: int = 0         # with hold_path: the hold ends at the steps with t < release_t
 
     def __post_init__(self):
         if not 0.0 < self.strength <= 1.0:
@@ -129,12 +126,9 @@ class FootGuidance:
 
 def foot_sliding(features: torch.Tensor, joints: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """S per sample ``(B,)`` in (m/s)^2: *denormalised* features ``(B, N, 263)``, their joints
-    ``(B, N, 22, 3)`` = T(features) and the real-frame mask ``(B, N)``. A planted foot adds 0."""
-    contact = features[:, :-1, CONTACT_CHANNELS].detach().clamp(0, 1)           # (B, N-1, 4)
-    feet = joints[:, :, list(FEET)][..., [0, 2]]
-    v2 = ((feet[:, 1:] - feet[:, :-1]) ** 2).sum(-1) * FPS ** 2                  # (B, N-1, 4)
-    pairs = (mask[:, 1:] & mask[:, :-1]).to(v2.dtype)
-    return (contact * v2 * pairs[..., None]).sum((1, 2)) / (len(FEET) * pairs.sum(1)).clamp_min(1)
+    ``(B, N, 22, 3)`` = T(features) and the real-frame mask ``(B, N)`` (real frames first). A planted foot
+    adds 0. It is the refinement's foot term squared (``refine.foot_contact_loss(..., squared=True)``)."""
+    return foot_contact_loss(features, joints, mask.sum(1), squared=True)
 
 
 def plant_feet(x0: torch.Tensor, normalizer, mask: torch.Tensor, config: FootGuidance = FootGuidance()) -> torch.Tensor:
@@ -164,17 +158,7 @@ def plant_feet(x0: torch.Tensor, normalizer, mask: torch.Tensor, config: FootGui
 def with_foot_guidance(denoise, normalizer, mask: torch.Tensor, config: FootGuidance = FootGuidance()):
     """Wrap ``denoise(x_t, t (B,)) -> x0_hat`` (after classifier-free guidance) so that its estimate is
     corrected by :func:`plant_feet` at the steps with t <= ``config.t_max``; works with any sampler loop."""
-    held = {}
-
     def f(x, t):
         x0 = denoise(x, t)
-        if int(t.max()) > config.t_max:
-            return x0
-        if config.hold_path and int(t.max()) >= config.release_t:
-            if "root" in held:
-                x0 = x0.clone()
-                x0[..., ROOT_CHANNELS] = held["root"]
-            else:
-                held["root"] = x0[..., ROOT_CHANNELS].clone()
-        return plant_feet(x0, normalizer, mask, config)
+        return plant_feet(x0, normalizer, mask, config) if int(t.max()) <= config.t_max else x0
     return f

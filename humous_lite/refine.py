@@ -133,20 +133,22 @@ def reward(joints: torch.Tensor, hint: Hint, kind: str = "l2") -> torch.Tensor:
     return per.flatten(1).sum(1) / count
 
 
-def foot_contact_loss(features: torch.Tensor, joints: torch.Tensor, lengths) -> torch.Tensor:
+def foot_contact_loss(features: torch.Tensor, joints: torch.Tensor, lengths, squared: bool = False) -> torch.Tensor:
     """MDM's foot-contact term (Tevet et al. 2023, L_foot), per sample ``(B,)``, in m/s.
 
     For the foot joints 7, 10, 8, 11 and each frame pair (t, t+1): the joint's horizontal speed weighted by
     the motion's own contact label of frame t (feature channels 259..262, clamped to [0, 1]), averaged
     over the real frame pairs; the labels are constants of each iteration. ``features`` are *denormalised*; ``joints (B, N, 22, 3)`` are T(features).
     MDM squares the displacement; we use the speed itself so that the term is in m/s, on the scale of the
-    reward's metres, and so that a slow slide is not almost free.
+    reward's metres, and so that a slow slide is not almost free. ``squared=True``: MDM's squared speed,
+    (m/s)^2, whose gradient fades as the slide does (what ``foot_guidance``'s Polyak steps need).
     """
     # detached: otherwise the cheapest way down is to switch the contact labels off, not to stop sliding
     contact = features[..., :-1, 259:263].detach().clamp(0, 1)             # (B, N-1, 4)
     feet = joints[..., [7, 10, 8, 11], :][..., [0, 2]]
     step = feet[:, 1:] - feet[:, :-1]
-    speed = safe_sqrt((step ** 2).sum(-1)) * 20.0                           # (B, N-1, 4) m/s; a planted foot: 0
+    d2 = (step ** 2).sum(-1)                                                # (B, N-1, 4) m^2 per frame^2
+    speed = d2 * 400.0 if squared else safe_sqrt(d2) * 20.0                 # (m/s)^2 or m/s; planted: 0
     n = joints.shape[1]
     valid = (torch.arange(n - 1)[None] < (torch.as_tensor(lengths)[:, None] - 1)).to(joints.dtype)
     return (contact * speed * valid[..., None]).sum((1, 2)) / (4 * valid.sum(1)).clamp_min(1)

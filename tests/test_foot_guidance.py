@@ -78,18 +78,6 @@ def test_the_wrapper_applies_below_t_max_only(walk):
     den = with_foot_guidance(lambda x_t, t: xs, normalizer, mask, FootGuidance(t_max=400, iterations=2))
     assert torch.equal(den(xs, torch.tensor([900])), xs)
     assert not torch.equal(den(xs, torch.tensor([400])), xs)
-    # hold_path: the root channels of later steps are those of the first guided step
-    estimates = iter([xs, _slide(normalizer, x, extra=0.06)])
-    den = with_foot_guidance(lambda x_t, t: next(estimates), normalizer, mask,
-                             FootGuidance(t_max=400, iterations=1, hold_path=True))
-    first, second = den(xs, torch.tensor([400])), den(xs, torch.tensor([300]))
-    assert torch.equal(second[..., :4], first[..., :4]) and torch.equal(first[..., :4], xs[..., :4])
-    # released below release_t: the estimate's own root again
-    estimates = iter([xs, _slide(normalizer, x, extra=0.06), _slide(normalizer, x, extra=0.06)])
-    den = with_foot_guidance(lambda x_t, t: next(estimates), normalizer, mask,
-                             FootGuidance(t_max=400, iterations=1, hold_path=True, release_t=200))
-    first, held, released = (den(xs, torch.tensor([t])) for t in (400, 300, 100))
-    assert torch.equal(held[..., :4], first[..., :4]) and not torch.equal(released[..., :4], first[..., :4])
 
 
 @pytest.mark.parametrize("kwargs, name", [({"strength": 0.0}, "strength"), ({"strength": 1.5}, "strength"),
@@ -102,7 +90,7 @@ def test_bad_settings_name_the_argument(kwargs, name):
 
 def test_settings_from_the_command_line():
     assert FootGuidance.from_spec("default") == FootGuidance()
-    assert FootGuidance.from_spec("strength=0.5, t_max=400,hold_path=True") == FootGuidance(strength=0.5, t_max=400, hold_path=True)
+    assert FootGuidance.from_spec("strength=0.5, t_max=400,move_root=True") == FootGuidance(strength=0.5, t_max=400, move_root=True)
     with pytest.raises(ValueError, match="unknown setting"):
         FootGuidance.from_spec("strenght=0.5")
     with pytest.raises(ValueError, match="key=value"):
