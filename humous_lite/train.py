@@ -59,8 +59,6 @@ class TrainConfig:
     t_thre: int = 200                # Eq. 6: the cycle loss applies where t <= t_thre
     new_layer_lr_scale: float = 1.0  # learning-rate factor of the layers with no pretrained weights (see below)
     t_sampling: str = "uniform"      # training timesteps: "uniform" or "cubic" (high noise more often, see sample_timesteps)
-    own_estimate: float = 0.0        # share of the batch whose x_t is one DDIM step of the model from x_{t+stride} (see rollout_input)
-    own_estimate_stride: int = 100   # that step's length in timesteps (DDIM-10's)
     # MDM's geometric losses (Tevet et al. 2023, Sec. 3), on global joints through T: see geometric_losses
     pos_weight: float = 0.0          # lambda_pos: joint positions, m^2
     vel_weight: float = 0.0          # lambda_vel: joint velocities, (m/s)^2
@@ -142,6 +140,12 @@ def sample_timesteps(batch_size: int, num_timesteps: int, kind: str = "uniform",
     al. 2023, Sec. 3.4), t = (1 - u^3) T with u uniform, so P(t >= T/2) = 0.79 instead of 0.5. The reason
     carries over: the layout (here, where the body goes) is fixed by the first, high-noise steps of
     sampling, and at low noise x_t already says where the body is, so a control branch learns little there.
+
+    Measured (800 more steps on the shipped ``spatial_cycle``, lambda = 10, 32 test motions): the one-step
+    estimate at t = 999 with the pelvis given at every frame lands 0.200 m from it (uniform: 0.343 m; the
+    shipped branch 0.375 m, the text-only model 0.537 m), but sampled motions follow hints no better (DDIM-10,
+    five joint/density settings: 0.409 m against 0.401 m), because the later steps lose what the first one
+    got (see ``models/controlnet.py``). No shipped recipe uses it.
     """
     if kind == "uniform":
         return torch.randint(0, num_timesteps, (batch_size,), generator=generator)
@@ -149,35 +153,6 @@ def sample_timesteps(batch_size: int, num_timesteps: int, kind: str = "uniform",
         u = torch.rand(batch_size, generator=generator)
         return ((1 - u ** 3) * num_timesteps).long().clamp(0, num_timesteps - 1)
     raise ValueError(f"t_sampling: expected one of {T_SAMPLINGS}, got {kind!r}")
-
-
-@torch.no_grad()
-def rollout_input(denoise, x0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor, diffusion: GaussianDiffusion,
-                  stride: int = 100) -> torch.Tensor:
-    """x_t as the sampler makes it: one deterministic DDIM step of the model from x_{t + stride}.
-
-    ``x_{t+s} = sqrt(abar_{t+s}) x0 + sqrt(1 - abar_{t+s}) eps`` is the usual noised ground truth; the model's
-    estimate x0' = denoise(x_{t+s}, t+s) (no gradient) and eps' = (x_{t+s} - sqrt(abar_{t+s}) x0') / sqrt(1 - abar_{t+s})
-    give ``x_t = sqrt(abar_t) x0' + sqrt(1 - abar_t) eps'`` (Song et al. 2020, Eq. 12 with sigma = 0). Trained
-    on such inputs against the ground truth (and the hint), the model sees its own errors in x_t and learns to
-    undo them, which the noised ground truth never shows it: the exposure bias of Ning et al. (2023), with
-    inputs from the model itself as in DREAM (Zhou et al. 2024). Rows with t + s > T - 1 keep q_sample(x0, t).
-    ``x0 (B, N, C)``, ``t (B,)``, ``noise`` like x0; returns ``(B, N, C)``.
-    """
-    T = diffusion.num_train_timesteps
-    up = (t + stride).clamp(max=T - 1)
-    ab_up = _abar(diffusion, up, x0)
-    x_up = diffusion.q_sample(x0, up, noise)
-    x0_own = denoise(x_up, up)
-    eps_own = (x_up - ab_up.sqrt() * x0_own) / (1 - ab_up).sqrt()
-    ab = _abar(diffusion, t, x0)
-    xt = ab.sqrt() * x0_own + (1 - ab).sqrt() * eps_own
-    keep = (t + stride > T - 1)[:, None, None]
-    return torch.where(keep, diffusion.q_sample(x0, t, noise), xt)
-
-
-def _abar(diffusion: GaussianDiffusion, t: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
-    return diffusion.alphas_cumprod.to(like.dtype)[t].view(-1, *([1] * (like.ndim - 1)))
 
 
 def cycle_loss(x0_hat: torch.Tensor, hint: Hint, normalizer: Normalizer, t: torch.Tensor, t_thre: int = 200) -> torch.Tensor:
@@ -273,9 +248,6 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
     """
     if config.t_sampling not in T_SAMPLINGS:
         raise ValueError(f"t_sampling: expected one of {T_SAMPLINGS}, got {config.t_sampling!r}")
-    if not 0.0 <= config.own_estimate <= 1.0 or config.own_estimate_stride < 1:
-        raise ValueError(f"own_estimate, own_estimate_stride: expected a share in [0, 1] and a stride >= 1 timestep, "
-                         f"got {config.own_estimate!r}, {config.own_estimate_stride!r}")
     root = resolve_data(config.data, data_cache)
     dataset = HumanML3D(root, "train", seed=config.seed)
     torch.manual_seed(config.seed)  # a trainable text encoder's initialisation
@@ -358,20 +330,6 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         t = sample_timesteps(config.batch_size, diffusion.num_train_timesteps, config.t_sampling, gen)
         noise = torch.randn(x0.shape, generator=gen)
         xt = diffusion.q_sample(x0, t, noise)
-        hint = None
-        if spatial is not None:
-            with torch.no_grad():
-                gt = features_to_joints(dataset.normalizer.denormalize(x0))
-            hint = training_hints(gt, batch["length"], generator=gen)
-        if config.own_estimate > 0:
-            rows = torch.rand(config.batch_size, generator=gen) < config.own_estimate
-            if rows.any():
-                model.eval()  # the estimate the sampler would make: no dropout, the text kept
-                extra = {} if hint is None else {"hint": hint}
-                own = rollout_input(lambda x, tt: model(x, tt, text, mask, **extra), x0, t, noise, diffusion,
-                                    config.own_estimate_stride)
-                _train_mode(model, config)
-                xt = torch.where(rows[:, None, None], own, xt)
         if spatial is None:
             pred = model(xt, t, text, mask, generator=gen)
             loss = diff_loss = GaussianDiffusion.x0_loss(pred, x0, mask)
@@ -380,6 +338,9 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
                 loss = loss + config.pos_weight * geo["pos"] + config.vel_weight * geo["vel"] + config.foot_weight * geo["foot"]
                 running_geo.append([geo[k].item() for k in ("pos", "vel", "foot")])
         else:
+            with torch.no_grad():
+                gt = features_to_joints(dataset.normalizer.denormalize(x0))
+            hint = training_hints(gt, batch["length"], generator=gen)
             pred = model(xt, t, text, mask, hint=hint, generator=gen)
             loss = diff_loss = GaussianDiffusion.x0_loss(pred, x0, mask)
             if config.cycle_weight > 0:

@@ -159,15 +159,13 @@ def test_spatial_smoke_recipes_train_and_sample(name, tmp_path):
         zoo.load("mdm_t2m").sample(["a person walks"], [40], steps=2, hint=hint[:1])
 
 
-def test_spatial_training_with_own_estimates_and_cubic_timesteps(tmp_path):
-    """The exposure-bias options run in the loop, are recorded, and a bad timestep rule is refused."""
+def test_spatial_training_with_cubic_timesteps(tmp_path):
+    """``t_sampling="cubic"`` runs in the loop and is recorded; a bad timestep rule is refused before any work."""
     from humous_lite.train import TrainConfig, train
     cfg, mcfg = zoo._recipe("spatial_cycle", "smoke")
-    cfg = TrainConfig(**{**cfg.to_dict(), "steps": 6, "log_every": 3, "own_estimate": 0.5, "t_sampling": "cubic"})
+    cfg = TrainConfig(**{**cfg.to_dict(), "steps": 6, "log_every": 3, "t_sampling": "cubic"})
     payload = train(cfg, mcfg, progress=False)
-    assert payload["train_config"]["own_estimate"] == 0.5 and payload["train_config"]["t_sampling"] == "cubic"
+    assert payload["train_config"]["t_sampling"] == "cubic"
     assert all(np.isfinite(h["loss"]) and np.isfinite(h["cycle_loss"]) for h in payload["history"])
     with pytest.raises(ValueError, match="t_sampling: expected one of"):
         train(TrainConfig(**{**cfg.to_dict(), "t_sampling": "linear"}), mcfg, progress=False)
-    with pytest.raises(ValueError, match=r"own_estimate, own_estimate_stride: .* got 1.5, 100"):
-        train(TrainConfig(**{**cfg.to_dict(), "own_estimate": 1.5}), mcfg, progress=False)

@@ -152,26 +152,3 @@ def test_timestep_sampling_uniform_is_the_old_rule_and_cubic_favours_high_noise(
     with pytest.raises(ValueError, match=r"t_sampling: expected one of \('uniform', 'cubic'\), got 'cubical'"):
         sample_timesteps(4, 1000, "cubical")
 
-
-def test_rollout_input_is_one_ddim_step_of_the_model():
-    """``rollout_input``: a perfect denoiser gives back the noised ground truth; any other gives exactly the
-    DDIM step (K = 10, stride 100) from x_{t+100}; rows with t + 100 > 999 keep the noised ground truth."""
-    from humous_lite.diffusion import DDIMScheduler, GaussianDiffusion
-    from humous_lite.train import rollout_input
-    diffusion = GaussianDiffusion("cosine")
-    g = torch.Generator().manual_seed(0)
-    x0, noise = torch.randn(3, 12, 263, generator=g), torch.randn(3, 12, 263, generator=g)
-    t = torch.tensor([99, 499, 950])
-    perfect = rollout_input(lambda x, tt: x0, x0, t, noise, diffusion, stride=100)
-    torch.testing.assert_close(perfect, diffusion.q_sample(x0, t, noise))
-    shrink = lambda x, tt: 0.7 * x0 + 0.1 * x  # a denoiser with errors
-    own = rollout_input(shrink, x0, t, noise, diffusion, stride=100)
-    sched = DDIMScheduler(diffusion)
-    sched.set_timesteps(10)
-    for i in range(2):
-        up = int(t[i]) + 100
-        x_up = diffusion.q_sample(x0[i:i + 1], torch.tensor([up]), noise[i:i + 1])
-        ref = sched.step(0.7 * x0[i:i + 1] + 0.1 * x_up, up, x_up).prev_sample
-        torch.testing.assert_close(own[i:i + 1], ref, rtol=1e-5, atol=1e-5)
-    torch.testing.assert_close(own[2], diffusion.q_sample(x0, t, noise)[2])
-    assert (own[:2] - perfect[:2]).abs().mean() > 0.05  # the model's error is in the input

@@ -53,6 +53,23 @@ x_t for half of the batch (0.51 / 0.57 m), velocity cues derived from the hint a
 (0.47 / 0.46 m), a 3x learning rate (0.44 / 0.48 m); a guidance term that amplifies the hint
 (``x0 + s (D(hint) - D(no hint))``, no training) made the shipped model worse (s = 1: 0.41 / 0.57 m
 against 0.38 / 0.48 m). The paper reports the same of its model used alone (Sec. 3.4) and refines.
+
+Where the later steps lose the hint (2026-12-16, the retrained branches; 32 test motions, pelvis at every
+frame, CFG 1). The body slows down along the chain, and the branch does not stop it: the root's local
+speed, as a share of the test motion's (20 moving ones), is 0.62 in the estimate at t = 999 and 0.35 at
+the end (the text-only model 0.48 and 0.37), so the hint error of the estimate grows step by step, 0.21 m
+at t = 999 to 0.37 m at the end (a branch fine-tuned with ``t_sampling="cubic"``). It is a function of the
+noise level, not of the number of steps: DDIM-5, -10 and -25 end at 0.33, 0.33 and 0.34 m. Putting the test
+motion's root velocity channels (1, 2) into the final sample brings the error to 0.12 m; its yaw rate
+(channel 0) only to 0.35 m. The frozen MDM carries the slowing and the branch's corrections are too weak
+to overrule it at low noise. Also measured, each 800 steps on from the shipped ``spatial_cycle`` (DDIM-10,
+CFG 2.5, mean over five joint/density settings; text-only 0.436 m, shipped 0.415 m): the same recipe
+0.422 m; lambda = 10 0.401 m; cubic timesteps 0.451 m (lambda 1) and 0.409 m (lambda 10); and, on top,
+half of each batch built as the sampler builds x_t, one DDIM step of the model from noised ground truth
+at t + 100 or t + 300 (so that the branch sees and undoes its own errors; option not kept), 0.412 and
+0.398 m. On one fixed batch at t = 999 the cross-attention branch fits the pelvis to 0.13 m in 300 steps
+(additive: 0.30 m), so the branch can read a hint; what is untried is letting the MDM itself train
+(OmniControl trains every parameter) or removing the slowing from the MDM.
 """
 from __future__ import annotations
 
