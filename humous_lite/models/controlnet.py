@@ -55,21 +55,24 @@ x_t for half of the batch (0.51 / 0.57 m), velocity cues derived from the hint a
 against 0.38 / 0.48 m). The paper reports the same of its model used alone (Sec. 3.4) and refines.
 
 Where the later steps lose the hint (2026-12-16, the retrained branches; 32 test motions, pelvis at every
-frame, CFG 1). The body slows down along the chain, and the branch does not stop it: the root's local
-speed, as a share of the test motion's (20 moving ones), is 0.62 in the estimate at t = 999 and 0.35 at
-the end (the text-only model 0.48 and 0.37), so the hint error of the estimate grows step by step, 0.21 m
-at t = 999 to 0.37 m at the end (a branch fine-tuned with ``t_sampling="cubic"``). It is a function of the
-noise level, not of the number of steps: DDIM-5, -10 and -25 end at 0.33, 0.33 and 0.34 m. Putting the test
-motion's root velocity channels (1, 2) into the final sample brings the error to 0.12 m; its yaw rate
-(channel 0) only to 0.35 m. The frozen MDM carries the slowing and the branch's corrections are too weak
-to overrule it at low noise. Also measured, each 800 steps on from the shipped ``spatial_cycle`` (DDIM-10,
-CFG 2.5, mean over five joint/density settings; text-only 0.436 m, shipped 0.415 m): the same recipe
-0.422 m; lambda = 10 0.401 m; cubic timesteps 0.451 m (lambda 1) and 0.409 m (lambda 10); and, on top,
-half of each batch built as the sampler builds x_t, one DDIM step of the model from noised ground truth
-at t + 100 or t + 300 (so that the branch sees and undoes its own errors; option not kept), 0.412 and
-0.398 m. On one fixed batch at t = 999 the cross-attention branch fits the pelvis to 0.13 m in 300 steps
-(additive: 0.30 m), so the branch can read a hint; what is untried is letting the MDM itself train
-(OmniControl trains every parameter) or removing the slowing from the MDM.
+frame, CFG 1, DDIM-10). The body slows down along the chain, and the branch does not stop it. With a
+branch fine-tuned with ``t_sampling="cubic"`` (``train.sample_timesteps``), the root's local speed, as a
+share of the test motion's (20 moving ones), is 0.59 in the estimate at t = 999, 0.45 at t = 599 and 0.27
+at the end (shipped ``spatial_cycle``: 0.36 -> 0.31; text-only: 0.48 -> 0.37), and the hint error of the
+estimate grows step by step from 0.21 m to 0.37 m. Putting the test motion's root velocity channels (1, 2)
+into that final sample brings its error to 0.12 m; its yaw rate (channel 0) only to 0.35 m. The growth
+follows the noise level, not the number of steps (the t + 300 variant below: DDIM-5, -10 and -25 end at 0.33,
+0.33 and 0.34 m). Also measured, each 800 steps on from the shipped ``spatial_cycle`` (DDIM-10, CFG 2.5,
+mean over five joint/density settings; text-only 0.436 m, shipped 0.415 m): the same recipe 0.422 m;
+lambda = 10 0.401 m; cubic timesteps 0.451 m (lambda 1) and 0.409 m (lambda 10); and, on top, half of each
+batch built as the sampler builds x_t, one DDIM step of the model from noised ground truth at t + 100 or
+t + 300 (so that the branch sees and undoes its own errors; option not kept), 0.412 and 0.398 m. Training
+the MDM together with the branch (``SpatialMDM(train_base=True)``; OmniControl trains every parameter;
+cubic, lambda 10) is the best of them, 0.360 m (pelvis at every frame 0.294, one pelvis keyframe 0.287,
+but all joints at 5 keyframes 0.574 against 0.468), and it removes the slowing (speed share 0.62 -> 0.57),
+yet the estimate's error still grows along the chain (0.17 -> 0.37 m at CFG 1): the slowing is part of
+the loss of the hint, not all of it. On one fixed batch at t = 999 the cross-attention branch fits the
+pelvis to 0.13 m in 300 steps (additive: 0.30 m), so the branch can read a hint.
 """
 from __future__ import annotations
 
