@@ -70,8 +70,9 @@ t + 300 (so that the branch sees and undoes its own errors; option not kept), 0.
 the MDM together with the branch (``SpatialMDM(train_base=True)``; OmniControl trains every parameter;
 cubic, lambda 10) is the best of them, 0.360 m (pelvis at every frame 0.294, one pelvis keyframe 0.287,
 but all joints at 5 keyframes 0.574 against 0.468), and it removes the slowing (speed share 0.62 -> 0.57),
-yet the estimate's error still grows along the chain (0.17 -> 0.37 m at CFG 1): the slowing is part of
-the loss of the hint, not all of it. On one fixed batch at t = 999 the cross-attention branch fits the
+yet the estimate's error still grows along the chain (0.17 -> 0.37 m at CFG 1); with the shipped recipe
+otherwise (uniform t, lambda 1) training the MDM too keeps the speed (0.52 -> 0.67) and gives 0.419 m, no
+better than frozen. The slowing is part of the loss of the hint, not all of it. On one fixed batch at t = 999 the cross-attention branch fits the
 pelvis to 0.13 m in 300 steps (additive: 0.30 m), so the branch can read a hint.
 """
 from __future__ import annotations
