@@ -58,7 +58,7 @@ class TrainConfig:
     cycle_weight: float = 0.0        # lambda of Eq. 6 (0: no cycle loss)
     t_thre: int = 200                # Eq. 6: the cycle loss applies where t <= t_thre
     new_layer_lr_scale: float = 1.0  # learning-rate factor of the layers with no pretrained weights (see below)
-    t_sampling: str = "uniform"      # training timesteps: "uniform" or "cubic" (high noise more often, see sample_timesteps)
+    t_sampling: str = "uniform"      # training timesteps: "uniform" or "cubic" (more high noise; sample_timesteps)
     # MDM's geometric losses (Tevet et al. 2023, Sec. 3), on global joints through T: see geometric_losses
     pos_weight: float = 0.0          # lambda_pos: joint positions, m^2
     vel_weight: float = 0.0          # lambda_vel: joint velocities, (m/s)^2

@@ -159,7 +159,7 @@ def test_spatial_smoke_recipes_train_and_sample(name, tmp_path):
         zoo.load("mdm_t2m").sample(["a person walks"], [40], steps=2, hint=hint[:1])
 
 
-def test_spatial_training_with_cubic_timesteps(tmp_path):
+def test_spatial_training_with_cubic_timesteps():
     """``t_sampling="cubic"`` runs in the loop and is recorded; a bad timestep rule is refused before any work."""
     from humous_lite.train import TrainConfig, train
     cfg, mcfg = zoo._recipe("spatial_cycle", "smoke")

@@ -72,8 +72,9 @@ cubic, lambda 10) is the best of them, 0.360 m (pelvis at every frame 0.294, one
 but all joints at 5 keyframes 0.574 against 0.468), and it removes the slowing (speed share 0.62 -> 0.57),
 yet the estimate's error still grows along the chain (0.17 -> 0.37 m at CFG 1); with the shipped recipe
 otherwise (uniform t, lambda 1) training the MDM too keeps the speed (0.52 -> 0.67) and gives 0.419 m, no
-better than frozen. The slowing is part of the loss of the hint, not all of it. On one fixed batch at t = 999 the cross-attention branch fits the
-pelvis to 0.13 m in 300 steps (additive: 0.30 m), so the branch can read a hint.
+better than frozen. The slowing is part of the loss of the hint, not all of it. On one fixed batch at
+t = 999 the cross-attention branch fits the pelvis to 0.13 m in 300 steps (additive: 0.30 m), so the branch
+can read a hint.
 """
 from __future__ import annotations
 
