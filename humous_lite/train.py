@@ -59,6 +59,7 @@ class TrainConfig:
     t_thre: int = 200                # Eq. 6: the cycle loss applies where t <= t_thre
     new_layer_lr_scale: float = 1.0  # learning-rate factor of the layers with no pretrained weights (see below)
     t_sampling: str = "uniform"      # training timesteps: "uniform" or "cubic" (more high noise; sample_timesteps)
+    train_base: bool = False         # also train the MDM under the branch (OmniControl trains every parameter)
     # MDM's geometric losses (Tevet et al. 2023, Sec. 3), on global joints through T: see geometric_losses
     pos_weight: float = 0.0          # lambda_pos: joint positions, m^2
     vel_weight: float = 0.0          # lambda_vel: joint velocities, (m/s)^2
@@ -248,6 +249,8 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
     """
     if config.t_sampling not in T_SAMPLINGS:
         raise ValueError(f"t_sampling: expected one of {T_SAMPLINGS}, got {config.t_sampling!r}")
+    if config.train_base and not config.base:
+        raise ValueError("train_base: only for spatial training, where base names the MDM under the branch; base is empty")
     root = resolve_data(config.data, data_cache)
     dataset = HumanML3D(root, "train", seed=config.seed)
     torch.manual_seed(config.seed)  # a trainable text encoder's initialisation
@@ -261,7 +264,8 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
     spatial = _spatial_extras(config, dataset, encoder) if config.base else None
     if spatial is not None:
         model_config = spatial["base"].model.config
-        model = SpatialMDM(spatial["base"].model, spatial["hint_mean"], spatial["hint_std"], config.injection)
+        model = SpatialMDM(spatial["base"].model, spatial["hint_mean"], spatial["hint_std"], config.injection,
+                           train_base=config.train_base)
         params = model.trainable_parameters()
     else:
         model = MDM(model_config)

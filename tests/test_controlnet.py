@@ -169,3 +169,21 @@ def test_spatial_training_with_cubic_timesteps():
     assert all(np.isfinite(h["loss"]) and np.isfinite(h["cycle_loss"]) for h in payload["history"])
     with pytest.raises(ValueError, match="t_sampling: expected one of"):
         train(TrainConfig(**{**cfg.to_dict(), "t_sampling": "linear"}), mcfg, progress=False)
+
+
+def test_train_base_trains_the_mdm_too_and_frozen_stays_bit_identical():
+    """``train_base=True`` moves the MDM's weights with the branch's; the default leaves them exactly as
+    loaded; asking for it without a base is refused by name."""
+    from humous_lite.train import TrainConfig, train
+    cfg, mcfg = zoo._recipe("spatial_cycle", "smoke")
+    before = zoo.load("mdm_t2m").model.state_dict()
+    moved = {}
+    for flag in (False, True):
+        payload = train(TrainConfig(**{**cfg.to_dict(), "steps": 3, "log_every": 3, "train_base": flag}), mcfg, progress=False)
+        assert payload["train_config"]["train_base"] is flag
+        base = {k[len("base."):]: v for k, v in payload["model"].items() if k.startswith("base.")}
+        assert base.keys() == before.keys()
+        moved[flag] = max(float((base[k] - before[k]).abs().max()) for k in before if before[k].is_floating_point())
+    assert moved[False] == 0.0 and moved[True] > 0.0
+    with pytest.raises(ValueError, match="train_base: only for spatial training"):
+        train(TrainConfig(data="stub", steps=1, train_base=True), progress=False)
