@@ -55,6 +55,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_t2m_quality.py
 	$(BIN)/python benchmarks/bench_noise_leak.py
 	$(BIN)/python benchmarks/bench_control.py
+	$(BIN)/python benchmarks/bench_branch_chain.py
 	$(BIN)/python benchmarks/bench_refine.py --mode quality
 	$(BIN)/python benchmarks/bench_refine.py --mode speed
 	$(BIN)/python benchmarks/bench_scene.py

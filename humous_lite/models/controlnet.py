@@ -67,14 +67,17 @@ mean over five joint/density settings; text-only 0.436 m, shipped 0.415 m): the 
 lambda = 10 0.401 m; cubic timesteps 0.451 m (lambda 1) and 0.409 m (lambda 10); and, on top, half of each
 batch built as the sampler builds x_t, one DDIM step of the model from noised ground truth at t + 100 or
 t + 300 (so that the branch sees and undoes its own errors; option not kept), 0.412 and 0.398 m. Training
-the MDM together with the branch (``SpatialMDM(train_base=True)``; OmniControl trains every parameter;
+the MDM together with the branch (``TrainConfig(train_base=True)``; OmniControl trains every parameter;
 cubic, lambda 10) is the best of them, 0.360 m (pelvis at every frame 0.294, one pelvis keyframe 0.287,
 but all joints at 5 keyframes 0.574 against 0.468), and it removes the slowing (speed share 0.62 -> 0.57),
 yet the estimate's error still grows along the chain (0.17 -> 0.37 m at CFG 1); with the shipped recipe
 otherwise (uniform t, lambda 1) training the MDM too keeps the speed (0.52 -> 0.67) and gives 0.419 m, no
 better than frozen. The slowing is part of the loss of the hint, not all of it. On one fixed batch at
 t = 999 the cross-attention branch fits the pelvis to 0.13 m in 300 steps (additive: 0.30 m), so the branch
-can read a hint.
+can read a hint. ``benchmarks/bench_branch_chain.py`` measures all of this in a minute; its speed share is
+the ratio of mean root ground speeds (the norm of channels 1-2), which gives other figures than the
+ratios above: at CFG 1, ``spatial_cycle`` 0.66 at t = 999 and 0.58 in the sample, the text-only model
+0.82 and 0.91; at CFG 2.5, 1.51 -> 0.72 and 1.85 -> 0.79.
 """
 from __future__ import annotations
 
