@@ -78,6 +78,14 @@ can read a hint. ``benchmarks/bench_branch_chain.py`` measures all of this in a 
 the ratio of mean root ground speeds (the norm of channels 1-2), which gives other figures than the
 ratios above: at CFG 1, ``spatial_cycle`` 0.66 at t = 999 and 0.58 in the sample, the text-only model
 0.82 and 0.91; at CFG 2.5, 1.51 -> 0.72 and 1.85 -> 0.79.
+
+More steps do not close the gap (2026-12-17). Trained on from the shipped ``spatial_cycle`` with
+``train_base=True, t_sampling="cubic", cycle_weight=10`` (2,000-step cosine schedule, warm-up 50, one
+thread), the five-setting mean above went 0.415 m (start) -> 0.360 (400 steps) -> 0.356 (800) -> 0.370
+(1,200), while the training cycle loss kept falling (0.42 -> 0.22 m): more steps fit the one-step
+objective, not the chain. At 800 steps the pelvis chain (every frame, CFG 2.5) keeps the speed (share
+0.94 -> 0.92) and goes 0.22 m at the second step -> 0.28 m in the sample (text-only 0.47); all joints at
+5 keyframes got worse along the run (0.43 -> 0.60 m): training hints hold one joint, "all" holds six.
 """
 from __future__ import annotations
 
