@@ -9,6 +9,10 @@ ratio; then the relative improvement of the cycle-loss model over the no-cycle m
 bootstrap 95 % interval, and the per-step training-time overhead of the cycle loss.
 
     python benchmarks/bench_control.py [--models mdm_t2m spatial_nocycle spatial_cycle] [--samples 32] [--steps 20]
+
+``--spatial-guidance`` samples every model with OmniControl's spatial guidance
+(:func:`humous_lite.guidance.guided_ddim_sample`), the text-only model included (the hint then reaches it
+through the guidance only), which says how much of a guided model's accuracy is the branch's.
 """
 import argparse
 import dataclasses
@@ -22,6 +26,7 @@ from humous_lite import zoo
 from humous_lite.data.hints import DENSITIES, make_hints
 from humous_lite.data.humanml3d import HumanML3D, collate
 from humous_lite.foot_guidance import FootGuidance
+from humous_lite.guidance import guided_ddim_sample
 from humous_lite.metrics import control_errors, foot_skating_ratio
 from humous_lite.representation import features_to_joints
 from humous_lite.skeleton import CONTROLLABLE_JOINTS, JOINT_NAMES
@@ -96,7 +101,11 @@ def main():
     ap.add_argument("--no-overhead", action="store_true")
     ap.add_argument("--foot-guidance", default=None, metavar="K=V,...",
                     help="sample with humous_lite.foot_guidance.FootGuidance ('default' or e.g. strength=0.3,t_max=400)")
+    ap.add_argument("--spatial-guidance", action="store_true",
+                    help="sample with OmniControl's spatial guidance (every model, the text-only one too)")
     args = ap.parse_args()
+    if args.spatial_guidance and args.foot_guidance:
+        ap.error("--spatial-guidance and --foot-guidance: choose one (the guided sampler has no foot guidance)")
     fg = FootGuidance.from_spec(args.foot_guidance) if args.foot_guidance else None
     models = {m: (zoo.load(path=m) if m.endswith(".pt") else zoo.load(m)) for m in args.models}
     spec = next(iter(models.values())).meta["train_config"]["data"]
@@ -110,8 +119,12 @@ def main():
                               generator=torch.Generator().manual_seed(args.seed * 1000 + si * 10 + density))
             row = {}
             for name, model in models.items():
-                _, joints = model.sample(captions, lengths, steps=args.steps, guidance=args.guidance, seed=args.seed,
-                                         hint=hint if model.spatial else None, foot_guidance=fg)
+                if args.spatial_guidance:
+                    _, joints = guided_ddim_sample(model, captions, lengths, hint, steps=args.steps,
+                                                   guidance=args.guidance, seed=args.seed)
+                else:
+                    _, joints = model.sample(captions, lengths, steps=args.steps, guidance=args.guidance, seed=args.seed,
+                                             hint=hint if model.spatial else None, foot_guidance=fg)
                 e = control_errors(joints.numpy(), hint.positions.numpy(), hint.mask.numpy())
                 sk = foot_skating_ratio(joints.numpy(), lengths.tolist())
                 row[name] = {k: round(v, 4) for k, v in e.items() if k != "per_sample"} | {"foot_skating": round(sk, 4)}
@@ -125,7 +138,7 @@ def main():
         summary[name]["per_joint_avg_err"] = {
             s: round(float(np.mean([per_setting[f"{s}@{d}"][name]["avg_err"] for d in args.densities])), 4) for s in args.settings}
     out = {"samples_per_setting": len(captions), "sampler": f"DDIM-{args.steps}", "guidance": args.guidance,
-           "foot_guidance": None if fg is None else dataclasses.asdict(fg),
+           "foot_guidance": None if fg is None else dataclasses.asdict(fg), "spatial_guidance": args.spatial_guidance,
            "settings": args.settings, "densities": args.densities, "summary": summary}
     names = list(models)
     text_only = [m for m in names if not models[m].spatial]
