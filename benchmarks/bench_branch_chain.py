@@ -16,8 +16,8 @@ the pelvis at every frame):
   direction in the body's frame) or its yaw rate (channel 0) are replaced by the test motion's, so the
   remaining error can be put on the channels that hold it.
 
-A text-only model gets no hint (its errors say how far the text alone lands). Seconds on a 2-core CPU:
-about 60 for two models at 32 motions and DDIM-10.
+A text-only model gets no hint (its errors say how far the text alone lands). About 30 s on one CPU
+thread for two models at 32 motions and DDIM-10 (CFG 1; CFG 2.5 doubles the passes).
 
     python benchmarks/bench_branch_chain.py [--models mdm_t2m spatial_cycle] [--n 32] [--steps 10]
         [--guidance 1.0] [--joint 0] [--density 100]
