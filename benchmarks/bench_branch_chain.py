@@ -32,7 +32,7 @@ import torch
 from humous_lite import zoo
 from humous_lite.data.hints import Hint, make_hints
 from humous_lite.data.humanml3d import HumanML3D, collate
-from humous_lite.diffusion import DDIMScheduler, guided
+from humous_lite.diffusion import DDIMScheduler, ddim_sample, guided
 from humous_lite.metrics import control_errors
 from humous_lite.representation import features_to_joints
 from humous_lite.train import resolve_data
@@ -90,13 +90,15 @@ def measure(model, captions, lengths, x0, raw_gt, hint: Hint, steps: int, guidan
                 out["one_step_empty_hint"][str(t)] = round(hint_error(model, denoiser(empty)(xt, tt), hint, mask), 4)
         sched = DDIMScheduler(model.diffusion)
         sched.set_timesteps(steps)
-        x = torch.randn(x0.shape, generator=torch.Generator().manual_seed(seed + 1)) * mask[..., None]
-        for t in sched.timesteps.tolist():
-            tt = torch.full((len(x),), t, dtype=torch.long)
-            est = den(x, tt) * mask[..., None]
-            out["chain"].append({"t": t, "err": round(hint_error(model, est, hint, mask), 4),
-                                 "speed_share": speed_share(model, est, raw_gt, lengths)})
-            x = sched.step(est, t, x).prev_sample * mask[..., None]
+
+        def recorded(x, tt):  # the chain TextToMotion.sample runs, with each step's estimate measured
+            est = den(x, tt)
+            out["chain"].append({"t": int(tt[0]), "err": round(hint_error(model, est, hint, mask), 4),
+                                 "speed_share": speed_share(model, est * mask[..., None], raw_gt, lengths)})
+            return est
+
+        x_T = torch.randn(x0.shape, generator=torch.Generator().manual_seed(seed + 1))
+        x = ddim_sample(recorded, x_T, sched, progress=False) * mask[..., None]
         raw = model.normalizer.denormalize(x)
         out["final"]["err"] = round(hint_error(model, x, hint, mask), 4)
         for name, channels in (("with_true_root_velocity", slice(1, 3)), ("with_true_yaw_rate", slice(0, 1))):
