@@ -95,6 +95,10 @@ def main():
     ap.add_argument("--samples", type=int, default=32)
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--guidance", type=float, default=2.5)
+    ap.add_argument("--spatial-text-guidance", type=float, default=None,
+                    help="the spatial models' text scale (default: --guidance, the text-only model's)")
+    ap.add_argument("--hint-guidance", type=float, default=1.0,
+                    help="the spatial models' hint scale beside the text scale (humous_lite.diffusion.dual_guided)")
     ap.add_argument("--settings", nargs="+", default=SETTINGS)
     ap.add_argument("--densities", nargs="+", type=int, default=list(DENSITIES))
     ap.add_argument("--seed", type=int, default=10)
@@ -123,8 +127,10 @@ def main():
                     _, joints = guided_ddim_sample(model, captions, lengths, hint, steps=args.steps,
                                                    guidance=args.guidance, seed=args.seed)
                 else:
-                    _, joints = model.sample(captions, lengths, steps=args.steps, guidance=args.guidance, seed=args.seed,
-                                             hint=hint if model.spatial else None, foot_guidance=fg)
+                    cfg = args.guidance if not model.spatial or args.spatial_text_guidance is None else args.spatial_text_guidance
+                    _, joints = model.sample(captions, lengths, steps=args.steps, guidance=cfg, seed=args.seed,
+                                             hint=hint if model.spatial else None, foot_guidance=fg,
+                                             hint_guidance=args.hint_guidance if model.spatial else 1.0)
                 e = control_errors(joints.numpy(), hint.positions.numpy(), hint.mask.numpy())
                 sk = foot_skating_ratio(joints.numpy(), lengths.tolist())
                 row[name] = {k: round(v, 4) for k, v in e.items() if k != "per_sample"} | {"foot_skating": round(sk, 4)}
@@ -137,7 +143,7 @@ def main():
         summary[name] = {k: round(float(np.mean([r[k] for r in rows])), 4) for k in rows[0]}
         summary[name]["per_joint_avg_err"] = {
             s: round(float(np.mean([per_setting[f"{s}@{d}"][name]["avg_err"] for d in args.densities])), 4) for s in args.settings}
-    out = {"samples_per_setting": len(captions), "sampler": f"DDIM-{args.steps}", "guidance": args.guidance,
+    out = {"samples_per_setting": len(captions), "sampler": f"DDIM-{args.steps}", "guidance": args.guidance, "spatial_text_guidance": args.spatial_text_guidance, "hint_guidance": args.hint_guidance,
            "foot_guidance": None if fg is None else dataclasses.asdict(fg), "spatial_guidance": args.spatial_guidance,
            "settings": args.settings, "densities": args.densities, "summary": summary}
     names = list(models)

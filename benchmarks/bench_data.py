@@ -8,7 +8,6 @@ import json
 import os
 import time
 
-import numpy as np
 import torch
 
 from humous_lite.data.synthetic import generate_motion

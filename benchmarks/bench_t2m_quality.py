@@ -22,14 +22,13 @@ import time
 from collections import defaultdict
 
 import numpy as np
-import torch
 
 from humous_lite import zoo
 from humous_lite.data.humanml3d import load_entries
 from humous_lite.data.synthetic import generate_motion
 from humous_lite.foot_guidance import FootGuidance
 from humous_lite.metrics import foot_skating_ratio
-from humous_lite.probes import FAMILIES, family_of, probe
+from humous_lite.probes import family_of, probe
 from humous_lite.train import resolve_data
 
 # frames at 20 fps: the filter's gain is 0 for a 2-frame period, 0.06 for 4 frames, 0.5 for 8, 0.9 for 20

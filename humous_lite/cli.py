@@ -2,7 +2,8 @@
 
     humous data --out data/synthetic --num 2000 --seed 1   build a synthetic HumanML3D folder
     humous stub                                            regenerate data_stubs/humanml3d from its recipe
-    humous notebooks [--profile smoke|full] [--out build]  execute the notebook sequence with papermill
+    humous notebooks [--profile smoke|full] [--only 02,03] execute the notebook sequence with papermill
+    humous verify-full                                     the full-profile checks that depend on the checkpoints
     humous zoo-train mdm_t2m --profile full --export      retrain a shipped checkpoint from its recipe
     humous reproduce [--profile smoke|full|paper]          the paper's Tables 1 and 2 into results/<profile>/
 """
@@ -10,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -31,39 +31,27 @@ def _stub(args):
     print(f"regenerated {root}")
 
 
-def notebook_paths(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.glob("[0-9][0-9]_*.ipynb"))
-
-
 def _notebooks(args):
-    import os
-
-    import papermill as pm
-    import yaml
-
-    nb_dir = REPO / "notebooks"
-    out = Path(args.out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
-    os.environ.setdefault("TQDM_DISABLE", "1" if args.profile == "smoke" else "0")
-    done = []
-    for nb in notebook_paths(nb_dir):
-        params = {"PROFILE": args.profile}
-        param_file = nb_dir / "params" / f"{nb.stem}.{args.profile}.yaml"
-        if param_file.is_file():
-            params.update(yaml.safe_load(param_file.read_text()) or {})
-        target = out / nb.name
-        t0 = time.time()
-        print(f"running {nb.name} ({args.profile}) ...", flush=True)
-        pm.execute_notebook(str(nb), str(target), parameters=params, kernel_name="python3", cwd=str(nb_dir),
-                            progress_bar=False, execution_timeout=args.timeout)
-        done.append((target, time.time() - t0))
+    from .runner import run_notebooks
+    done = run_notebooks(args.profile, Path(args.out).resolve(), args.only, args.timeout, progress=not args.no_progress)
     print("\nexecuted notebooks:")
-    for target, seconds in done:
-        print(f"  {target}  ({seconds:.1f} s)")
-    print(f"total {sum(s for _, s in done):.1f} s")
+    for r in done:
+        print(f"  {'FAILED' if r['error'] else 'ok':6s} {r['notebook']}  ({r['seconds']:.1f} s)"
+              + (f"\n         {r['error']}" if r["error"] else ""))
+    print(f"total {sum(r['seconds'] for r in done):.1f} s")
     results = REPO / "results" / "full"
     print(f"evaluation results (Tables 1 and 2, plots): {results}"
           + ("" if (results / "tables.md").is_file() else "  (not there yet: run `humous reproduce --profile full`)"))
+    failed = [r for r in done if r["error"]]
+    if failed:
+        print(f"{len(failed)} of {len(done)} notebooks failed: {', '.join(r['notebook'].name for r in failed)}")
+        return 1
+    return 0
+
+
+def _verify_full(args):
+    from .full_check import verify_full
+    return verify_full(Path(args.out).resolve(), args.timeout)
 
 
 def _reproduce(args):
@@ -111,7 +99,14 @@ def main(argv=None):
     p.add_argument("--profile", choices=("smoke", "full"), default="full")
     p.add_argument("--out", default=str(REPO / "build" / "notebooks"))
     p.add_argument("--timeout", type=int, default=1800, help="per-cell timeout in seconds")
+    p.add_argument("--only", default=None, help="a comma list of notebook numbers, e.g. 02,03")
+    p.add_argument("--no-progress", action="store_true", help="no per-cell progress bar")
     p.set_defaults(func=_notebooks)
+    p = sub.add_parser("verify-full", help="run the notebooks whose full-profile checks the shipped checkpoints "
+                                           "decide, and record what passed (tests/test_full_profile_guard.py)")
+    p.add_argument("--out", default=str(REPO / "build" / "verify-full"))
+    p.add_argument("--timeout", type=int, default=1800, help="per-cell timeout in seconds")
+    p.set_defaults(func=_verify_full)
     p = sub.add_parser("zoo-train", help="retrain a zoo checkpoint with its recorded recipe")
     p.add_argument("name")
     p.add_argument("--profile", choices=("smoke", "full"), default="full")
@@ -128,8 +123,11 @@ def main(argv=None):
     p.add_argument("--update-readme", action="store_true", help="write the tables into README.md's generated block")
     p.set_defaults(func=_reproduce)
     args = parser.parse_args(argv)
-    args.func(args)
-    return 0
+    try:
+        return args.func(args) or 0
+    except ValueError as e:  # the package's argument checks: the message says what is wrong, no traceback
+        print(f"humous {args.command}: error: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -253,6 +253,31 @@ def guided(denoise, scale: float):
     return f
 
 
+def dual_guided(denoise, text_scale: float, hint_scale: float):
+    """Classifier-free guidance with separate text and hint scales (InstructPix2Pix's Eq. 3, on x0):
+
+        x0 = D(0, 0) + s_h (D(0, h) - D(0, 0)) + s_t (D(c, h) - D(0, h))
+
+    ``denoise(x, t, uncond: bool, hint_off: bool)`` evaluates the model with or without the text and
+    with or without the hint. ``hint_scale`` 1 is :func:`guided` (the hint kept in the unconditional
+    pass, OmniControl's choice), so D(0, 0) is not evaluated; equal scales collapse to one guidance
+    direction, D(0, 0) + s (D(c, h) - D(0, 0)), so D(0, h) is not evaluated either: both cost two
+    passes, any other pair three.
+    """
+    if hint_scale == 1.0:
+        return guided(lambda x, t, uncond: denoise(x, t, uncond, False), text_scale)
+    if hint_scale == text_scale:
+        def joint(x, t):
+            cond, null = denoise(x, t, False, False), denoise(x, t, True, True)
+            return null + text_scale * (cond - null)
+        return joint
+
+    def f(x, t):
+        cond, hint_only, null = denoise(x, t, False, False), denoise(x, t, True, False), denoise(x, t, True, True)
+        return null + hint_scale * (hint_only - null) + text_scale * (cond - hint_only)
+    return f
+
+
 def ddim_sample(denoise, x_T: torch.Tensor, scheduler: DDIMScheduler, eta: float = 0.0,
                 generator: torch.Generator | None = None, progress: bool = True, return_states: bool = False):
     """Run DDIM from ``x_T`` down the scheduler's grid; ``denoise(x_t, t (B,)) -> x0_hat``.

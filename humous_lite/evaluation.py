@@ -42,7 +42,6 @@ import hashlib
 import json
 import os
 import time
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -50,6 +49,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from .atomic import atomic_path, write_text
 from .data.hints import DENSITIES, Hint, make_hints
 from .metrics import control_errors, diversity, foot_skating_ratio, frechet_distance, multimodal_distance
 from .refine import RefineConfig
@@ -212,15 +212,6 @@ def _fingerprint(profile: Profile, method: str, idx: np.ndarray, data: str, code
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-@contextmanager
-def _atomic(path: Path):
-    """Yield a temporary path beside ``path`` (same suffix, which numpy and matplotlib read as the format)
-    and rename it onto ``path`` once written: a reader never sees half a file."""
-    tmp = path.with_name(f"{path.stem}.tmp{path.suffix}")
-    yield tmp
-    os.replace(tmp, path)
-
-
 def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: bool = True) -> dict:
     """Joints ``(B, N, 22, 3)`` of every method for every case, and seconds per method.
 
@@ -248,7 +239,7 @@ def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: 
                 t0 = time.time()
                 j = generate(method, [cases["caption"][i] for i in idx], lengths, cases["hint"][idx][:, :m],
                              profile.refine, seed=profile.seed + c)
-                with _atomic(path) as tmp:
+                with atomic_path(path) as tmp:
                     np.savez_compressed(tmp, joints=j[:, :m].numpy().astype(np.float32), fingerprint=np.array(key),
                                         seconds=np.array(time.time() - t0))
                 stored = np.load(path)  # read back: a fresh and a resumed run see the same float32 values
@@ -498,11 +489,6 @@ def markdown_tables(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _atomic_text(path: Path, text: str):
-    with _atomic(path) as tmp:
-        tmp.write_text(text)
-
-
 def _csv(rows: list[list]) -> str:
     import io
     buf = io.StringIO()
@@ -513,7 +499,7 @@ def _csv(rows: list[list]) -> str:
 def write_outputs(results: dict, out: Path):
     """``results.json``, ``table1.csv``, ``table2.csv``, ``tables.md`` and two plots, each written atomically."""
     out = Path(out)
-    _atomic_text(out / "results.json", json.dumps(results, indent=1, default=float))
+    write_text(out / "results.json", json.dumps(results, indent=1, default=float))
     cols = [x for k in COLUMNS for x in (k, f"{k}_lo", f"{k}_hi")]
     t1 = [["method", "joint"] + cols]
     for m, by in results["table1"].items():
@@ -521,9 +507,9 @@ def write_outputs(results: dict, out: Path):
             t1.append([m, s] + [round(x, 5) for k in COLUMNS for x in (c[k]["value"], *c[k]["ci95"])])
     t2 = [["method"] + cols] + [[m] + [round(x, 5) for k in COLUMNS for x in (c[k]["value"], *c[k]["ci95"])]
                                 for m, c in results["table2"].items()]
-    _atomic_text(out / "table1.csv", _csv(t1))
-    _atomic_text(out / "table2.csv", _csv(t2))
-    _atomic_text(out / "tables.md", markdown_tables(results))
+    write_text(out / "table1.csv", _csv(t1))
+    write_text(out / "table2.csv", _csv(t2))
+    write_text(out / "tables.md", markdown_tables(results))
     plot(results, out)
 
 
@@ -556,7 +542,7 @@ def plot(results: dict, out: Path):
     ax.legend(fontsize=6, ncol=2)
     ax.set_title(f"Error against density ({results['profile']['name']} profile)", fontsize=9)
     fig.tight_layout()
-    with _atomic(out / "error_vs_density.png") as tmp:
+    with atomic_path(out / "error_vs_density.png") as tmp:
         fig.savefig(tmp)
     plt.close(fig)
     fig, ax = plt.subplots(figsize=(5.6, 4), dpi=100)
@@ -571,7 +557,7 @@ def plot(results: dict, out: Path):
     ax.legend(fontsize=6)
     ax.set_title("Foot skating against control error (95 % intervals)", fontsize=9)
     fig.tight_layout()
-    with _atomic(out / "skating_vs_error.png") as tmp:
+    with atomic_path(out / "skating_vs_error.png") as tmp:
         fig.savefig(tmp)
     plt.close(fig)
 
@@ -596,5 +582,5 @@ def update_readme(results: dict, readme: str | os.PathLike = REPO / "README.md")
     if README_BEGIN not in text or README_END not in text:
         raise ValueError(f"readme: {path} has no generated block; add the two marker lines\n{README_BEGIN}\n{README_END}")
     a, b = text.index(README_BEGIN), text.index(README_END) + len(README_END)
-    _atomic_text(path, text[:a] + readme_block(results) + text[b:])
+    write_text(path, text[:a] + readme_block(results) + text[b:])
     return path

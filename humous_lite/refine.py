@@ -43,7 +43,6 @@ import math
 import time
 from dataclasses import asdict, dataclass, field
 
-import numpy as np
 import torch
 from torch.utils.checkpoint import checkpoint
 from tqdm.auto import tqdm

@@ -21,13 +21,14 @@ import copy
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from .atomic import atomic_path
 from .data.hints import Hint, hint_statistics, training_hints
 from .data.humanml3d import HumanML3D, collate
 from .diffusion import GaussianDiffusion
@@ -84,15 +85,8 @@ def config_differences(a: dict, b: dict) -> list[str]:
 
 def save_checkpoint(path, payload: dict):
     """Write atomically: a temporary file in the same folder, then a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
+    with atomic_path(path) as tmp:
         torch.save(payload, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def load_checkpoint(path, expect_config: MDMConfig | None = None) -> dict:

@@ -14,6 +14,7 @@ shipped checkpoint with ``humous zoo-train NAME --profile full --export`` in thi
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 from dataclasses import dataclass, replace
@@ -21,6 +22,7 @@ from pathlib import Path
 
 import torch
 
+from .atomic import write_text
 from .diffusion import GaussianDiffusion
 from .data.hints import Hint, validate_hint
 from .models.controlnet import SpatialMDM
@@ -118,23 +120,29 @@ class TextToMotion:
         if hint is None:
             raise ValueError("hint: this model has a spatial branch and needs a hint (positions, mask)")
 
-        def g(x, t, uncond=False):
+        def g(x, t, uncond=False, hint_off=False):
+            if hint_off:  # "no hint" is the frozen MDM itself: the branch enters only through its injections
+                return self.model.base(x, t, text, mask, uncond=uncond)
             return self.model(x, t, text, mask, hint=hint, uncond=uncond)
         return g
 
     @torch.no_grad()
     def sample(self, captions: list[str], lengths, steps: int = 50, guidance: float = 2.5, seed: int = 0,
                sampler: str = "ddim", eta: float = 0.0, progress: bool = False, x_T: torch.Tensor | None = None,
-               hint: Hint | None = None, foot_guidance=None):
+               hint: Hint | None = None, foot_guidance=None, hint_guidance: float = 1.0):
         """Generate motions for ``captions`` with ``lengths`` (frames): returns normalised features
         ``(B, max_len, 263)`` and global joints ``(B, max_len, 22, 3)`` (frames past a length are padding).
 
         ``foot_guidance``: a :class:`~humous_lite.foot_guidance.FootGuidance` plants the feet while
         sampling (the estimate of each step is corrected; the model is unchanged); None: plain sampling.
 
+        ``hint_guidance`` (spatial models only): the hint's own guidance scale s_h beside the text's
+        ``guidance`` s_t (:func:`~humous_lite.diffusion.dual_guided`); 1 keeps the hint in the
+        unconditional pass, as OmniControl does, so that only the text direction is amplified.
+
         ``hint`` (spatial models only): positions ``(B, N >= max_len, 22, 3)`` and mask, checked with
         :func:`~humous_lite.data.hints.validate_hint`; frames past ``max_len`` must be unconstrained."""
-        from .diffusion import DDIMScheduler, DDPMScheduler, ddim_sample, ddpm_sample, guided
+        from .diffusion import DDIMScheduler, DDPMScheduler, ddim_sample, ddpm_sample, dual_guided, guided
         from .representation import features_to_joints
         lengths = torch.as_tensor(lengths, dtype=torch.long)
         if lengths.ndim != 1 or len(lengths) != len(captions):
@@ -156,7 +164,12 @@ class TextToMotion:
         g = torch.Generator().manual_seed(seed)
         if x_T is None:
             x_T = torch.randn(len(captions), n, self.model.config.feature_dim, generator=g)
-        den = guided(self.denoiser(text, mask, hint), guidance)
+        if hint_guidance != 1.0 and not self.spatial:
+            raise ValueError(f"hint_guidance: only a spatial model has a hint to guide with; got {hint_guidance} for a text-only model")
+        if not math.isfinite(hint_guidance):
+            raise ValueError(f"hint_guidance: expected a finite scale, got {hint_guidance}")
+        den = dual_guided(self.denoiser(text, mask, hint), guidance, hint_guidance) if self.spatial \
+            else guided(self.denoiser(text, mask, hint), guidance)
         if foot_guidance is not None:
             from .foot_guidance import FootGuidance, with_foot_guidance
             if not isinstance(foot_guidance, FootGuidance):
@@ -226,10 +239,7 @@ def export(name: str, payload: dict, where: str | None = None) -> Path:
 
 
 def _write_manifest(entries: dict):
-    """Atomically: a temporary file, then a rename."""
-    tmp = MANIFEST.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(entries, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, MANIFEST)
+    write_text(MANIFEST, json.dumps(entries, indent=2, sort_keys=True) + "\n")
 
 
 def _this_machine() -> str:

@@ -187,3 +187,22 @@ def test_train_base_trains_the_mdm_too_and_frozen_stays_bit_identical():
     assert moved[False] == 0.0 and moved[True] > 0.0
     with pytest.raises(ValueError, match="train_base: only for spatial training"):
         train(TrainConfig(data="stub", steps=1, train_base=True), progress=False)
+
+
+def test_hint_guidance_scales_only_the_hint_direction():
+    """hint_guidance 1 is plain sampling; with the text scale at 0 and the hint scale at 0 the spatial model
+    samples exactly like its frozen base unconditionally (the hint and the text are both guided away)."""
+    spatial, t2m = zoo.load("spatial_cycle"), zoo.load("mdm_t2m")
+    caps, lens = ["a person walks forward", "a person jumps"], [40, 32]
+    gt = t2m.sample(caps, lens, steps=3, seed=1)[1]
+    h = make_hints(gt, torch.tensor(lens), joint=0, density=5, generator=torch.Generator().manual_seed(0))
+    plain = spatial.sample(caps, lens, steps=3, seed=1, hint=h)[0]
+    same = spatial.sample(caps, lens, steps=3, seed=1, hint=h, hint_guidance=1.0)[0]
+    torch.testing.assert_close(plain, same, rtol=0, atol=0)
+    off = spatial.sample(caps, lens, steps=3, seed=1, hint=h, guidance=0.0, hint_guidance=0.0)[0]
+    base = t2m.sample(caps, lens, steps=3, seed=1, guidance=0.0)[0]
+    torch.testing.assert_close(off, base, rtol=1e-4, atol=1e-4)
+    amplified = spatial.sample(caps, lens, steps=3, seed=1, hint=h, hint_guidance=2.0)[0]
+    assert (amplified - plain).abs().max() > 1e-3
+    with pytest.raises(ValueError, match="hint_guidance"):
+        t2m.sample(caps, lens, steps=3, hint_guidance=2.0)

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from humous_lite.diffusion import (
-    DDIMInverseScheduler, DDIMScheduler, DDPMScheduler, GaussianDiffusion, ddim_invert, ddim_sample, guided, make_betas,
+    DDIMInverseScheduler, DDIMScheduler, DDPMScheduler, GaussianDiffusion, ddim_invert, ddim_sample, dual_guided, guided, make_betas,
 )
 
 diffusers = pytest.importorskip("diffusers")
@@ -152,3 +152,22 @@ def test_guidance():
     x = torch.ones(2, 3)
     torch.testing.assert_close(guided(f, 1.0)(x, None), x + 1)
     torch.testing.assert_close(guided(f, 2.5)(x, None), 1 + 2.5 * x)
+
+
+def test_dual_guidance_formula_and_passes():
+    """InstructPix2Pix's two-scale form on x0; scale pairs that collapse evaluate only two passes."""
+    calls = []
+
+    def f(x, t, uncond, hint_off):
+        calls.append((uncond, hint_off))
+        return x * 0 + {(False, False): 5.0, (True, False): 3.0, (True, True): 2.0}[(uncond, hint_off)]
+    x = torch.ones(2, 3)
+    out = dual_guided(f, 2.5, 4.0)(x, None)
+    torch.testing.assert_close(out, torch.full_like(x, 2.0 + 4.0 * (3.0 - 2.0) + 2.5 * (5.0 - 3.0)))
+    assert len(calls) == 3
+    calls.clear()
+    torch.testing.assert_close(dual_guided(f, 2.5, 1.0)(x, None), torch.full_like(x, 3.0 + 2.5 * 2.0))
+    assert (True, True) not in calls and len(calls) == 2
+    calls.clear()
+    torch.testing.assert_close(dual_guided(f, 2.0, 2.0)(x, None), torch.full_like(x, 2.0 + 2.0 * 3.0))
+    assert (True, False) not in calls and len(calls) == 2

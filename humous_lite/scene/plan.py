@@ -34,7 +34,7 @@ from scipy import ndimage
 
 from ..data.captions import SUBJECTS
 from ..data.hints import Hint, joint_index
-from .astar import astar, path_length, resample, smooth_path
+from .astar import astar, path_length, smooth_path
 from .occupancy import Occupancy
 
 FPS = 20

@@ -1,0 +1,52 @@
+"""Execute the notebook sequence with papermill: in order, with a profile's parameters, on past a failure."""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+NOTEBOOKS = REPO / "notebooks"
+
+
+def notebook_paths(folder: Path, only: str | None = None) -> list[Path]:
+    """The numbered notebooks of ``folder`` in order; ``only``: a comma list of their numbers ("02,03")."""
+    paths = sorted(p for p in folder.glob("[0-9][0-9]_*.ipynb"))
+    if not only:
+        return paths
+    wanted = [w.strip() for w in only.split(",") if w.strip()]
+    known = {p.name[:2]: p for p in paths}
+    unknown = [w for w in wanted if w.zfill(2) not in known]
+    if unknown or not wanted:
+        raise ValueError(f"only: expected a comma list of notebook numbers from {', '.join(known)}, got {only!r}")
+    return [known[w.zfill(2)] for w in dict.fromkeys(wanted)]
+
+
+def run_notebooks(profile: str, out: Path, only: str | None = None, timeout: int = 1800,
+                  progress: bool = True) -> list[dict]:
+    """Execute the notebooks with papermill, each with its ``params/<name>.<profile>.yaml``, going on past
+    a failure; one record per notebook: path, seconds, and the failing cell's error (None when it ran)."""
+    import papermill as pm  # the notebooks extra; the library itself does not need it
+    import yaml
+
+    nb_dir = NOTEBOOKS
+    out.mkdir(parents=True, exist_ok=True)
+    os.environ.setdefault("TQDM_DISABLE", "1" if profile == "smoke" else "0")
+    done = []
+    for nb in notebook_paths(nb_dir, only):
+        params = {"PROFILE": profile}
+        param_file = nb_dir / "params" / f"{nb.stem}.{profile}.yaml"
+        if param_file.is_file():
+            params.update(yaml.safe_load(param_file.read_text()) or {})
+        target = out / nb.name
+        t0 = time.time()
+        print(f"running {nb.name} ({profile}) ...", flush=True)
+        error = None
+        try:
+            pm.execute_notebook(str(nb), str(target), parameters=params, kernel_name="python3", cwd=str(nb_dir),
+                                progress_bar=progress, execution_timeout=timeout)
+        except pm.PapermillExecutionError as e:
+            error = f"cell {e.exec_count}: {e.ename}: {e.evalue}".strip()
+            print(f"  FAILED at {error}", flush=True)
+        done.append({"notebook": target, "seconds": time.time() - t0, "error": error})
+    return done
