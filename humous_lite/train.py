@@ -29,7 +29,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .atomic import atomic_path
-from .data.hints import Hint, hint_statistics, training_hints
+from .data.hints import Hint, hint_statistics, protocol_hints, training_hints
 from .data.humanml3d import HumanML3D, collate
 from .diffusion import GaussianDiffusion
 from .models.controlnet import SpatialMDM
@@ -61,6 +61,7 @@ class TrainConfig:
     new_layer_lr_scale: float = 1.0  # learning-rate factor of the layers with no pretrained weights (see below)
     t_sampling: str = "uniform"      # training timesteps: "uniform" or "cubic" (more high noise; sample_timesteps)
     train_base: bool = False         # also train the MDM under the branch (OmniControl trains every parameter)
+    hint_sampling: str = "omnicontrol"   # training hints: "omnicontrol" (training_hints) or "protocol" (protocol_hints)
     # MDM's geometric losses (Tevet et al. 2023, Sec. 3), on global joints through T: see geometric_losses
     pos_weight: float = 0.0          # lambda_pos: joint positions, m^2
     vel_weight: float = 0.0          # lambda_vel: joint velocities, (m/s)^2
@@ -72,6 +73,10 @@ class TrainConfig:
 
     def to_dict(self):
         return asdict(self)
+
+
+#: how the spatial branch's training hints are drawn (TrainConfig.hint_sampling)
+HINT_SAMPLINGS = {"omnicontrol": training_hints, "protocol": protocol_hints}
 
 
 class CheckpointMismatch(ValueError):
@@ -241,6 +246,8 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
     ``stop_after`` ends the run early after that many total steps (the schedule still follows
     ``config.steps``), which is how a run is interrupted and resumed in the tests.
     """
+    if config.hint_sampling not in HINT_SAMPLINGS:
+        raise ValueError(f"hint_sampling: expected one of {tuple(HINT_SAMPLINGS)}, got {config.hint_sampling!r}")
     if config.t_sampling not in T_SAMPLINGS:
         raise ValueError(f"t_sampling: expected one of {T_SAMPLINGS}, got {config.t_sampling!r}")
     if config.train_base and not config.base:
@@ -338,7 +345,7 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         else:
             with torch.no_grad():
                 gt = features_to_joints(dataset.normalizer.denormalize(x0))
-            hint = training_hints(gt, batch["length"], generator=gen)
+            hint = HINT_SAMPLINGS[config.hint_sampling](gt, batch["length"], generator=gen)
             pred = model(xt, t, text, mask, hint=hint, generator=gen)
             loss = diff_loss = GaussianDiffusion.x0_loss(pred, x0, mask)
             if config.cycle_weight > 0:

@@ -159,16 +159,19 @@ def test_spatial_smoke_recipes_train_and_sample(name, tmp_path):
         zoo.load("mdm_t2m").sample(["a person walks"], [40], steps=2, hint=hint[:1])
 
 
-def test_spatial_training_with_cubic_timesteps():
-    """``t_sampling="cubic"`` runs in the loop and is recorded; a bad timestep rule is refused before any work."""
+def test_spatial_training_with_cubic_timesteps_and_protocol_hints():
+    """``t_sampling="cubic"`` and ``hint_sampling="protocol"`` run in the loop and are recorded; a bad rule
+    is refused before any work."""
     from humous_lite.train import TrainConfig, train
     cfg, mcfg = zoo._recipe("spatial_cycle", "smoke")
-    cfg = TrainConfig(**{**cfg.to_dict(), "steps": 6, "log_every": 3, "t_sampling": "cubic"})
+    cfg = TrainConfig(**{**cfg.to_dict(), "steps": 6, "log_every": 3, "t_sampling": "cubic", "hint_sampling": "protocol"})
     payload = train(cfg, mcfg, progress=False)
-    assert payload["train_config"]["t_sampling"] == "cubic"
+    assert payload["train_config"]["t_sampling"] == "cubic" and payload["train_config"]["hint_sampling"] == "protocol"
     assert all(np.isfinite(h["loss"]) and np.isfinite(h["cycle_loss"]) for h in payload["history"])
     with pytest.raises(ValueError, match="t_sampling: expected one of"):
         train(TrainConfig(**{**cfg.to_dict(), "t_sampling": "linear"}), mcfg, progress=False)
+    with pytest.raises(ValueError, match="hint_sampling: expected one of"):
+        train(TrainConfig(**{**cfg.to_dict(), "hint_sampling": "dense"}), mcfg, progress=False)
 
 
 def test_train_base_trains_the_mdm_too_and_frozen_stays_bit_identical():

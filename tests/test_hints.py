@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from humous_lite.data.hints import (DENSITIES, Hint, HintNormalizer, hint_statistics, make_hints, num_keyframes,
-                                    training_hints, validate_hint)
+                                    protocol_hints, training_hints, validate_hint)
 from humous_lite.skeleton import CONTROLLABLE_JOINTS
 
 
@@ -51,6 +51,30 @@ def test_training_hints_one_joint_random_count():
     # seeded
     h2 = training_hints(j, lengths, generator=torch.Generator().manual_seed(2))
     assert torch.equal(h.mask, h2.mask)
+
+
+def test_protocol_hints_draw_the_evaluation_settings():
+    """Every hint is one of the evaluation's settings: a density of DENSITIES on one joint or a subset of the
+    six sharing its keyframes; about half hold a single joint, and all five densities and all six joints occur."""
+    b = 400
+    j, lengths = _joints(b, 60), torch.randint(8, 61, (b,), generator=torch.Generator().manual_seed(0))
+    h = protocol_hints(j, lengths, generator=torch.Generator().manual_seed(4))
+    seen_k, singles = set(), 0
+    for i, length in enumerate(lengths.tolist()):
+        cols = h.mask[i].any(0).nonzero()[:, 0].tolist()
+        frames = h.mask[i].any(-1).nonzero()[:, 0]
+        assert cols and set(cols) <= set(CONTROLLABLE_JOINTS)
+        assert h.mask[i][frames][:, cols].all() and h.mask[i].sum() == len(frames) * len(cols)  # shared keyframes
+        assert frames.max() < length
+        k = [d for d in DENSITIES if num_keyframes(length, d) == len(frames)]
+        assert k, (length, len(frames))
+        seen_k.update(k)
+        singles += len(cols) == 1
+    assert seen_k == set(DENSITIES)
+    assert set(h.mask.any(1).nonzero()[:, 1].tolist()) == set(CONTROLLABLE_JOINTS)
+    assert 0.5 < singles / b < 0.7   # 1/2 single-joint draws, plus the subsets of size one (6/63 of the rest)
+    torch.testing.assert_close(h.positions[h.mask], j[h.mask])
+    assert torch.equal(h.mask, protocol_hints(j, lengths, generator=torch.Generator().manual_seed(4)).mask)
 
 
 def test_validate_hint_errors_name_the_problem():

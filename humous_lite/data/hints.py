@@ -124,6 +124,33 @@ def training_hints(joints: torch.Tensor, lengths, generator: torch.Generator | N
     return Hint(joints * mask[..., None], mask)
 
 
+def protocol_hints(joints: torch.Tensor, lengths, generator: torch.Generator | None = None) -> Hint:
+    """Training hints drawn like the evaluation's: per sample a density from :data:`DENSITIES` and, with
+    probability 1/2, one random controllable joint, else a random non-empty subset of the six (all six
+    included), the subset's joints sharing the keyframes as in :func:`make_hints`.
+
+    Why: :func:`training_hints` draws K ~ U{1..L-1} keyframes of one joint, so half of its hints hold
+    more than half of the frames and none holds several joints, while three of the five evaluation
+    densities hold at most five keyframes and one setting holds all six joints."""
+    joints = _check_joints(joints)
+    b, n = joints.shape[:2]
+    lengths = _lengths(lengths, b, n)
+    mask = torch.zeros(b, n, NUM_JOINTS, dtype=torch.bool)
+    six = torch.tensor(CONTROLLABLE_JOINTS)
+    for i, length in enumerate(lengths.tolist()):
+        density = DENSITIES[int(torch.randint(len(DENSITIES), (1,), generator=generator))]
+        if torch.rand((), generator=generator) < 0.5:
+            cols = six[torch.randint(len(six), (1,), generator=generator)]
+        else:
+            pick = torch.zeros(len(six), dtype=torch.bool)
+            while not pick.any():
+                pick = torch.rand(len(six), generator=generator) < 0.5
+            cols = six[pick]
+        frames = torch.randperm(length, generator=generator)[:num_keyframes(length, density)]
+        mask[i, frames[:, None], cols[None]] = True
+    return Hint(joints * mask[..., None], mask)
+
+
 def validate_hint(hint: Hint, lengths=None, controllable: tuple[int, ...] | None = CONTROLLABLE_JOINTS,
                   max_speed: float = 6.0, max_limb_speed: float = 12.0) -> Hint:
     """Check a user's hint; returns it unchanged. Raises ``ValueError`` naming the problem.
