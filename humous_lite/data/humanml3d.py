@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,6 +25,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from ..atomic import TEMP_NAME, staged, sweep, temp_path
 from ..representation import FEATURE_DIM, Normalizer, block_mean_std, features_to_joints_np, joints_to_features
 
 SPLITS = ("train", "val", "test")
@@ -34,11 +33,84 @@ FPS = 20
 
 
 # ------------------------------------------------------------------------------------------ writing
+LAYOUT = frozenset({"new_joint_vecs", "new_joints", "texts", "Mean.npy", "Std.npy", "train.txt", "val.txt", "test.txt",
+                    "all.txt", "config.json"})
+_PROTECTED_NAMES = ("", ".", "..", "~", "/")
+
+
+class DatasetTargetError(FileExistsError, ValueError):
+    """The folder a dataset would be written to is one the package must not replace."""
+
+
 def _save_npy(path: Path, array: np.ndarray):
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
+    with open(path, "wb") as f:  # inside the staged folder, which appears whole or not at all
         np.save(f, array)
-    os.replace(tmp, path)
+
+
+def _protected() -> set[Path]:
+    """The working directory, the home folder, the checkout and every folder above them."""
+    repo = Path(__file__).resolve().parents[2]
+    out = set()
+    for p in (Path.cwd().resolve(), Path.home().resolve(), repo):
+        out |= {p, *p.parents}
+    return out
+
+
+def _written_here(root: Path) -> bool:
+    """True for a folder this package wrote: its ``config.json`` is the one :func:`write_humanml3d` records."""
+    try:
+        config = json.loads((root / "config.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(config, dict) and ("generator_version" in config or config.get("written_by") == "humous_lite")
+
+
+def check_target(root, overwrite: bool = False) -> Path:
+    """``root`` resolved, if a dataset may be written there; otherwise a :class:`DatasetTargetError`.
+
+    A new folder, or an empty one, is always fine. With ``overwrite`` an existing folder is replaced only
+    when this package wrote it (its recorded ``config.json``) and it holds nothing beyond the HumanML3D
+    layout. The working directory, the home folder, the checkout and anything above them are refused.
+    """
+    if str(root).strip() in _PROTECTED_NAMES:
+        raise DatasetTargetError(f"root: expected a dataset folder such as data/synthetic, got {str(root)!r}")
+    path = Path(root).expanduser().resolve()
+    if path in _protected():
+        raise DatasetTargetError(f"root: expected a dataset folder below the working directory, got {str(root)!r} "
+                                 f"({path} is the working directory, the home folder or a folder above them)")
+    if not path.exists() or (path.is_dir() and not any(path.iterdir())):
+        return path
+    if not overwrite:
+        raise DatasetTargetError(f"root: {root} already exists (pass overwrite=True to replace it)")
+    if not path.is_dir():
+        raise DatasetTargetError(f"root: expected a folder to replace, got the file {path}")
+    strangers = sorted(p.name for p in path.iterdir() if p.name not in LAYOUT and not TEMP_NAME.match(p.name))
+    if not _written_here(path) or strangers:
+        why = f"it holds files that are not part of a dataset: {strangers[:5]}" if strangers else \
+            "it has no config.json recorded by humous_lite"
+        raise DatasetTargetError(f"root: {path} was not written by humous_lite ({why}); refusing to replace it. "
+                                 "Choose a new folder or remove it yourself")
+    return path
+
+
+def _fill(tmp: Path, motions, splits: dict, config: dict):
+    """Every file of the layout into the (new, empty) folder ``tmp``."""
+    for sub in ("new_joint_vecs", "new_joints", "texts"):
+        (tmp / sub).mkdir()
+    feats = {}
+    for m in motions:
+        f = joints_to_features(m.joints)
+        feats[m.name] = f
+        _save_npy(tmp / "new_joint_vecs" / f"{m.name}.npy", f)
+        _save_npy(tmp / "new_joints" / f"{m.name}.npy", features_to_joints_np(f).astype(np.float32))
+        (tmp / "texts" / f"{m.name}.txt").write_text("\n".join(c.line() for c in m.captions) + "\n")
+    mean, std = block_mean_std([feats[n] for n in splits["train"]])
+    _save_npy(tmp / "Mean.npy", mean)
+    _save_npy(tmp / "Std.npy", std)
+    for split in SPLITS:
+        (tmp / f"{split}.txt").write_text("".join(f"{n}\n" for n in splits[split]))
+    (tmp / "all.txt").write_text("".join(f"{m.name}\n" for m in motions))
+    (tmp / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
 
 
 def write_humanml3d(root, motions, splits: dict, config: dict | None = None, overwrite: bool = False) -> Path:
@@ -48,11 +120,11 @@ def write_humanml3d(root, motions, splits: dict, config: dict | None = None, ove
     train split only (HumanML3D's script uses every clip; keeping test clips out of the statistics is
     the safer choice for a benchmark). ``new_joints`` holds T(features), exactly like HumanML3D's
     ``recover_from_ric`` output. The folder is written next to ``root`` under a temporary name and
-    renamed at the end, so an interrupted write never leaves a half-written dataset behind.
+    renamed at the end, so an interrupted write never leaves a half-written dataset behind. ``config``
+    is recorded in ``config.json`` (which is how ``overwrite`` recognises a folder this package wrote;
+    see :func:`check_target`).
     """
-    root = Path(root)
-    if root.exists() and not overwrite:
-        raise FileExistsError(f"root: {root} already exists (pass overwrite=True to replace it)")
+    root = check_target(root, overwrite)
     names = {m.name for m in motions}
     for split in SPLITS:
         if split not in splits:
@@ -61,31 +133,14 @@ def write_humanml3d(root, motions, splits: dict, config: dict | None = None, ove
         if unknown:
             raise ValueError(f"splits[{split!r}]: names not among the motions: {sorted(unknown)[:5]}")
     root.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
-    try:
-        for sub in ("new_joint_vecs", "new_joints", "texts"):
-            (tmp / sub).mkdir()
-        feats = {}
-        for m in motions:
-            f = joints_to_features(m.joints)
-            feats[m.name] = f
-            _save_npy(tmp / "new_joint_vecs" / f"{m.name}.npy", f)
-            _save_npy(tmp / "new_joints" / f"{m.name}.npy", features_to_joints_np(f).astype(np.float32))
-            (tmp / "texts" / f"{m.name}.txt").write_text("\n".join(c.line() for c in m.captions) + "\n")
-        mean, std = block_mean_std([feats[n] for n in splits["train"]])
-        _save_npy(tmp / "Mean.npy", mean)
-        _save_npy(tmp / "Std.npy", std)
-        for split in SPLITS:
-            (tmp / f"{split}.txt").write_text("".join(f"{n}\n" for n in splits[split]))
-        (tmp / "all.txt").write_text("".join(f"{m.name}\n" for m in motions))
-        if config is not None:
-            (tmp / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+    sweep(root.parent)
+    old = root.with_name(f".{root.name}-old.tmp{os.getpid()}")
+    with staged([temp_path(root, folder=True), old]) as (tmp, old):
+        tmp.mkdir()
+        _fill(tmp, motions, splits, {"written_by": "humous_lite"} if config is None else config)
         if root.exists():
-            shutil.rmtree(root)
+            os.replace(root, old)  # the old folder goes only once the new one is complete
         os.replace(tmp, root)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return root
 
 

@@ -377,8 +377,9 @@ def build_dataset(root, num_motions: int, seed: int = 0, split_fractions=(0.8, 0
 
     ``mirror=True`` adds HumanML3D's mirrored copy of every motion (``M``-prefixed, same split).
     """
-    from .humanml3d import write_humanml3d
+    from .humanml3d import check_target, write_humanml3d
 
+    check_target(root, overwrite)  # before minutes of generation, not after
     motions = generate_dataset(num_motions, seed=seed, progress=progress)
     splits = split_names([m.name for m in motions], split_fractions, seed)
     if mirror:

@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from ..atomic import atomic_path
+
 COLOURS = {"floor": (200, 200, 190), "wall": (230, 228, 220), "table": (150, 100, 60), "chair": (120, 80, 50),
            "sofa": (70, 90, 150), "shelf": (110, 80, 60), "box": (160, 160, 160)}
 
@@ -172,11 +174,9 @@ def export_glb(scene: trimesh.Scene, path: str | os.PathLike, root_path: np.ndar
             tube = trimesh.util.concatenate(segs)
             tube.visual.face_colors = (220, 40, 40, 255)
             out.add_geometry(tube, node_name="root_path", geom_name="root_path")
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(out.export(file_type="glb"))
-    os.replace(tmp, path)
-    return path
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(out.export(file_type="glb"))
+    return Path(path)
 
 
 def default_action_points():
