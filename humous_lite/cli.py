@@ -14,11 +14,31 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+# what a mistyped argument raises (the message names it); anything else is a bug and keeps its traceback
+USER_ERRORS = (ValueError, KeyError, FileExistsError, FileNotFoundError)
+
+
+def _split_fractions(text: str) -> tuple[float, float, float]:
+    """``--split`` as three non-negative fractions that sum to 1."""
+    try:
+        fractions = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        fractions = ()
+    if len(fractions) != 3 or not all(0 <= f <= 1 for f in fractions) or abs(sum(fractions) - 1) > 1e-6:
+        raise ValueError(f"--split: expected three fractions train,val,test that sum to 1, e.g. 0.8,0.05,0.15; got {text!r}")
+    return fractions
 
 
 def _data(args):
     from .data.synthetic import build_dataset
-    fractions = tuple(float(x) for x in args.split.split(","))
+    if args.num < 1:
+        raise ValueError(f"--num: expected a number of motions >= 1, got {args.num}")
+    fractions = _split_fractions(args.split)
+    from .data.humanml3d import DatasetTargetError, check_target
+    try:
+        check_target(args.out, args.overwrite)
+    except DatasetTargetError as e:  # the user typed --out, not root
+        raise DatasetTargetError(str(e).replace("root:", "--out:", 1)) from None
     root = build_dataset(args.out, args.num, seed=args.seed, split_fractions=fractions, overwrite=args.overwrite,
                          mirror=args.mirror)
     print(f"wrote {args.num * (2 if args.mirror else 1)} motions to {root}")
@@ -125,8 +145,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         return args.func(args) or 0
-    except ValueError as e:  # the package's argument checks: the message says what is wrong, no traceback
-        print(f"humous {args.command}: error: {e}", file=sys.stderr)
+    except USER_ERRORS as e:  # the package's argument checks: the message says what is wrong, no traceback
+        print(f"humous {args.command}: error: {e.args[0] if isinstance(e, KeyError) and e.args else e}", file=sys.stderr)
         return 2
 
 
