@@ -189,9 +189,10 @@ def save_evaluator(payload: dict, path: str | os.PathLike) -> Path:
     return path
 
 
-def load_evaluator(path: str | os.PathLike) -> Evaluator:
+def load_evaluator(path: str | os.PathLike, sha256: str | None = None) -> Evaluator:
+    """An evaluator file (weights only, sha256 checked; see ``checkpoint_io``)."""
     from .train import load_checkpoint
-    ck = load_checkpoint(path)
+    ck = load_checkpoint(path, sha256=sha256)
     if ck.get("kind") != "evaluator":
         raise ValueError(f"{path}: not an evaluator checkpoint (kind {ck.get('kind')!r})")
     model = Evaluator(EvaluatorConfig(**ck["model_config"]), Normalizer(ck["mean"], ck["std"]))

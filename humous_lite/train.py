@@ -28,7 +28,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from .atomic import atomic_path
+from .checkpoint_io import load_checkpoint as _load_checked
+from .checkpoint_io import save_checkpoint
 from .data.hints import Hint, hint_statistics, training_hints
 from .data.humanml3d import HumanML3D, collate
 from .diffusion import GaussianDiffusion
@@ -83,17 +84,10 @@ def config_differences(a: dict, b: dict) -> list[str]:
     return [f"{k}: checkpoint {a.get(k, '<missing>')!r} != expected {b.get(k, '<missing>')!r}" for k in keys if a.get(k) != b.get(k)]
 
 
-def save_checkpoint(path, payload: dict):
-    """Write atomically: a temporary file in the same folder, then a rename."""
-    with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
-
-
-def load_checkpoint(path, expect_config: MDMConfig | None = None) -> dict:
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint: {path} not found")
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+def load_checkpoint(path, expect_config: MDMConfig | None = None, sha256: str | None = None) -> dict:
+    """A checkpoint written by :func:`save_checkpoint` (weights only, sha256 checked; see ``checkpoint_io``),
+    refused with the list of differences when its model config is not ``expect_config``."""
+    ckpt = _load_checked(path, sha256)
     if expect_config is not None:
         diff = config_differences(ckpt["model_config"], expect_config.to_dict())
         if diff:

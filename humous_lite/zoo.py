@@ -22,14 +22,15 @@ from pathlib import Path
 
 import torch
 
-from .atomic import write_text
+from .atomic import atomic_paths
+from .checkpoint_io import to_plain
 from .diffusion import GaussianDiffusion
 from .data.hints import Hint, validate_hint
 from .models.controlnet import SpatialMDM
 from .models.mdm import MDM, MDMConfig
 from .representation import Normalizer
 from .text import file_sha256 as sha256
-from .train import TrainConfig, load_checkpoint, save_checkpoint
+from .train import TrainConfig, load_checkpoint
 from .train import train as _train_loop
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
@@ -213,33 +214,37 @@ train = train_recipe  # zoo.train(name, profile)
 
 def export(name: str, payload: dict, where: str | None = None) -> Path:
     """Write the inference part of a training payload (float16 EMA weights) and update the manifest."""
-    CHECKPOINTS.mkdir(exist_ok=True)
-    path = CHECKPOINTS / f"{name}.pt"
     slim = {
         "weights": {k: v.half() if v.is_floating_point() else v for k, v in payload["ema"].items()},
         **{k: payload[k] for k in ("kind", "injection", "hint_mean", "hint_std", "base_step") if k in payload},
         **{k: payload[k] for k in ("model_config", "train_config", "mean", "std", "text_encoder", "text_encoder_state",
                                    "text_vocab", "diffusion", "data", "step", "history")},
     }
-    save_checkpoint(path, slim)
+
+    def entry(manifest: dict) -> dict:
+        return {
+            "recipe": payload["train_config"], "model_config": payload["model_config"], "data": payload["data"],
+            "seed": payload["train_config"]["seed"], "steps": payload["step"],
+            "final_loss": payload["history"][-1]["loss"] if payload["history"] else None,
+            "text_encoder": payload["text_encoder"],
+            **({"final_cycle_loss": payload["history"][-1]["cycle_loss"]} if payload["history"] and "cycle_loss" in payload["history"][-1] else {}),
+            **({"base": payload["train_config"]["base"], "base_sha256": manifest.get(payload["train_config"]["base"], {}).get("sha256")}
+               if payload.get("kind") == "spatial" else {}),
+            "trained_on": where or _this_machine(),
+        }
+    return _ship(name, slim, entry)
+
+
+def _ship(name: str, payload: dict, entry) -> Path:
+    """``checkpoints/<name>.pt`` and its manifest entry (``entry(manifest)`` plus file, sha256 and bytes) as
+    one atomic step: both are staged in full, then renamed one after the other with no work in between."""
+    path = CHECKPOINTS / f"{name}.pt"
     manifest = json.loads(MANIFEST.read_text()) if MANIFEST.is_file() else {}
-    manifest[name] = {
-        "file": path.name, "sha256": sha256(path), "bytes": path.stat().st_size,
-        "recipe": payload["train_config"], "model_config": payload["model_config"], "data": payload["data"],
-        "seed": payload["train_config"]["seed"], "steps": payload["step"],
-        "final_loss": payload["history"][-1]["loss"] if payload["history"] else None,
-        "text_encoder": payload["text_encoder"],
-        **({"final_cycle_loss": payload["history"][-1]["cycle_loss"]} if payload["history"] and "cycle_loss" in payload["history"][-1] else {}),
-        **({"base": payload["train_config"]["base"], "base_sha256": manifest.get(payload["train_config"]["base"], {}).get("sha256")}
-           if payload.get("kind") == "spatial" else {}),
-        "trained_on": where or _this_machine(),
-    }
-    _write_manifest(manifest)
+    with atomic_paths(path, MANIFEST) as (tmp, tmp_manifest):
+        torch.save(to_plain(payload), tmp)
+        manifest[name] = {"file": path.name, "sha256": sha256(tmp), "bytes": tmp.stat().st_size, **entry(manifest)}
+        tmp_manifest.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     return path
-
-
-def _write_manifest(entries: dict):
-    write_text(MANIFEST, json.dumps(entries, indent=2, sort_keys=True) + "\n")
 
 
 def _this_machine() -> str:
@@ -252,17 +257,24 @@ def manifest() -> dict:
     return json.loads(MANIFEST.read_text())
 
 
-def load(name: str = "mdm_t2m", path: str | os.PathLike | None = None) -> TextToMotion:
-    """The shipped checkpoint ``name`` (sha256 checked against the manifest), or any exported file ``path``."""
+def _shipped(name: str) -> tuple[Path, str]:
+    """The file of shipped checkpoint ``name`` and its sha256 in the manifest."""
+    entries = manifest()
+    if name not in entries:
+        raise KeyError(f"name: expected one of the shipped checkpoints {sorted(entries)}, got {name!r}")
+    path = CHECKPOINTS / entries[name]["file"]
+    if sha256(path) != entries[name]["sha256"]:
+        raise ValueError(f"{path}: sha256 differs from the manifest (a corrupted or replaced file); "
+                         f"rebuild it with `humous zoo-train {name} --profile full --export`")
+    return path, entries[name]["sha256"]
+
+
+def load(name: str = "mdm_t2m", path: str | os.PathLike | None = None, sha256: str | None = None) -> TextToMotion:
+    """The shipped checkpoint ``name`` (sha256 checked against the manifest), or any exported file ``path``
+    (sha256 checked against ``sha256``, else the one recorded beside it; see ``checkpoint_io``)."""
     if path is None:
-        entries = manifest()
-        if name not in entries:
-            raise KeyError(f"name: expected one of the shipped checkpoints {sorted(entries)}, got {name!r}")
-        path = CHECKPOINTS / entries[name]["file"]
-        if sha256(path) != entries[name]["sha256"]:
-            raise ValueError(f"{path}: sha256 differs from the manifest (a corrupted or replaced file); "
-                             f"rebuild it with `humous zoo-train {name} --profile full --export`")
-    ckpt = load_checkpoint(path)
+        path, sha256 = _shipped(name)
+    ckpt = load_checkpoint(path, sha256=sha256)
     if "weights" not in ckpt:  # a full training checkpoint
         ckpt = {**ckpt, "weights": ckpt["ema"]}
     model = MDM(MDMConfig(**ckpt["model_config"]))
@@ -297,31 +309,24 @@ def train_evaluator(profile: str = "smoke", progress: bool = True):
 
 
 def export_evaluator(payload: dict, where: str | None = None) -> Path:
-    """Ship an evaluator payload as ``checkpoints/evaluator.pt`` and record it in the manifest."""
-    path = CHECKPOINTS / "evaluator.pt"
-    save_checkpoint(path, payload)
-    manifest = json.loads(MANIFEST.read_text()) if MANIFEST.is_file() else {}
-    manifest["evaluator"] = {
-        "file": path.name, "sha256": sha256(path), "bytes": path.stat().st_size, "recipe": payload["train_config"],
-        "model_config": payload["model_config"], "data": payload["train_config"]["data"],
-        "seed": payload["train_config"]["seed"], "steps": payload["train_config"]["steps"],
-        "final_loss": payload["history"][-1]["loss"], "text_encoder": "minilm", "train_seconds": payload["seconds"],
-        "trained_on": where or _this_machine(),
-    }
-    _write_manifest(manifest)
-    return path
+    """Ship an evaluator payload as ``checkpoints/evaluator.pt`` and record it in the manifest (one atomic step)."""
+    def entry(manifest: dict) -> dict:
+        return {
+            "recipe": payload["train_config"], "model_config": payload["model_config"], "data": payload["train_config"]["data"],
+            "seed": payload["train_config"]["seed"], "steps": payload["train_config"]["steps"],
+            "final_loss": payload["history"][-1]["loss"], "text_encoder": "minilm", "train_seconds": payload["seconds"],
+            "trained_on": where or _this_machine(),
+        }
+    return _ship("evaluator", payload, entry)
 
 
-def load_evaluator(path: str | os.PathLike | None = None):
-    """The shipped evaluator (sha256 checked against the manifest), or an evaluator file ``path``."""
+def load_evaluator(path: str | os.PathLike | None = None, sha256: str | None = None):
+    """The shipped evaluator (sha256 checked against the manifest), or an evaluator file ``path`` (sha256
+    checked against ``sha256``, else the one recorded beside it)."""
     from .evaluator import load_evaluator as _load
     if path is None:
-        entry = manifest().get("evaluator")
-        if entry is None:
+        if "evaluator" not in manifest():
             raise KeyError("evaluator: not shipped in this installation; train it with "
                            "`humous zoo-train evaluator --profile full --export`")
-        path = CHECKPOINTS / entry["file"]
-        if sha256(path) != entry["sha256"]:
-            raise ValueError(f"{path}: sha256 differs from the manifest; rebuild it with "
-                             "`humous zoo-train evaluator --profile full --export`")
-    return _load(path)
+        path, sha256 = _shipped("evaluator")
+    return _load(path, sha256=sha256)

@@ -1,0 +1,83 @@
+"""Checkpoint files: no code runs on load, and a changed byte is caught before anything is read.
+
+* Loading uses ``torch.load(weights_only=True)``: the unpickler builds tensors, plain containers and
+  numbers only, so a crafted file cannot call ``os.system``. Files written before this rule hold numpy
+  arrays (the feature and hint statistics); exactly the three numpy names an array needs are allowed,
+  for the duration of the load only, and the arrays come back as tensors, as new files store them.
+* Every file written by :func:`save_checkpoint` has its sha256 beside it (``<file>.sha256``), written in
+  the same atomic step as the file. :func:`load_checkpoint` checks it (or a sha256 given by the caller,
+  such as the manifest's) before unpickling anything.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .atomic import atomic_paths
+from .text import file_sha256
+
+# what one pickled ndarray refers to: its reconstructor, its class and its dtype (nothing that runs code)
+_reconstruct = np.zeros(1).__reduce__()[0]
+NUMPY_ARRAY_GLOBALS = [_reconstruct, np.ndarray, np.dtype, type(np.dtype(np.float32))]
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be trusted: no recorded sha256, a different one, or unsafe content."""
+
+
+def sidecar(path) -> Path:
+    """Where the sha256 of checkpoint ``path`` is recorded."""
+    path = Path(path)
+    return path.with_name(path.name + ".sha256")
+
+
+def to_plain(obj):
+    """``obj`` with numpy arrays as tensors and numpy scalars as Python numbers (what weights_only reads)."""
+    if isinstance(obj, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(obj))
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, dict):
+        return {k: to_plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(to_plain(v) for v in obj)
+    return obj
+
+
+def save_checkpoint(path, payload: dict) -> Path:
+    """``payload`` (plain types, see :func:`to_plain`) and its sha256, as one atomic write."""
+    path = Path(path)
+    with atomic_paths(path, sidecar(path)) as (tmp, tmp_sha):
+        torch.save(to_plain(payload), tmp)
+        tmp_sha.write_text(f"{file_sha256(tmp)}  {path.name}\n")
+    return path
+
+
+def recorded_sha256(path) -> str:
+    """The sha256 recorded beside ``path``, or a :class:`CheckpointError` that says how to get one."""
+    side = sidecar(path)
+    if not side.is_file():
+        raise CheckpointError(f"path: expected a checkpoint with its sha256 beside it ({side.name}, written by "
+                              f"save_checkpoint), got {path} without one; pass sha256= if you know the file's checksum")
+    return side.read_text().split()[0]
+
+
+def load_checkpoint(path, sha256: str | None = None) -> dict:
+    """The payload of ``path`` after its sha256 (``sha256``, else the recorded one) is checked."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint: {path} not found")
+    expected = sha256 or recorded_sha256(path)
+    if file_sha256(path) != expected:
+        raise CheckpointError(f"path: {path} has a sha256 that differs from the recorded one ({expected[:12]}...): "
+                              "a corrupted or replaced file; refusing to load it")
+    try:
+        with torch.serialization.safe_globals(NUMPY_ARRAY_GLOBALS):
+            payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch's UnpicklingError names the refused global
+        raise CheckpointError(f"path: {path} holds more than weights and plain values; refusing to load it "
+                              f"({str(e).splitlines()[-1] if str(e) else type(e).__name__})") from None
+    return to_plain(payload)
+
