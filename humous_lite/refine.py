@@ -47,6 +47,7 @@ import torch
 from torch.utils.checkpoint import checkpoint
 from tqdm.auto import tqdm
 
+from .checks import as_captions, as_int, as_lengths, finite_number, float_tensor
 from .data.hints import Hint, validate_hint
 from .diffusion import DDIMInverseScheduler, DDIMScheduler, ddim_invert, ddim_sample, guided
 from .representation import features_to_joints
@@ -258,6 +259,20 @@ def _check_model(model, need_spatial: bool):
                          "for the text-only DNO baseline pass spatial=False")
 
 
+def _check_config(config: RefineConfig):
+    """Counts that must be positive integers and scales that must be finite (a NaN learning rate or
+    ``steps=0`` would otherwise return the unrefined motion or a NaN one without a word)."""
+    if not isinstance(config, RefineConfig):
+        raise ValueError(f"config: expected a RefineConfig, got {type(config).__name__}")
+    for name in ("steps", "ddim_steps"):
+        as_int(getattr(config, name), f"config.{name}", minimum=1)
+    for name, least in (("warmup", 0), ("inversion_steps", 0), ("early_stop_every", 1), ("num_permutations", 1),
+                        ("block", 1), ("seed", None)):
+        as_int(getattr(config, name), f"config.{name}", minimum=least)
+    for name in ("lr", "gamma", "guidance", "early_stop_tol", "stop_below", "skate_weight"):
+        finite_number(getattr(config, name), f"config.{name}")
+
+
 def _denoiser(model, text, mask, hint, guidance, spatial: bool):
     """The guided x0 predictor of ``model``: with the hint through the branch, or text only."""
     if spatial or not model.spatial:
@@ -333,12 +348,14 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
     the six controllable ones and gets only those.
     """
     _check_model(model, spatial)
-    lengths = torch.as_tensor(lengths, dtype=torch.long)
+    _check_config(config)
+    captions, lengths = as_captions(captions), as_lengths(lengths)
     if len(lengths) != len(captions):
         raise ValueError(f"lengths: expected one length per caption ({len(captions)}), got {lengths.tolist()}")
     n = int(lengths.max())
-    validate_hint(hint, lengths)
-    hint = hint[:, :n]
+    if hint is None:
+        raise ValueError("hint: expected a Hint(positions, mask) with the targets to refine towards, got None")
+    hint = validate_hint(hint, lengths)[:, :n]
     goal = hint if target is None else validate_hint(target, lengths, controllable=None)[:, :n]
     if (goal.mask.flatten(1).sum(1) == 0).any():
         raise ValueError(f"hint.mask: samples {(goal.mask.flatten(1).sum(1) == 0).nonzero()[:, 0].tolist()} have no "
@@ -349,10 +366,10 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
     sched.set_timesteps(config.ddim_steps)  # raises for K outside 1..num_train_timesteps
     if z_init is None:
         z_init = initial_noise(model, captions, lengths, hint, config, spatial, progress=False)
-    if z_init.shape != (len(captions), n, model.model.config.feature_dim):
-        raise ValueError(f"z_init: expected shape ({len(captions)}, {n}, {model.model.config.feature_dim}), got {tuple(z_init.shape)}")
-    if not torch.isfinite(z_init).all():
-        raise ValueError("z_init: contains NaN or infinite values")
+    shape = (len(captions), n, model.model.config.feature_dim)
+    z_init = float_tensor(z_init, "z_init", f"{shape} (the initial noise)")
+    if z_init.shape != shape:
+        raise ValueError(f"z_init: expected shape {shape}, got {tuple(z_init.shape)}")
     mask = torch.arange(n)[None] < lengths[:, None]
     text = model.encoder().encode(list(captions))
     den = _denoiser(model, text, mask, hint, config.guidance, spatial)

@@ -53,6 +53,7 @@ import torch
 from scipy.ndimage import gaussian_filter1d
 
 from . import skeleton as sk
+from .checks import float_tensor
 from .rotations import qbetween, qinv, qmul, qrot, quat_to_cont6d, yaw_matrix, yaw_quat
 
 FEATURE_DIM = 263
@@ -80,7 +81,13 @@ def facing_direction(joints: np.ndarray, quirk: bool = False) -> np.ndarray:
     if quirk:
         hips = -hips
     across = hips + (joints[..., r_sh, :] - joints[..., l_sh, :])
-    across = across / np.linalg.norm(across, axis=-1, keepdims=True)
+    length = np.linalg.norm(across, axis=-1, keepdims=True)
+    flat = np.linalg.norm(across[..., [0, 2]], axis=-1)
+    if not np.all(flat > 1e-9):  # hips and shoulders coincide or line up vertically: no facing to speak of
+        frame = int(np.argwhere(~(flat > 1e-9).reshape(-1))[0][0])
+        raise ValueError(f"joints: expected a pose whose hips and shoulders span a horizontal direction, got a "
+                         f"degenerate pose (frame {frame}: hips and shoulders at one point, or one above the other)")
+    across = across / length
     forward = np.cross(np.array([0.0, 1.0, 0.0]), across)
     return forward / np.linalg.norm(forward, axis=-1, keepdims=True)
 
@@ -271,6 +278,8 @@ def features_to_joints(
         raise TypeError(f"features: expected a torch.Tensor (use features_to_joints_np for arrays), got {type(features).__name__}")
     if features.ndim not in (2, 3) or features.shape[-1] != FEATURE_DIM:
         raise ValueError(f"features: expected shape (B, N, {FEATURE_DIM}) or (N, {FEATURE_DIM}), got {tuple(features.shape)}")
+    # the root channels are integrated: one NaN would spread to every later frame
+    features = float_tensor(features, "features", f"(B, N, {FEATURE_DIM})", keep_dtype=True)
     # one narrow slice first: every further slice's backward then fills a (..., 67) buffer, not (..., 263)
     features = features[..., :67]
     heading, root = root_heading_and_position(features)
@@ -342,6 +351,8 @@ class Normalizer:
 
     def _stats(self, x):
         if isinstance(x, torch.Tensor):
+            if not x.is_floating_point():  # the statistics cast to an integer dtype would be truncated
+                raise ValueError(f"x: expected float features (..., {FEATURE_DIM}), got dtype {x.dtype}")
             return (torch.as_tensor(self.mean, dtype=x.dtype, device=x.device),
                     torch.as_tensor(self.std, dtype=x.dtype, device=x.device))
         return self.mean, self.std
@@ -357,6 +368,9 @@ class Normalizer:
 
 # --------------------------------------------------------------------------- checks
 def _check_joints(joints, name: str) -> np.ndarray:
+    kind = np.asarray(joints).dtype
+    if kind.kind not in "fiu":
+        raise ValueError(f"{name}: expected real positions in metres (N, {sk.NUM_JOINTS}, 3), got dtype {kind}")
     arr = np.asarray(joints, dtype=np.float64)
     if arr.ndim != 3 or arr.shape[1:] != (sk.NUM_JOINTS, 3):
         raise ValueError(f"{name}: expected shape (N, {sk.NUM_JOINTS}, 3) (frames, joints, xyz), got {arr.shape}")

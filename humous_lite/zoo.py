@@ -17,12 +17,14 @@ import json
 import math
 import os
 import platform
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
 
 from .atomic import atomic_paths
+from .checks import as_captions, as_int, as_lengths, finite_number, float_tensor
 from .checkpoint_io import to_plain
 from .diffusion import GaussianDiffusion
 from .data.hints import Hint, validate_hint
@@ -127,6 +129,21 @@ class TextToMotion:
             return self.model(x, t, text, mask, hint=hint, uncond=uncond)
         return g
 
+    def _warn_no_hint(self):
+        """A spatial model sampled without a hint runs with an empty one (text only): say so, once per model."""
+        if not getattr(self, "_warned_no_hint", False):
+            warnings.warn("hint: this model has a spatial branch but no hint was given; sampling with an empty hint "
+                          "(no constrained joint), i.e. text only", stacklevel=3)
+            self._warned_no_hint = True
+
+    @staticmethod
+    def _check_sampling(steps, guidance, eta, seed):
+        as_int(steps, "steps", minimum=1)
+        as_int(seed, "seed")
+        finite_number(guidance, "guidance")
+        if finite_number(eta, "eta") < 0:
+            raise ValueError(f"eta: expected a number >= 0 (0: deterministic DDIM), got {eta}")
+
     @torch.no_grad()
     def sample(self, captions: list[str], lengths, steps: int = 50, guidance: float = 2.5, seed: int = 0,
                sampler: str = "ddim", eta: float = 0.0, progress: bool = False, x_T: torch.Tensor | None = None,
@@ -142,11 +159,16 @@ class TextToMotion:
         unconditional pass, as OmniControl does, so that only the text direction is amplified.
 
         ``hint`` (spatial models only): positions ``(B, N >= max_len, 22, 3)`` and mask, checked with
-        :func:`~humous_lite.data.hints.validate_hint`; frames past ``max_len`` must be unconstrained."""
+        :func:`~humous_lite.data.hints.validate_hint`; frames past ``max_len`` must be unconstrained. A spatial
+        model given no hint samples with an empty one (text only) and warns once.
+
+        ``captions`` must be a list (a single string is refused), ``lengths`` integers, ``steps`` >= 1,
+        ``guidance`` and ``eta`` finite, ``x_T`` finite floats of shape ``(B, max_len, 263)``."""
         from .diffusion import DDIMScheduler, DDPMScheduler, ddim_sample, ddpm_sample, dual_guided, guided
         from .representation import features_to_joints
-        lengths = torch.as_tensor(lengths, dtype=torch.long)
-        if lengths.ndim != 1 or len(lengths) != len(captions):
+        captions, lengths = as_captions(captions), as_lengths(lengths)
+        self._check_sampling(steps, guidance, eta, seed)
+        if len(lengths) != len(captions):
             raise ValueError(f"lengths: expected one length per caption ({len(captions)}), got {lengths.tolist()}")
         if (lengths < 1).any() or (lengths > self.model.config.max_frames).any():
             raise ValueError(f"lengths: expected frames in 1..{self.model.config.max_frames}, got {lengths.tolist()}")
@@ -155,16 +177,21 @@ class TextToMotion:
         if hint is not None:
             if not self.spatial:
                 raise ValueError("hint: this is a text-only model (no spatial branch); load a spatial_* checkpoint")
-            validate_hint(hint, lengths)
+            hint = validate_hint(hint, lengths)
             hint = hint[:, :n] if hint.positions.shape[1] >= n else hint
             if hint.positions.shape[:2] != (len(captions), n):
                 raise ValueError(f"hint.positions: expected ({len(captions)}, >= {n}, 22, 3), got {tuple(hint.positions.shape)}")
         elif self.spatial:
+            self._warn_no_hint()
             hint = Hint(torch.zeros(len(captions), n, 22, 3), torch.zeros(len(captions), n, 22, dtype=torch.bool))
         text = self.encoder().encode(list(captions))
         g = torch.Generator().manual_seed(seed)
+        shape = (len(captions), n, self.model.config.feature_dim)
         if x_T is None:
-            x_T = torch.randn(len(captions), n, self.model.config.feature_dim, generator=g)
+            x_T = torch.randn(shape, generator=g)
+        x_T = float_tensor(x_T, "x_T", f"{shape} (the starting noise)")
+        if tuple(x_T.shape) != shape:
+            raise ValueError(f"x_T: expected shape {shape} (captions, longest length, features), got {tuple(x_T.shape)}")
         if hint_guidance != 1.0 and not self.spatial:
             raise ValueError(f"hint_guidance: only a spatial model has a hint to guide with; got {hint_guidance} for a text-only model")
         if not math.isfinite(hint_guidance):

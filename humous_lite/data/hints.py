@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ..checks import as_int, as_lengths
 from ..skeleton import CONTROLLABLE_JOINTS, JOINT_NAMES, NUM_JOINTS
 
 DENSITIES = (1, 2, 5, 25, 100)   # 1, 2, 5 keyframes; 25 % and 100 % of the frames
@@ -73,10 +74,11 @@ def _joint_list(joint) -> list[int]:
         else:
             raise ValueError(f"joint: expected a controllable joint index {CONTROLLABLE_JOINTS}, one of their names "
                              f"or 'all', got {joint!r}")
-    if int(joint) not in CONTROLLABLE_JOINTS:
+    joint = as_int(joint, "joint")  # 0.9 is not the pelvis
+    if joint not in CONTROLLABLE_JOINTS:
         raise ValueError(f"joint: expected a controllable joint {CONTROLLABLE_JOINTS} "
                          f"({', '.join(JOINT_NAMES[j] for j in CONTROLLABLE_JOINTS)}) or 'all', got {joint!r}")
-    return [int(joint)]
+    return [joint]
 
 
 def joint_index(joint) -> int:
@@ -87,8 +89,8 @@ def joint_index(joint) -> int:
 
 
 def _lengths(lengths, b: int, n: int) -> torch.Tensor:
-    lengths = torch.as_tensor(lengths, dtype=torch.long).reshape(-1)
-    if len(lengths) != b or (lengths < 1).any() or (lengths > n).any():
+    lengths = as_lengths(lengths)
+    if len(lengths) != b or (lengths > n).any():
         raise ValueError(f"lengths: expected {b} lengths in 1..{n} (one per motion), got {lengths.tolist()}")
     return lengths
 
@@ -126,15 +128,18 @@ def training_hints(joints: torch.Tensor, lengths, generator: torch.Generator | N
 
 def validate_hint(hint: Hint, lengths=None, controllable: tuple[int, ...] | None = CONTROLLABLE_JOINTS,
                   max_speed: float = 6.0, max_limb_speed: float = 12.0) -> Hint:
-    """Check a user's hint; returns it unchanged. Raises ``ValueError`` naming the problem.
+    """Check a user's hint; returns it (float64 positions as float32, else unchanged). Raises ``ValueError``.
 
-    Errors: shapes that do not match, NaN or infinite positions at constrained entries, a constrained
+    Errors: shapes that do not match, integer positions, NaN or infinite positions anywhere (an entry off
+    the mask is multiplied by 0, which keeps a NaN), a batch or a frame count that does not fit ``lengths``, a constrained
     joint outside ``controllable`` (None allows every joint), a keyframe at or past a motion's length.
     Warning: two keyframes of one joint (or the first keyframe and the start at the origin, for the
     pelvis) further apart than ``max_speed`` m/s could cover (``max_limb_speed`` for the wrists,
     elbows, feet and ankles, which a kick or a throw moves far faster than the body: the synthetic
     kicks reach 10 m/s at the toe), which no human motion does.
     """
+    if not isinstance(hint, Hint):
+        raise ValueError(f"hint: expected a Hint(positions, mask), got {type(hint).__name__}")
     pos, mask = hint.positions, hint.mask
     if not isinstance(pos, torch.Tensor) or not isinstance(mask, torch.Tensor):
         raise TypeError(f"hint: expected torch tensors, got {type(pos).__name__} and {type(mask).__name__}")
@@ -143,13 +148,22 @@ def validate_hint(hint: Hint, lengths=None, controllable: tuple[int, ...] | None
     if mask.shape != pos.shape[:3] or mask.dtype != torch.bool:
         raise ValueError(f"hint.mask: expected a bool tensor of shape {tuple(pos.shape[:3])} (B, N, 22), "
                          f"got {mask.dtype} {tuple(mask.shape)}")
+    if not pos.is_floating_point():
+        raise ValueError(f"hint.positions: expected a float tensor (metres), got dtype {pos.dtype}")
+    bad = ~torch.isfinite(pos).all(-1)
+    if (bad & mask).any():
+        b, f, j = (int(v) for v in (bad & mask).nonzero()[0])
+        raise ValueError(f"hint.positions: NaN or infinite value at constrained entry (motion {b}, frame {f}, "
+                         f"joint {j} {JOINT_NAMES[j]}); {int((bad & mask).sum())} such entries")
+    if bad.any():  # off the mask a position is multiplied by 0, which keeps a NaN
+        b, f, j = (int(v) for v in bad.nonzero()[0])
+        raise ValueError(f"hint.positions: expected finite values off the mask too (set them to 0), got NaN or infinite "
+                         f"values at {int(bad.sum())} unconstrained entries (first: motion {b}, frame {f}, joint {j} {JOINT_NAMES[j]})")
+    if pos.dtype == torch.float64:  # the models compute in float32
+        hint = Hint(pos.float(), mask)
+        pos = hint.positions
     if not mask.any():
         warnings.warn("hint.mask has no constrained entry: the model runs as a text-only model", stacklevel=2)
-    bad = mask & ~torch.isfinite(pos).all(-1)
-    if bad.any():
-        b, f, j = (int(v) for v in bad.nonzero()[0])
-        raise ValueError(f"hint.positions: NaN or infinite value at constrained entry (motion {b}, frame {f}, "
-                         f"joint {j} {JOINT_NAMES[j]}); {int(bad.sum())} such entries")
     if controllable is not None:
         off = mask.clone()
         off[..., list(controllable)] = False
@@ -159,7 +173,12 @@ def validate_hint(hint: Hint, lengths=None, controllable: tuple[int, ...] | None
                              f"model supports only {list(controllable)} "
                              f"({', '.join(JOINT_NAMES[i] for i in controllable)})")
     if lengths is not None:
-        lengths = _lengths(lengths, pos.shape[0], pos.shape[1])
+        lengths = as_lengths(lengths)
+        if len(lengths) != pos.shape[0]:
+            raise ValueError(f"hint: expected one motion per length ({len(lengths)} lengths), got a batch of {pos.shape[0]}")
+        if int(lengths.max()) > pos.shape[1]:
+            raise ValueError(f"hint.positions: expected at least {int(lengths.max())} frames (the longest length), "
+                             f"got {pos.shape[1]}")
         frames = torch.arange(pos.shape[1])[None]
         past = mask.any(-1) & (frames >= lengths[:, None])
         if past.any():
@@ -216,7 +235,11 @@ class HintNormalizer(torch.nn.Module):
 
 
 def _check_joints(joints) -> torch.Tensor:
+    if isinstance(joints, torch.Tensor) and not joints.is_floating_point():
+        raise ValueError(f"joints: expected a float tensor (B, N, 22, 3) in metres, got dtype {joints.dtype}")
     joints = torch.as_tensor(joints, dtype=torch.float32)
     if joints.ndim != 4 or joints.shape[2:] != (NUM_JOINTS, 3):
         raise ValueError(f"joints: expected global joints (B, N, 22, 3) in metres, got {tuple(joints.shape)}")
+    if not torch.isfinite(joints).all():
+        raise ValueError(f"joints: expected finite values, got {int((~torch.isfinite(joints)).sum())} NaN or infinite")
     return joints

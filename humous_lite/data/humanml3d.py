@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +26,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from ..checks import as_int
 from ..atomic import TEMP_NAME, staged, sweep, temp_path
 from ..representation import FEATURE_DIM, Normalizer, block_mean_std, features_to_joints_np, joints_to_features
 
@@ -168,10 +170,11 @@ class Entry:
 
 
 def parse_text_file(path) -> list[Annotation]:
-    """Annotations of a ``texts/<id>.txt`` file; NaN times become 0 (HumanML3D's rule)."""
+    """Annotations of a ``texts/<id>.txt`` file; NaN times become 0 (HumanML3D's rule), negative or
+    infinite ones are refused."""
     path = Path(path)
     out = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(_read_text(path).splitlines(), 1):
         if not line.strip():
             continue
         parts = line.strip().split("#")
@@ -183,10 +186,31 @@ def parse_text_file(path) -> list[Annotation]:
         except ValueError:
             raise DatasetFormatError(f"{path}:{lineno}: start/end must be numbers, got {start!r} and {end!r}") from None
         s, e = (0.0 if np.isnan(s) else s), (0.0 if np.isnan(e) else e)
+        if not (np.isfinite(s) and np.isfinite(e) and s >= 0 and e >= 0):  # -5#-1 would cut from the end
+            raise DatasetFormatError(f"{path}:{lineno}: start/end: expected seconds >= 0 (0#0 for the whole clip), "
+                                     f"got {start!r} and {end!r}")
         out.append(Annotation(caption, tokens.split(" ") if tokens else [], s, e))
     if not out:
         raise DatasetFormatError(f"{path}: no annotation lines")
     return out
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise DatasetFormatError(f"{path}: expected UTF-8 text, got undecodable bytes at offset {e.start}") from None
+
+
+def _load_npy(path: Path) -> np.ndarray:
+    """A numeric array from ``path``; a corrupt, pickled or non-numeric file is refused by name."""
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as e:
+        raise DatasetFormatError(f"{path}: expected a numeric .npy array, got an unreadable file ({e})") from None
+    if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "fiu":
+        raise DatasetFormatError(f"{path}: expected a numeric .npy array, got {type(arr).__name__} {getattr(arr, 'dtype', '')}")
+    return arr
 
 
 def read_split(root, split: str) -> list[str]:
@@ -194,7 +218,13 @@ def read_split(root, split: str) -> list[str]:
     path = root / f"{split}.txt"
     if not path.is_file():
         raise DatasetFormatError(f"{path}: split file not found (expected one of train.txt, val.txt, test.txt, all.txt in {root})")
-    return [line.strip() for line in path.read_text().splitlines() if line.strip()]
+    names = [line.strip() for line in _read_text(path).splitlines() if line.strip()]
+    seen, twice = set(), []
+    for n in names:
+        (twice.append(n) if n in seen else seen.add(n))
+    if twice:  # a clip listed twice would be trained on twice as often
+        raise DatasetFormatError(f"{path}: expected each id once, got {len(twice)} listed more than once: {sorted(set(twice))[:5]}")
+    return names
 
 
 def load_mean_std(root) -> tuple[np.ndarray, np.ndarray]:
@@ -204,16 +234,25 @@ def load_mean_std(root) -> tuple[np.ndarray, np.ndarray]:
         path = root / name
         if not path.is_file():
             raise DatasetFormatError(f"{path}: not found (every HumanML3D folder has Mean.npy and Std.npy)")
-        arr = np.load(path)
+        arr = _load_npy(path)
         if arr.shape != (FEATURE_DIM,):
             raise DatasetFormatError(f"{path}: expected shape ({FEATURE_DIM},), got {arr.shape}")
+        if not np.all(np.isfinite(arr)) or (name == "Std.npy" and not np.all(arr > 0)):
+            raise DatasetFormatError(f"{path}: expected finite values{' > 0' if name == 'Std.npy' else ''}, got "
+                                     f"{int((~np.isfinite(arr)).sum())} NaN or infinite, minimum {np.nanmin(arr) if np.isfinite(arr).any() else 'nan'}")
         out.append(arr.astype(np.float32))
     return out[0], out[1]
 
 
+class DroppedClipsWarning(UserWarning):
+    """Clips of a split left out because of their length (one summary per read)."""
+
+
 def load_entries(root, split: str, min_length: int = 40, max_length: int = 200) -> list[Entry]:
-    """Every clip of a split, sub-clips included, within ``[min_length, max_length)`` frames."""
+    """Every clip of a split, sub-clips included, within ``[min_length, max_length)`` frames; the clips left
+    out are reported in one :class:`DroppedClipsWarning` line (how many, and why)."""
     root = Path(root)
+    dropped = {"short": 0, "long": 0}
     if not root.is_dir():
         raise DatasetFormatError(f"root: {root} is not a folder (expected a HumanML3D folder with new_joint_vecs/ and texts/)")
     entries: list[Entry] = []
@@ -224,7 +263,7 @@ def load_entries(root, split: str, min_length: int = 40, max_length: int = 200) 
             raise DatasetFormatError(f"{vec_path}: listed in {split}.txt but not found")
         if not txt_path.is_file():
             raise DatasetFormatError(f"{txt_path}: listed in {split}.txt but not found")
-        feats = np.load(vec_path)
+        feats = _load_npy(vec_path)
         if feats.ndim != 2 or feats.shape[1] != FEATURE_DIM:
             raise DatasetFormatError(f"{vec_path}: expected shape (frames, {FEATURE_DIM}), got {feats.shape}")
         if not np.all(np.isfinite(feats)):
@@ -235,12 +274,25 @@ def load_entries(root, split: str, min_length: int = 40, max_length: int = 200) 
                 whole.append(ann)
                 continue
             sub = feats[int(ann.start * FPS):int(ann.end * FPS)]
-            if min_length <= len(sub) < max_length:
+            if _fits(len(sub), min_length, max_length, dropped):
                 # HumanML3D names sub-clips with a random capital letter; we use a deterministic suffix
                 entries.append(Entry(f"{name}_{k}", name, sub, [ann]))
-        if whole and min_length <= len(feats) < max_length:
+        if whole and _fits(len(feats), min_length, max_length, dropped):
             entries.append(Entry(name, name, feats, whole))
+    if dropped["short"] or dropped["long"]:
+        warnings.warn(f"{root / f'{split}.txt'}: dropped {dropped['short'] + dropped['long']} clips "
+                      f"({dropped['short']} shorter than {min_length} frames, {dropped['long']} of {max_length} frames "
+                      f"or more); {len(entries)} kept", DroppedClipsWarning, stacklevel=2)
     return entries
+
+
+def _fits(frames: int, min_length: int, max_length: int, dropped: dict) -> bool:
+    """True for a clip within ``[min_length, max_length)``; otherwise counts why it is left out."""
+    if frames < min_length:
+        dropped["short"] += 1
+    elif frames >= max_length:
+        dropped["long"] += 1
+    return min_length <= frames < max_length
 
 
 class HumanML3D(Dataset):
@@ -257,6 +309,10 @@ class HumanML3D(Dataset):
                  random_crop: bool = True):
         if split not in ("train", "val", "test", "all"):
             raise ValueError(f"split: expected 'train', 'val', 'test' or 'all', got {split!r}")
+        unit_length = as_int(unit_length, "unit_length", minimum=1)
+        max_motion_length = as_int(max_motion_length, "max_motion_length", minimum=unit_length)
+        min_length = as_int(min_length, "min_length", minimum=1)
+        max_length = as_int(max_length, "max_length", minimum=min_length + 1)
         self.root = Path(root)
         self.entries = load_entries(self.root, split, min_length, max_length)
         if not self.entries:
