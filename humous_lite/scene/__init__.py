@@ -1,5 +1,6 @@
 """Chained motion in 3D scenes (paper Sec. 3.5): rooms, floor occupancy, A* paths, waypoints, chaining."""
-from .astar import NoPathError, astar, path_length, resample, segment_is_free, smooth_path
+from .astar import NoPathError, path_length, resample, segment_is_free, smooth_path
+from . import astar  # the module, callable as its function (see astar._CallableModule)
 from .chain import ChainResult, chain, synthesize_segments
 from .occupancy import Occupancy, floor_occupancy, mesh_footprint
 from .plan import ActionPoint, ChainPlan, Segment, plan_chain, to_canonical, to_scene

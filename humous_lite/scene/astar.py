@@ -14,7 +14,12 @@ from __future__ import annotations
 import heapq
 import math
 
+import sys
+import types
+
 import numpy as np
+
+from ..checks import as_int
 
 SQRT2 = math.sqrt(2.0)
 
@@ -24,7 +29,9 @@ class NoPathError(ValueError):
 
 
 def _check(blocked, cell, name):
-    i, j = (int(v) for v in cell)
+    if isinstance(cell, (str, bytes)) or not hasattr(cell, "__len__") or len(cell) != 2:
+        raise ValueError(f"{name}: expected a grid cell (i, j) of two integers, got {cell!r}")
+    i, j = (as_int(v, f"{name}[{k}]") for k, v in enumerate(cell))  # (2.5, 1) is no cell; NaN neither
     if not (0 <= i < blocked.shape[0] and 0 <= j < blocked.shape[1]):
         raise NoPathError(f"{name}: cell {(i, j)} is outside the grid of shape {blocked.shape}")
     if blocked[i, j]:
@@ -156,3 +163,14 @@ def resample(polyline: np.ndarray, spacing: float) -> np.ndarray:
 
 def path_length(polyline: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(np.asarray(polyline, dtype=float), axis=0), axis=1).sum())
+
+
+class _CallableModule(types.ModuleType):
+    """This module, callable as its function: ``from humous_lite.scene import astar`` gives the module, and
+    both ``astar(blocked, start, goal)`` and ``astar.astar(...)`` (or ``astar.path_length``) work."""
+
+    def __call__(self, blocked, start, goal):
+        return astar(blocked, start, goal)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -131,11 +131,19 @@ def floor_occupancy(scene: trimesh.Scene, cell: float = 0.1, body_radius: float 
     if body_radius < 0 or step_height < 0 or step_height >= head_height:
         raise ValueError(f"body_radius, step_height: expected body_radius >= 0 and 0 <= step_height < head_height, "
                          f"got {body_radius}, {step_height}, {head_height}")
+    if not isinstance(scene, trimesh.Scene):
+        raise ValueError(f"scene: expected a trimesh.Scene, got {type(scene).__name__}")
     meshes = {k: m for k, m in scene_meshes(scene).items() if k not in exclude}
     if bounds is None:
         b = scene.bounds
+        if b is None:
+            raise ValueError("scene: expected a scene with at least one mesh (or pass bounds=((xmin, zmin), (xmax, zmax))), "
+                             "got an empty scene")
         bounds = ((b[0, 0], b[0, 2]), (b[1, 0], b[1, 2]))
-    (x0, z0), (x1, z1) = np.asarray(bounds, dtype=float)
+    bounds = np.asarray(bounds, dtype=float)
+    if bounds.shape != (2, 2) or not np.all(np.isfinite(bounds)) or not np.all(bounds[1] > bounds[0]):
+        raise ValueError(f"bounds: expected ((xmin, zmin), (xmax, zmax)) with finite max > min, got {bounds.tolist()}")
+    (x0, z0), (x1, z1) = bounds
     nx, nz = int(np.ceil((x1 - x0) / cell)), int(np.ceil((z1 - z0) / cell))
     origin = np.array([x0, z0])
     foot = shapely.union_all([mesh_footprint(m, step_height, head_height) for m in meshes.values()])

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from scipy import ndimage
 
+from ..checks import as_int, finite_number
 from ..data.captions import SUBJECTS
 from ..data.hints import Hint, joint_index
 from .astar import astar, path_length, smooth_path
@@ -185,13 +186,25 @@ def plan_chain(occupancy: Occupancy, start_xz, action_points: list[ActionPoint],
         raise ValueError("action_points: expected at least one ActionPoint, got none")
     if not speed > 0 or not interval_s > 0:
         raise ValueError(f"speed, interval_s: expected positive numbers, got {speed!r}, {interval_s!r}")
+    for name, v in (("speed", speed), ("interval_s", interval_s), ("clearance", clearance)):
+        finite_number(v, name)
     interval = int(round(interval_s * FPS))
+    max_frames = as_int(max_frames, "max_frames")
+    if max_frames <= interval:
+        raise ValueError(f"max_frames: expected more than one waypoint interval ({interval} frames = interval_s * "
+                         f"{FPS}), got {max_frames}")
+    start_xz = np.asarray(start_xz, dtype=float)
+    if start_xz.shape != (2,) or not np.all(np.isfinite(start_xz)):
+        raise ValueError(f"start_xz: expected a floor point (x, z) of two finite numbers, got {start_xz.tolist()}")
     walk_max = (max_frames // interval) * interval          # whole intervals in one walk-only segment
     for a in action_points:
         if a.frames > max_frames - interval:
             raise ValueError(f"ActionPoint.frames: expected at most {max_frames - interval} (max_frames minus one "
                              f"waypoint interval), got {a.frames} for {a.text!r}")
     plan_blocked = planning_grid(occupancy, clearance)
+    if plan_blocked.all():
+        raise ValueError(f"clearance: expected a clearance that leaves some floor free, got {clearance} m: every cell "
+                         f"of the grid is then within it of an obstacle")
     start = np.asarray(start_xz, dtype=float)
     here_cell = occupancy.cell_of(start)
     segments, route, goals = [], [start[None]], []
