@@ -17,19 +17,22 @@ import json
 import math
 import os
 import platform
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
 
-from .atomic import write_text
+from .atomic import atomic_paths
+from .checks import as_captions, as_int, as_lengths, finite_number, float_tensor
+from .checkpoint_io import to_plain
 from .diffusion import GaussianDiffusion
 from .data.hints import Hint, validate_hint
 from .models.controlnet import SpatialMDM
 from .models.mdm import MDM, MDMConfig
 from .representation import Normalizer
 from .text import file_sha256 as sha256
-from .train import TrainConfig, load_checkpoint, save_checkpoint
+from .train import TrainConfig, load_checkpoint
 from .train import train as _train_loop
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
@@ -126,6 +129,21 @@ class TextToMotion:
             return self.model(x, t, text, mask, hint=hint, uncond=uncond)
         return g
 
+    def _warn_no_hint(self):
+        """A spatial model sampled without a hint runs with an empty one (text only): say so, once per model."""
+        if not getattr(self, "_warned_no_hint", False):
+            warnings.warn("hint: this model has a spatial branch but no hint was given; sampling with an empty hint "
+                          "(no constrained joint), i.e. text only", stacklevel=3)
+            self._warned_no_hint = True
+
+    @staticmethod
+    def _check_sampling(steps, guidance, eta, seed):
+        as_int(steps, "steps", minimum=1)
+        as_int(seed, "seed")
+        finite_number(guidance, "guidance")
+        if finite_number(eta, "eta") < 0:
+            raise ValueError(f"eta: expected a number >= 0 (0: deterministic DDIM), got {eta}")
+
     @torch.no_grad()
     def sample(self, captions: list[str], lengths, steps: int = 50, guidance: float = 2.5, seed: int = 0,
                sampler: str = "ddim", eta: float = 0.0, progress: bool = False, x_T: torch.Tensor | None = None,
@@ -141,11 +159,16 @@ class TextToMotion:
         unconditional pass, as OmniControl does, so that only the text direction is amplified.
 
         ``hint`` (spatial models only): positions ``(B, N >= max_len, 22, 3)`` and mask, checked with
-        :func:`~humous_lite.data.hints.validate_hint`; frames past ``max_len`` must be unconstrained."""
+        :func:`~humous_lite.data.hints.validate_hint`; frames past ``max_len`` must be unconstrained. A spatial
+        model given no hint samples with an empty one (text only) and warns once.
+
+        ``captions`` must be a list (a single string is refused), ``lengths`` integers, ``steps`` >= 1,
+        ``guidance`` and ``eta`` finite, ``x_T`` finite floats of shape ``(B, max_len, 263)``."""
         from .diffusion import DDIMScheduler, DDPMScheduler, ddim_sample, ddpm_sample, dual_guided, guided
         from .representation import features_to_joints
-        lengths = torch.as_tensor(lengths, dtype=torch.long)
-        if lengths.ndim != 1 or len(lengths) != len(captions):
+        captions, lengths = as_captions(captions), as_lengths(lengths)
+        self._check_sampling(steps, guidance, eta, seed)
+        if len(lengths) != len(captions):
             raise ValueError(f"lengths: expected one length per caption ({len(captions)}), got {lengths.tolist()}")
         if (lengths < 1).any() or (lengths > self.model.config.max_frames).any():
             raise ValueError(f"lengths: expected frames in 1..{self.model.config.max_frames}, got {lengths.tolist()}")
@@ -154,16 +177,21 @@ class TextToMotion:
         if hint is not None:
             if not self.spatial:
                 raise ValueError("hint: this is a text-only model (no spatial branch); load a spatial_* checkpoint")
-            validate_hint(hint, lengths)
+            hint = validate_hint(hint, lengths)
             hint = hint[:, :n] if hint.positions.shape[1] >= n else hint
             if hint.positions.shape[:2] != (len(captions), n):
                 raise ValueError(f"hint.positions: expected ({len(captions)}, >= {n}, 22, 3), got {tuple(hint.positions.shape)}")
         elif self.spatial:
+            self._warn_no_hint()
             hint = Hint(torch.zeros(len(captions), n, 22, 3), torch.zeros(len(captions), n, 22, dtype=torch.bool))
         text = self.encoder().encode(list(captions))
         g = torch.Generator().manual_seed(seed)
+        shape = (len(captions), n, self.model.config.feature_dim)
         if x_T is None:
-            x_T = torch.randn(len(captions), n, self.model.config.feature_dim, generator=g)
+            x_T = torch.randn(shape, generator=g)
+        x_T = float_tensor(x_T, "x_T", f"{shape} (the starting noise)")
+        if tuple(x_T.shape) != shape:
+            raise ValueError(f"x_T: expected shape {shape} (captions, longest length, features), got {tuple(x_T.shape)}")
         if hint_guidance != 1.0 and not self.spatial:
             raise ValueError(f"hint_guidance: only a spatial model has a hint to guide with; got {hint_guidance} for a text-only model")
         if not math.isfinite(hint_guidance):
@@ -213,33 +241,37 @@ train = train_recipe  # zoo.train(name, profile)
 
 def export(name: str, payload: dict, where: str | None = None) -> Path:
     """Write the inference part of a training payload (float16 EMA weights) and update the manifest."""
-    CHECKPOINTS.mkdir(exist_ok=True)
-    path = CHECKPOINTS / f"{name}.pt"
     slim = {
         "weights": {k: v.half() if v.is_floating_point() else v for k, v in payload["ema"].items()},
         **{k: payload[k] for k in ("kind", "injection", "hint_mean", "hint_std", "base_step") if k in payload},
         **{k: payload[k] for k in ("model_config", "train_config", "mean", "std", "text_encoder", "text_encoder_state",
                                    "text_vocab", "diffusion", "data", "step", "history")},
     }
-    save_checkpoint(path, slim)
+
+    def entry(manifest: dict) -> dict:
+        return {
+            "recipe": payload["train_config"], "model_config": payload["model_config"], "data": payload["data"],
+            "seed": payload["train_config"]["seed"], "steps": payload["step"],
+            "final_loss": payload["history"][-1]["loss"] if payload["history"] else None,
+            "text_encoder": payload["text_encoder"],
+            **({"final_cycle_loss": payload["history"][-1]["cycle_loss"]} if payload["history"] and "cycle_loss" in payload["history"][-1] else {}),
+            **({"base": payload["train_config"]["base"], "base_sha256": manifest.get(payload["train_config"]["base"], {}).get("sha256")}
+               if payload.get("kind") == "spatial" else {}),
+            "trained_on": where or _this_machine(),
+        }
+    return _ship(name, slim, entry)
+
+
+def _ship(name: str, payload: dict, entry) -> Path:
+    """``checkpoints/<name>.pt`` and its manifest entry (``entry(manifest)`` plus file, sha256 and bytes) as
+    one atomic step: both are staged in full, then renamed one after the other with no work in between."""
+    path = CHECKPOINTS / f"{name}.pt"
     manifest = json.loads(MANIFEST.read_text()) if MANIFEST.is_file() else {}
-    manifest[name] = {
-        "file": path.name, "sha256": sha256(path), "bytes": path.stat().st_size,
-        "recipe": payload["train_config"], "model_config": payload["model_config"], "data": payload["data"],
-        "seed": payload["train_config"]["seed"], "steps": payload["step"],
-        "final_loss": payload["history"][-1]["loss"] if payload["history"] else None,
-        "text_encoder": payload["text_encoder"],
-        **({"final_cycle_loss": payload["history"][-1]["cycle_loss"]} if payload["history"] and "cycle_loss" in payload["history"][-1] else {}),
-        **({"base": payload["train_config"]["base"], "base_sha256": manifest.get(payload["train_config"]["base"], {}).get("sha256")}
-           if payload.get("kind") == "spatial" else {}),
-        "trained_on": where or _this_machine(),
-    }
-    _write_manifest(manifest)
+    with atomic_paths(path, MANIFEST) as (tmp, tmp_manifest):
+        torch.save(to_plain(payload), tmp)
+        manifest[name] = {"file": path.name, "sha256": sha256(tmp), "bytes": tmp.stat().st_size, **entry(manifest)}
+        tmp_manifest.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     return path
-
-
-def _write_manifest(entries: dict):
-    write_text(MANIFEST, json.dumps(entries, indent=2, sort_keys=True) + "\n")
 
 
 def _this_machine() -> str:
@@ -252,17 +284,24 @@ def manifest() -> dict:
     return json.loads(MANIFEST.read_text())
 
 
-def load(name: str = "mdm_t2m", path: str | os.PathLike | None = None) -> TextToMotion:
-    """The shipped checkpoint ``name`` (sha256 checked against the manifest), or any exported file ``path``."""
+def _shipped(name: str) -> tuple[Path, str]:
+    """The file of shipped checkpoint ``name`` and its sha256 in the manifest."""
+    entries = manifest()
+    if name not in entries:
+        raise KeyError(f"name: expected one of the shipped checkpoints {sorted(entries)}, got {name!r}")
+    path = CHECKPOINTS / entries[name]["file"]
+    if sha256(path) != entries[name]["sha256"]:
+        raise ValueError(f"{path}: sha256 differs from the manifest (a corrupted or replaced file); "
+                         f"rebuild it with `humous zoo-train {name} --profile full --export`")
+    return path, entries[name]["sha256"]
+
+
+def load(name: str = "mdm_t2m", path: str | os.PathLike | None = None, sha256: str | None = None) -> TextToMotion:
+    """The shipped checkpoint ``name`` (sha256 checked against the manifest), or any exported file ``path``
+    (sha256 checked against ``sha256``, else the one recorded beside it; see ``checkpoint_io``)."""
     if path is None:
-        entries = manifest()
-        if name not in entries:
-            raise KeyError(f"name: expected one of the shipped checkpoints {sorted(entries)}, got {name!r}")
-        path = CHECKPOINTS / entries[name]["file"]
-        if sha256(path) != entries[name]["sha256"]:
-            raise ValueError(f"{path}: sha256 differs from the manifest (a corrupted or replaced file); "
-                             f"rebuild it with `humous zoo-train {name} --profile full --export`")
-    ckpt = load_checkpoint(path)
+        path, sha256 = _shipped(name)
+    ckpt = load_checkpoint(path, sha256=sha256)
     if "weights" not in ckpt:  # a full training checkpoint
         ckpt = {**ckpt, "weights": ckpt["ema"]}
     model = MDM(MDMConfig(**ckpt["model_config"]))
@@ -297,31 +336,24 @@ def train_evaluator(profile: str = "smoke", progress: bool = True):
 
 
 def export_evaluator(payload: dict, where: str | None = None) -> Path:
-    """Ship an evaluator payload as ``checkpoints/evaluator.pt`` and record it in the manifest."""
-    path = CHECKPOINTS / "evaluator.pt"
-    save_checkpoint(path, payload)
-    manifest = json.loads(MANIFEST.read_text()) if MANIFEST.is_file() else {}
-    manifest["evaluator"] = {
-        "file": path.name, "sha256": sha256(path), "bytes": path.stat().st_size, "recipe": payload["train_config"],
-        "model_config": payload["model_config"], "data": payload["train_config"]["data"],
-        "seed": payload["train_config"]["seed"], "steps": payload["train_config"]["steps"],
-        "final_loss": payload["history"][-1]["loss"], "text_encoder": "minilm", "train_seconds": payload["seconds"],
-        "trained_on": where or _this_machine(),
-    }
-    _write_manifest(manifest)
-    return path
+    """Ship an evaluator payload as ``checkpoints/evaluator.pt`` and record it in the manifest (one atomic step)."""
+    def entry(manifest: dict) -> dict:
+        return {
+            "recipe": payload["train_config"], "model_config": payload["model_config"], "data": payload["train_config"]["data"],
+            "seed": payload["train_config"]["seed"], "steps": payload["train_config"]["steps"],
+            "final_loss": payload["history"][-1]["loss"], "text_encoder": "minilm", "train_seconds": payload["seconds"],
+            "trained_on": where or _this_machine(),
+        }
+    return _ship("evaluator", payload, entry)
 
 
-def load_evaluator(path: str | os.PathLike | None = None):
-    """The shipped evaluator (sha256 checked against the manifest), or an evaluator file ``path``."""
+def load_evaluator(path: str | os.PathLike | None = None, sha256: str | None = None):
+    """The shipped evaluator (sha256 checked against the manifest), or an evaluator file ``path`` (sha256
+    checked against ``sha256``, else the one recorded beside it)."""
     from .evaluator import load_evaluator as _load
     if path is None:
-        entry = manifest().get("evaluator")
-        if entry is None:
+        if "evaluator" not in manifest():
             raise KeyError("evaluator: not shipped in this installation; train it with "
                            "`humous zoo-train evaluator --profile full --export`")
-        path = CHECKPOINTS / entry["file"]
-        if sha256(path) != entry["sha256"]:
-            raise ValueError(f"{path}: sha256 differs from the manifest; rebuild it with "
-                             "`humous zoo-train evaluator --profile full --export`")
-    return _load(path)
+        path, sha256 = _shipped("evaluator")
+    return _load(path, sha256=sha256)

@@ -18,8 +18,7 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import tempfile
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,6 +26,8 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from ..checks import as_int
+from ..atomic import TEMP_NAME, staged, sweep, temp_path
 from ..representation import FEATURE_DIM, Normalizer, block_mean_std, features_to_joints_np, joints_to_features
 
 SPLITS = ("train", "val", "test")
@@ -34,11 +35,84 @@ FPS = 20
 
 
 # ------------------------------------------------------------------------------------------ writing
+LAYOUT = frozenset({"new_joint_vecs", "new_joints", "texts", "Mean.npy", "Std.npy", "train.txt", "val.txt", "test.txt",
+                    "all.txt", "config.json"})
+_PROTECTED_NAMES = ("", ".", "..", "~", "/")
+
+
+class DatasetTargetError(FileExistsError, ValueError):
+    """The folder a dataset would be written to is one the package must not replace."""
+
+
 def _save_npy(path: Path, array: np.ndarray):
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
+    with open(path, "wb") as f:  # inside the staged folder, which appears whole or not at all
         np.save(f, array)
-    os.replace(tmp, path)
+
+
+def _protected() -> set[Path]:
+    """The working directory, the home folder, the checkout and every folder above them."""
+    repo = Path(__file__).resolve().parents[2]
+    out = set()
+    for p in (Path.cwd().resolve(), Path.home().resolve(), repo):
+        out |= {p, *p.parents}
+    return out
+
+
+def _written_here(root: Path) -> bool:
+    """True for a folder this package wrote: its ``config.json`` is the one :func:`write_humanml3d` records."""
+    try:
+        config = json.loads((root / "config.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(config, dict) and ("generator_version" in config or config.get("written_by") == "humous_lite")
+
+
+def check_target(root, overwrite: bool = False) -> Path:
+    """``root`` resolved, if a dataset may be written there; otherwise a :class:`DatasetTargetError`.
+
+    A new folder, or an empty one, is always fine. With ``overwrite`` an existing folder is replaced only
+    when this package wrote it (its recorded ``config.json``) and it holds nothing beyond the HumanML3D
+    layout. The working directory, the home folder, the checkout and anything above them are refused.
+    """
+    if str(root).strip() in _PROTECTED_NAMES:
+        raise DatasetTargetError(f"root: expected a dataset folder such as data/synthetic, got {str(root)!r}")
+    path = Path(root).expanduser().resolve()
+    if path in _protected():
+        raise DatasetTargetError(f"root: expected a dataset folder below the working directory, got {str(root)!r} "
+                                 f"({path} is the working directory, the home folder or a folder above them)")
+    if not path.exists() or (path.is_dir() and not any(path.iterdir())):
+        return path
+    if not overwrite:
+        raise DatasetTargetError(f"root: {root} already exists (pass overwrite=True to replace it)")
+    if not path.is_dir():
+        raise DatasetTargetError(f"root: expected a folder to replace, got the file {path}")
+    strangers = sorted(p.name for p in path.iterdir() if p.name not in LAYOUT and not TEMP_NAME.match(p.name))
+    if not _written_here(path) or strangers:
+        why = f"it holds files that are not part of a dataset: {strangers[:5]}" if strangers else \
+            "it has no config.json recorded by humous_lite"
+        raise DatasetTargetError(f"root: {path} was not written by humous_lite ({why}); refusing to replace it. "
+                                 "Choose a new folder or remove it yourself")
+    return path
+
+
+def _fill(tmp: Path, motions, splits: dict, config: dict):
+    """Every file of the layout into the (new, empty) folder ``tmp``."""
+    for sub in ("new_joint_vecs", "new_joints", "texts"):
+        (tmp / sub).mkdir()
+    feats = {}
+    for m in motions:
+        f = joints_to_features(m.joints)
+        feats[m.name] = f
+        _save_npy(tmp / "new_joint_vecs" / f"{m.name}.npy", f)
+        _save_npy(tmp / "new_joints" / f"{m.name}.npy", features_to_joints_np(f).astype(np.float32))
+        (tmp / "texts" / f"{m.name}.txt").write_text("\n".join(c.line() for c in m.captions) + "\n")
+    mean, std = block_mean_std([feats[n] for n in splits["train"]])
+    _save_npy(tmp / "Mean.npy", mean)
+    _save_npy(tmp / "Std.npy", std)
+    for split in SPLITS:
+        (tmp / f"{split}.txt").write_text("".join(f"{n}\n" for n in splits[split]))
+    (tmp / "all.txt").write_text("".join(f"{m.name}\n" for m in motions))
+    (tmp / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
 
 
 def write_humanml3d(root, motions, splits: dict, config: dict | None = None, overwrite: bool = False) -> Path:
@@ -48,11 +122,11 @@ def write_humanml3d(root, motions, splits: dict, config: dict | None = None, ove
     train split only (HumanML3D's script uses every clip; keeping test clips out of the statistics is
     the safer choice for a benchmark). ``new_joints`` holds T(features), exactly like HumanML3D's
     ``recover_from_ric`` output. The folder is written next to ``root`` under a temporary name and
-    renamed at the end, so an interrupted write never leaves a half-written dataset behind.
+    renamed at the end, so an interrupted write never leaves a half-written dataset behind. ``config``
+    is recorded in ``config.json`` (which is how ``overwrite`` recognises a folder this package wrote;
+    see :func:`check_target`).
     """
-    root = Path(root)
-    if root.exists() and not overwrite:
-        raise FileExistsError(f"root: {root} already exists (pass overwrite=True to replace it)")
+    root = check_target(root, overwrite)
     names = {m.name for m in motions}
     for split in SPLITS:
         if split not in splits:
@@ -61,31 +135,14 @@ def write_humanml3d(root, motions, splits: dict, config: dict | None = None, ove
         if unknown:
             raise ValueError(f"splits[{split!r}]: names not among the motions: {sorted(unknown)[:5]}")
     root.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
-    try:
-        for sub in ("new_joint_vecs", "new_joints", "texts"):
-            (tmp / sub).mkdir()
-        feats = {}
-        for m in motions:
-            f = joints_to_features(m.joints)
-            feats[m.name] = f
-            _save_npy(tmp / "new_joint_vecs" / f"{m.name}.npy", f)
-            _save_npy(tmp / "new_joints" / f"{m.name}.npy", features_to_joints_np(f).astype(np.float32))
-            (tmp / "texts" / f"{m.name}.txt").write_text("\n".join(c.line() for c in m.captions) + "\n")
-        mean, std = block_mean_std([feats[n] for n in splits["train"]])
-        _save_npy(tmp / "Mean.npy", mean)
-        _save_npy(tmp / "Std.npy", std)
-        for split in SPLITS:
-            (tmp / f"{split}.txt").write_text("".join(f"{n}\n" for n in splits[split]))
-        (tmp / "all.txt").write_text("".join(f"{m.name}\n" for m in motions))
-        if config is not None:
-            (tmp / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+    sweep(root.parent)
+    old = root.with_name(f".{root.name}-old.tmp{os.getpid()}")
+    with staged([temp_path(root, folder=True), old]) as (tmp, old):
+        tmp.mkdir()
+        _fill(tmp, motions, splits, {"written_by": "humous_lite"} if config is None else config)
         if root.exists():
-            shutil.rmtree(root)
+            os.replace(root, old)  # the old folder goes only once the new one is complete
         os.replace(tmp, root)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return root
 
 
@@ -113,10 +170,11 @@ class Entry:
 
 
 def parse_text_file(path) -> list[Annotation]:
-    """Annotations of a ``texts/<id>.txt`` file; NaN times become 0 (HumanML3D's rule)."""
+    """Annotations of a ``texts/<id>.txt`` file; NaN times become 0 (HumanML3D's rule), negative or
+    infinite ones are refused."""
     path = Path(path)
     out = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(_read_text(path).splitlines(), 1):
         if not line.strip():
             continue
         parts = line.strip().split("#")
@@ -128,10 +186,31 @@ def parse_text_file(path) -> list[Annotation]:
         except ValueError:
             raise DatasetFormatError(f"{path}:{lineno}: start/end must be numbers, got {start!r} and {end!r}") from None
         s, e = (0.0 if np.isnan(s) else s), (0.0 if np.isnan(e) else e)
+        if not (np.isfinite(s) and np.isfinite(e) and s >= 0 and e >= 0):  # -5#-1 would cut from the end
+            raise DatasetFormatError(f"{path}:{lineno}: start/end: expected seconds >= 0 (0#0 for the whole clip), "
+                                     f"got {start!r} and {end!r}")
         out.append(Annotation(caption, tokens.split(" ") if tokens else [], s, e))
     if not out:
         raise DatasetFormatError(f"{path}: no annotation lines")
     return out
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise DatasetFormatError(f"{path}: expected UTF-8 text, got undecodable bytes at offset {e.start}") from None
+
+
+def _load_npy(path: Path) -> np.ndarray:
+    """A numeric array from ``path``; a corrupt, pickled or non-numeric file is refused by name."""
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as e:
+        raise DatasetFormatError(f"{path}: expected a numeric .npy array, got an unreadable file ({e})") from None
+    if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "fiu":
+        raise DatasetFormatError(f"{path}: expected a numeric .npy array, got {type(arr).__name__} {getattr(arr, 'dtype', '')}")
+    return arr
 
 
 def read_split(root, split: str) -> list[str]:
@@ -139,7 +218,13 @@ def read_split(root, split: str) -> list[str]:
     path = root / f"{split}.txt"
     if not path.is_file():
         raise DatasetFormatError(f"{path}: split file not found (expected one of train.txt, val.txt, test.txt, all.txt in {root})")
-    return [line.strip() for line in path.read_text().splitlines() if line.strip()]
+    names = [line.strip() for line in _read_text(path).splitlines() if line.strip()]
+    seen, twice = set(), []
+    for n in names:
+        (twice.append(n) if n in seen else seen.add(n))
+    if twice:  # a clip listed twice would be trained on twice as often
+        raise DatasetFormatError(f"{path}: expected each id once, got {len(twice)} listed more than once: {sorted(set(twice))[:5]}")
+    return names
 
 
 def load_mean_std(root) -> tuple[np.ndarray, np.ndarray]:
@@ -149,16 +234,25 @@ def load_mean_std(root) -> tuple[np.ndarray, np.ndarray]:
         path = root / name
         if not path.is_file():
             raise DatasetFormatError(f"{path}: not found (every HumanML3D folder has Mean.npy and Std.npy)")
-        arr = np.load(path)
+        arr = _load_npy(path)
         if arr.shape != (FEATURE_DIM,):
             raise DatasetFormatError(f"{path}: expected shape ({FEATURE_DIM},), got {arr.shape}")
+        if not np.all(np.isfinite(arr)) or (name == "Std.npy" and not np.all(arr > 0)):
+            raise DatasetFormatError(f"{path}: expected finite values{' > 0' if name == 'Std.npy' else ''}, got "
+                                     f"{int((~np.isfinite(arr)).sum())} NaN or infinite, minimum {np.nanmin(arr) if np.isfinite(arr).any() else 'nan'}")
         out.append(arr.astype(np.float32))
     return out[0], out[1]
 
 
+class DroppedClipsWarning(UserWarning):
+    """Clips of a split left out because of their length (one summary per read)."""
+
+
 def load_entries(root, split: str, min_length: int = 40, max_length: int = 200) -> list[Entry]:
-    """Every clip of a split, sub-clips included, within ``[min_length, max_length)`` frames."""
+    """Every clip of a split, sub-clips included, within ``[min_length, max_length)`` frames; the clips left
+    out are reported in one :class:`DroppedClipsWarning` line (how many, and why)."""
     root = Path(root)
+    dropped = {"short": 0, "long": 0}
     if not root.is_dir():
         raise DatasetFormatError(f"root: {root} is not a folder (expected a HumanML3D folder with new_joint_vecs/ and texts/)")
     entries: list[Entry] = []
@@ -169,7 +263,7 @@ def load_entries(root, split: str, min_length: int = 40, max_length: int = 200) 
             raise DatasetFormatError(f"{vec_path}: listed in {split}.txt but not found")
         if not txt_path.is_file():
             raise DatasetFormatError(f"{txt_path}: listed in {split}.txt but not found")
-        feats = np.load(vec_path)
+        feats = _load_npy(vec_path)
         if feats.ndim != 2 or feats.shape[1] != FEATURE_DIM:
             raise DatasetFormatError(f"{vec_path}: expected shape (frames, {FEATURE_DIM}), got {feats.shape}")
         if not np.all(np.isfinite(feats)):
@@ -180,12 +274,25 @@ def load_entries(root, split: str, min_length: int = 40, max_length: int = 200) 
                 whole.append(ann)
                 continue
             sub = feats[int(ann.start * FPS):int(ann.end * FPS)]
-            if min_length <= len(sub) < max_length:
+            if _fits(len(sub), min_length, max_length, dropped):
                 # HumanML3D names sub-clips with a random capital letter; we use a deterministic suffix
                 entries.append(Entry(f"{name}_{k}", name, sub, [ann]))
-        if whole and min_length <= len(feats) < max_length:
+        if whole and _fits(len(feats), min_length, max_length, dropped):
             entries.append(Entry(name, name, feats, whole))
+    if dropped["short"] or dropped["long"]:
+        warnings.warn(f"{root / f'{split}.txt'}: dropped {dropped['short'] + dropped['long']} clips "
+                      f"({dropped['short']} shorter than {min_length} frames, {dropped['long']} of {max_length} frames "
+                      f"or more); {len(entries)} kept", DroppedClipsWarning, stacklevel=2)
     return entries
+
+
+def _fits(frames: int, min_length: int, max_length: int, dropped: dict) -> bool:
+    """True for a clip within ``[min_length, max_length)``; otherwise counts why it is left out."""
+    if frames < min_length:
+        dropped["short"] += 1
+    elif frames >= max_length:
+        dropped["long"] += 1
+    return min_length <= frames < max_length
 
 
 class HumanML3D(Dataset):
@@ -202,6 +309,10 @@ class HumanML3D(Dataset):
                  random_crop: bool = True):
         if split not in ("train", "val", "test", "all"):
             raise ValueError(f"split: expected 'train', 'val', 'test' or 'all', got {split!r}")
+        unit_length = as_int(unit_length, "unit_length", minimum=1)
+        max_motion_length = as_int(max_motion_length, "max_motion_length", minimum=unit_length)
+        min_length = as_int(min_length, "min_length", minimum=1)
+        max_length = as_int(max_length, "max_length", minimum=min_length + 1)
         self.root = Path(root)
         self.entries = load_entries(self.root, split, min_length, max_length)
         if not self.entries:
