@@ -3,13 +3,14 @@
 #   make test       the full test suite (unit, conformance, notebooks, browser)
 #   make lab        open JupyterLab on notebooks/
 #   make reproduce  the paper's Tables 1 and 2 into results/full/ (PROFILE=smoke|full|paper)
+#   make verify-full  rerun the full-profile checks that the shipped checkpoints decide (after retraining one)
 PYTHON ?= python3.11
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 PROFILE ?= full
 STAMP  := $(VENV)/.installed
 
-.PHONY: all install notebooks test lab data stub bench browser-deps clean reproduce
+.PHONY: all install notebooks test lab data stub bench browser-deps clean reproduce verify-full
 
 all: notebooks
 
@@ -25,7 +26,12 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 notebooks: $(STAMP)
-	$(BIN)/humous notebooks --profile $(PROFILE) --out build/notebooks
+	$(BIN)/humous notebooks --profile $(PROFILE) --out build/notebooks $(if $(ONLY),--only $(ONLY))
+
+# notebooks 02, 03 and 05 in the full profile; records what passed in notebooks/params/full_verified.json,
+# which tests/test_full_profile_guard.py compares with the shipped checkpoints
+verify-full: $(STAMP)
+	$(BIN)/humous verify-full
 
 # Debian's Chromium for the browser test (playwright's own browser download cannot work offline)
 browser-deps:

@@ -62,6 +62,10 @@ def _notebooks(args):
     results = REPO / "results" / "full"
     print(f"evaluation results (Tables 1 and 2, plots): {results}"
           + ("" if (results / "tables.md").is_file() else "  (not there yet: run `humous reproduce --profile full`)"))
+    if args.profile == "full":
+        from .full_check import RECORD, record
+        if record(done):
+            print(f"the full-profile checks of the shipped checkpoints passed: recorded in {RECORD}")
     failed = [r for r in done if r["error"]]
     if failed:
         print(f"{len(failed)} of {len(done)} notebooks failed: {', '.join(r['notebook'].name for r in failed)}")

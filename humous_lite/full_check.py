@@ -2,9 +2,10 @@
 
 CI executes the notebooks with their smoke parameters only. The full profile's Check cells of the
 notebooks in :data:`GUARDED` assert what the *shipped* checkpoints do (a branch beats the text-only
-model, the cycle loss beats its absence, a chained walk stays out of the furniture), so a retrained
+model, the cycle loss beats its absence, a chained motion has no pops), so a retrained
 checkpoint can break them while CI stays green. :func:`verify_full` runs those notebooks in the full
-profile and, when every one passes, records the fingerprint (:func:`fingerprint`) of what decided them:
+profile (any full run of ``humous notebooks`` that includes them does too) and, when every one passes,
+records the fingerprint (:func:`fingerprint`) of what decided them:
 the checkpoints' sha256 from the zoo's manifest, and the notebooks' code cells with their full
 parameters. ``tests/test_full_profile_guard.py`` compares the record with the tree and, when they
 differ, runs the guarded notebooks itself, so a changed checkpoint whose full-profile checks no longer
@@ -53,18 +54,26 @@ def stale() -> list[str]:
             if recorded.get(kind, {}).get(name) != now[kind][name]]
 
 
+def record(done: list[dict]) -> bool:
+    """Write the record if ``done`` (records of :func:`~humous_lite.runner.run_notebooks`, full profile)
+    holds every guarded notebook and none of them failed; returns whether it wrote."""
+    ran = {r["notebook"].name[:2]: r for r in done}
+    if any(k not in ran or ran[k]["error"] for k in GUARDED):
+        return False
+    entry = fingerprint() | {"seconds": {ran[k]["notebook"].name: round(ran[k]["seconds"], 1) for k in GUARDED},
+                             "date": datetime.date.today().isoformat()}
+    write_text(RECORD, json.dumps(entry, indent=2, sort_keys=True) + "\n")
+    return True
+
+
 def verify_full(out: Path, timeout: int = 1800) -> int:
     """Run the guarded notebooks in the full profile; record the fingerprint when all pass (exit code)."""
     done = run_notebooks("full", out, ",".join(GUARDED), timeout)
-    failed = [r for r in done if r["error"]]
     for r in done:
         print(f"  {'FAILED' if r['error'] else 'ok':6s} {r['notebook'].name} ({r['seconds']:.0f} s)"
               + (f": {r['error']}" if r["error"] else ""))
-    if failed:
-        print(f"not recorded: {len(failed)} guarded notebook(s) fail their full-profile checks")
+    if not record(done):
+        print("not recorded: a guarded notebook fails its full-profile checks")
         return 1
-    record = fingerprint() | {"seconds": {r["notebook"].name: round(r["seconds"], 1) for r in done},
-                              "date": datetime.date.today().isoformat()}
-    write_text(RECORD, json.dumps(record, indent=2, sort_keys=True) + "\n")
     print(f"recorded {RECORD}")
     return 0

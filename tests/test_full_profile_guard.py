@@ -29,6 +29,18 @@ def test_fingerprint_sees_a_changed_checkpoint_and_a_changed_check(monkeypatch, 
     assert full_check.stale()[0].startswith("no record")
 
 
+def test_record_is_written_only_when_every_guarded_notebook_passed(monkeypatch, tmp_path):
+    path = tmp_path / "record.json"
+    monkeypatch.setattr(full_check, "RECORD", path)
+    names = {p.name[:2]: p.name for p in full_check.NOTEBOOKS.glob("[0-9][0-9]_*.ipynb")}
+    ok = [{"notebook": tmp_path / names[k], "seconds": 1.0, "error": None} for k in full_check.GUARDED]
+    assert not full_check.record(ok[:-1]) and not path.exists()          # one guarded notebook missing
+    failed = ok[:-1] + [dict(ok[-1], error="cell 3: AssertionError")]
+    assert not full_check.record(failed) and not path.exists()
+    assert full_check.record(ok) and full_check.stale() == []
+    assert json.loads(path.read_text())["checkpoints"] == full_check.fingerprint()["checkpoints"]
+
+
 def test_guarded_notebooks_pass_in_the_full_profile(tmp_path):
     changed = full_check.stale()
     if not changed:
