@@ -15,7 +15,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 # what a mistyped argument raises (the message names it); anything else is a bug and keeps its traceback
-USER_ERRORS = (ValueError, KeyError, FileExistsError, FileNotFoundError)
+USER_ERRORS = (ValueError, FileExistsError, FileNotFoundError)
 
 
 def _split_fractions(text: str) -> tuple[float, float, float]:
@@ -52,7 +52,9 @@ def _stub(args):
 
 
 def _notebooks(args):
+    from .full_check import RECORD, fingerprint, record
     from .runner import run_notebooks
+    before = fingerprint()
     done = run_notebooks(args.profile, Path(args.out).resolve(), args.only, args.timeout, progress=not args.no_progress)
     print("\nexecuted notebooks:")
     for r in done:
@@ -63,8 +65,7 @@ def _notebooks(args):
     print(f"evaluation results (Tables 1 and 2, plots): {results}"
           + ("" if (results / "tables.md").is_file() else "  (not there yet: run `humous reproduce --profile full`)"))
     if args.profile == "full":
-        from .full_check import RECORD, record
-        if record(done):
+        if record(done, before):
             print(f"the full-profile checks of the shipped checkpoints passed: recorded in {RECORD}")
     failed = [r for r in done if r["error"]]
     if failed:
@@ -150,7 +151,7 @@ def main(argv=None):
     try:
         return args.func(args) or 0
     except USER_ERRORS as e:  # the package's argument checks: the message says what is wrong, no traceback
-        print(f"humous {args.command}: error: {e.args[0] if isinstance(e, KeyError) and e.args else e}", file=sys.stderr)
+        print(f"humous {args.command}: error: {e}", file=sys.stderr)
         return 2
 
 

@@ -258,11 +258,13 @@ def dual_guided(denoise, text_scale: float, hint_scale: float):
 
         x0 = D(0, 0) + s_h (D(0, h) - D(0, 0)) + s_t (D(c, h) - D(0, h))
 
-    ``denoise(x, t, uncond: bool, hint_off: bool)`` evaluates the model with or without the text and
-    with or without the hint. ``hint_scale`` 1 is :func:`guided` (the hint kept in the unconditional
-    pass, OmniControl's choice), so D(0, 0) is not evaluated; equal scales collapse to one guidance
-    direction, D(0, 0) + s (D(c, h) - D(0, 0)), so D(0, h) is not evaluated either: both cost two
-    passes, any other pair three.
+    ``denoise(x, t, uncond: bool, hint_off: bool) -> x0_hat`` evaluates the model on ``x (B, N, 263)``
+    and ``t (B,)`` with or without the text and with or without the hint; the result has x's shape.
+    ``hint_scale`` 1 is :func:`guided` (the hint kept in the unconditional pass, OmniControl's choice),
+    so D(0, 0) is not evaluated; equal scales collapse to one guidance direction,
+    D(0, 0) + s (D(c, h) - D(0, 0)), so D(0, h) is not evaluated either. Both cost two passes (one at
+    scales 1 and 1), any other pair three. The weights sum to 1, so on x0 this equals the same guidance on
+    the predicted noise.
     """
     if hint_scale == 1.0:
         return guided(lambda x, t, uncond: denoise(x, t, uncond, False), text_scale)

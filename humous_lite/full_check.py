@@ -54,25 +54,37 @@ def stale() -> list[str]:
             if recorded.get(kind, {}).get(name) != now[kind][name]]
 
 
-def record(done: list[dict]) -> bool:
-    """Write the record if ``done`` (records of :func:`~humous_lite.runner.run_notebooks`, full profile)
-    holds every guarded notebook and none of them failed; returns whether it wrote."""
-    ran = {r["notebook"].name[:2]: r for r in done}
-    if any(k not in ran or ran[k]["error"] for k in GUARDED):
+def record(done: list[dict], before: dict | None = None) -> bool:
+    """Write the record if every guarded notebook passed: in ``done`` (records of
+    :func:`~humous_lite.runner.run_notebooks`, full profile), or, for one not run, in the previous record
+    with the same checkpoints and the same code. ``before``: the fingerprint taken when the run started;
+    if anything changed during the run, nothing is recorded. Returns whether it wrote."""
+    now = fingerprint()
+    if before is not None and before != now:
         return False
-    entry = fingerprint() | {"seconds": {ran[k]["notebook"].name: round(ran[k]["seconds"], 1) for k in GUARDED},
-                             "date": datetime.date.today().isoformat()}
+    ran = {r["notebook"].name[:2]: r for r in done}
+    previous = json.loads(RECORD.read_text()) if RECORD.is_file() else {}
+    same_checkpoints = previous.get("checkpoints") == now["checkpoints"]
+    seconds = dict(previous.get("seconds", {})) if same_checkpoints else {}
+    for name, digest in now["notebooks"].items():
+        r = ran.get(name[:2])
+        if r is not None and r["error"] is None:
+            seconds[name] = round(r["seconds"], 1)
+        elif r is not None or not (same_checkpoints and previous.get("notebooks", {}).get(name) == digest):
+            return False
+    entry = now | {"seconds": seconds, "date": datetime.date.today().isoformat()}
     write_text(RECORD, json.dumps(entry, indent=2, sort_keys=True) + "\n")
     return True
 
 
 def verify_full(out: Path, timeout: int = 1800) -> int:
     """Run the guarded notebooks in the full profile; record the fingerprint when all pass (exit code)."""
+    before = fingerprint()
     done = run_notebooks("full", out, ",".join(GUARDED), timeout)
     for r in done:
         print(f"  {'FAILED' if r['error'] else 'ok':6s} {r['notebook'].name} ({r['seconds']:.0f} s)"
               + (f": {r['error']}" if r["error"] else ""))
-    if not record(done):
+    if not record(done, before):
         print("not recorded: a guarded notebook fails its full-profile checks")
         return 1
     print(f"recorded {RECORD}")

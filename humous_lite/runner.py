@@ -45,8 +45,11 @@ def run_notebooks(profile: str, out: Path, only: str | None = None, timeout: int
         try:
             pm.execute_notebook(str(nb), str(target), parameters=params, kernel_name="python3", cwd=str(nb_dir),
                                 progress_bar=progress, execution_timeout=timeout)
-        except pm.PapermillExecutionError as e:
-            error = f"cell {e.exec_count}: {e.ename}: {e.evalue}".strip()
+        except pm.PapermillExecutionError as e:  # cell_index counts papermill's injected parameters cell
+            error = f"cell {e.cell_index} of the executed copy: {e.ename}: {e.evalue}".strip()
             print(f"  FAILED at {error}", flush=True)
+        except Exception as e:  # a cell timeout or a dead kernel: record it and go on to the next notebook
+            error = f"{type(e).__name__}: {e}".strip()
+            print(f"  FAILED: {error}", flush=True)
         done.append({"notebook": target, "seconds": time.time() - t0, "error": error})
     return done

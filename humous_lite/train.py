@@ -62,7 +62,7 @@ class TrainConfig:
     new_layer_lr_scale: float = 1.0  # learning-rate factor of the layers with no pretrained weights (see below)
     t_sampling: str = "uniform"      # training timesteps: "uniform" or "cubic" (more high noise; sample_timesteps)
     train_base: bool = False         # also train the MDM under the branch (OmniControl trains every parameter)
-    hint_sampling: str = "omnicontrol"   # training hints: "omnicontrol" (training_hints) or "protocol" (protocol_hints)
+    hint_sampling: str = "omnicontrol"   # training hints: "omnicontrol" (training_hints) or "protocol" (protocol_hints, the evaluation's densities)
     # MDM's geometric losses (Tevet et al. 2023, Sec. 3), on global joints through T: see geometric_losses
     pos_weight: float = 0.0          # lambda_pos: joint positions, m^2
     vel_weight: float = 0.0          # lambda_vel: joint velocities, (m/s)^2
@@ -292,9 +292,10 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
     state = TrainState(model, ema, optimizer)
     if resume is not None:
         ckpt = load_checkpoint(resume, model_config)
-        if ckpt["train_config"] != config.to_dict():
+        theirs = {**TrainConfig().to_dict(), **ckpt["train_config"]}  # fields added since: their defaults
+        if theirs != config.to_dict():
             raise CheckpointMismatch("resume: the training recipe differs:\n  " + "\n  ".join(
-                config_differences(ckpt["train_config"], config.to_dict())))
+                config_differences(theirs, config.to_dict())))
         model.load_state_dict(ckpt["model"])
         ema.load_state_dict(ckpt["ema"])
         optimizer.load_state_dict(ckpt["optimizer"])

@@ -14,7 +14,6 @@ shipped checkpoint with ``humous zoo-train NAME --profile full --export`` in thi
 from __future__ import annotations
 
 import json
-import math
 import os
 import platform
 import warnings
@@ -115,7 +114,11 @@ class TextToMotion:
         return isinstance(self.model, SpatialMDM)
 
     def denoiser(self, text: torch.Tensor, mask: torch.Tensor | None = None, hint: Hint | None = None):
-        """``denoise(x_t, t, uncond) -> x0_hat`` for the diffusion loops, with this text batch (and hint)."""
+        """``denoise(x_t, t, uncond) -> x0_hat`` for the diffusion loops, with this text batch (and hint).
+
+        A spatial model's denoiser also takes ``hint_off``: the frozen MDM under the branch, with no branch
+        at all (:func:`~humous_lite.diffusion.dual_guided`'s D(., 0)). That is not the same as an empty
+        hint, which still runs the branch: its cross-attention then reads the condition token alone."""
         if not self.spatial:
             def f(x, t, uncond=False):
                 return self.model(x, t, text, mask, uncond=uncond)
@@ -137,10 +140,11 @@ class TextToMotion:
             self._warned_no_hint = True
 
     @staticmethod
-    def _check_sampling(steps, guidance, eta, seed):
+    def _check_sampling(steps, guidance, eta, seed, hint_guidance=1.0):
         as_int(steps, "steps", minimum=1)
         as_int(seed, "seed")
         finite_number(guidance, "guidance")
+        finite_number(hint_guidance, "hint_guidance")
         if finite_number(eta, "eta") < 0:
             raise ValueError(f"eta: expected a number >= 0 (0: deterministic DDIM), got {eta}")
 
@@ -167,7 +171,9 @@ class TextToMotion:
         from .diffusion import DDIMScheduler, DDPMScheduler, ddim_sample, ddpm_sample, dual_guided, guided
         from .representation import features_to_joints
         captions, lengths = as_captions(captions), as_lengths(lengths)
-        self._check_sampling(steps, guidance, eta, seed)
+        self._check_sampling(steps, guidance, eta, seed, hint_guidance)
+        if hint_guidance != 1.0 and not self.spatial:
+            raise ValueError(f"hint_guidance: expected 1.0 for a text-only model (it has no hint to guide with), got {hint_guidance}")
         if len(lengths) != len(captions):
             raise ValueError(f"lengths: expected one length per caption ({len(captions)}), got {lengths.tolist()}")
         if (lengths < 1).any() or (lengths > self.model.config.max_frames).any():
@@ -192,10 +198,6 @@ class TextToMotion:
         x_T = float_tensor(x_T, "x_T", f"{shape} (the starting noise)")
         if tuple(x_T.shape) != shape:
             raise ValueError(f"x_T: expected shape {shape} (captions, longest length, features), got {tuple(x_T.shape)}")
-        if hint_guidance != 1.0 and not self.spatial:
-            raise ValueError(f"hint_guidance: only a spatial model has a hint to guide with; got {hint_guidance} for a text-only model")
-        if not math.isfinite(hint_guidance):
-            raise ValueError(f"hint_guidance: expected a finite scale, got {hint_guidance}")
         den = dual_guided(self.denoiser(text, mask, hint), guidance, hint_guidance) if self.spatial \
             else guided(self.denoiser(text, mask, hint), guidance)
         if foot_guidance is not None:

@@ -209,3 +209,25 @@ def test_hint_guidance_scales_only_the_hint_direction():
     assert (amplified - plain).abs().max() > 1e-3
     with pytest.raises(ValueError, match="hint_guidance"):
         t2m.sample(caps, lens, steps=3, hint_guidance=2.0)
+
+
+def test_sample_with_hint_guidance_is_the_two_scale_formula():
+    """A single DDIM step from t = 999 returns the guided x0 estimate itself, so ``sample(steps=1)`` with
+    both scales set can be checked against D(0, 0) + s_h (D(0, h) - D(0, 0)) + s_t (D(c, h) - D(0, h))
+    computed by hand from the three passes (D(., 0): the frozen MDM under the branch)."""
+    spatial, t2m = zoo.load("spatial_cycle"), zoo.load("mdm_t2m")
+    caps, lens = ["a person walks forward", "a person jumps"], [40, 32]
+    gt = t2m.sample(caps, lens, steps=3, seed=1)[1]
+    h = make_hints(gt, torch.tensor(lens), joint=0, density=5, generator=torch.Generator().manual_seed(0))
+    x_T = torch.randn(2, 40, 263, generator=torch.Generator().manual_seed(5))
+    got = spatial.sample(caps, lens, steps=1, guidance=2.0, hint_guidance=3.0, hint=h, x_T=x_T)[0]
+    mask = torch.arange(40)[None] < torch.tensor(lens)[:, None]
+    text, t = spatial.encoder().encode(caps), torch.full((2,), 999)
+    with torch.no_grad():
+        cond = spatial.model(x_T, t, text, mask, hint=h)
+        hint_only = spatial.model(x_T, t, text, mask, hint=h, uncond=True)
+        null = spatial.model.base(x_T, t, text, mask, uncond=True)
+    want = (null + 3.0 * (hint_only - null) + 2.0 * (cond - hint_only)) * mask[..., None]
+    torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-4)
+    wrong = (null + 2.0 * (hint_only - null) + 3.0 * (cond - hint_only)) * mask[..., None]   # the scales swapped
+    assert (got - wrong).abs().max() > 1e-2

@@ -3,7 +3,7 @@ full-profile checks (CI otherwise runs only the smoke profile).
 
 When the tree matches the record of the last passing ``humous verify-full`` this costs nothing. When a
 checkpoint or a guarded notebook's code changed, the guarded notebooks run here in the full profile
-(about ten minutes on 2 cores) and the test fails if any of their checks fails; refresh the record with
+(about 14 minutes on 2 cores) and the test fails if any of their checks fails; refresh the record with
 ``make verify-full`` once they pass.
 """
 import json
@@ -37,8 +37,15 @@ def test_record_is_written_only_when_every_guarded_notebook_passed(monkeypatch, 
     assert not full_check.record(ok[:-1]) and not path.exists()          # one guarded notebook missing
     failed = ok[:-1] + [dict(ok[-1], error="cell 3: AssertionError")]
     assert not full_check.record(failed) and not path.exists()
+    assert not full_check.record(ok, before={"checkpoints": {}, "notebooks": {}})   # changed during the run
     assert full_check.record(ok) and full_check.stale() == []
     assert json.loads(path.read_text())["checkpoints"] == full_check.fingerprint()["checkpoints"]
+    # with that record, rerunning one guarded notebook is enough; a different checkpoint is not
+    assert full_check.record(ok[:1])
+    entry = json.loads(path.read_text())
+    entry["checkpoints"]["spatial_cycle"] = "0" * 64
+    path.write_text(json.dumps(entry))
+    assert not full_check.record(ok[:1])
 
 
 def test_guarded_notebooks_pass_in_the_full_profile(tmp_path):

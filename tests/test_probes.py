@@ -26,3 +26,21 @@ def test_probes_on_ground_truth_and_against_other_families():
         assert passed[fam] >= 0.95 * seen[fam], (fam, passed[fam], seen[fam])
     assert sum(cross.values()) == 0, cross
 
+
+
+def test_heldout_prompts_are_judgeable_and_not_template_captions():
+    """benchmarks/heldout_prompts.json: every prompt has a probe family and valid side labels, every family has
+    prompts, and no prompt is a caption the synthetic generator writes (its first 400 motions, all captions)."""
+    import json
+    from pathlib import Path
+
+    from humous_lite.probes import FAMILIES
+    data = json.loads((Path(__file__).resolve().parents[1] / "benchmarks" / "heldout_prompts.json").read_text())
+    prompts = data["prompts"]
+    assert Counter(p["family"] for p in prompts).keys() == set(FAMILIES)
+    sides = {"left_hand", "right_hand", "both_hands", "left_foot", "right_foot"}
+    assert all(set(p.get("labels", [])) <= sides for p in prompts)
+    generated = {c.text.lower().strip(". ") for i in range(400) for c in generate_motion(1, i).captions}
+    words = lambda s: s.lower().strip(". ")
+    assert not [p["text"] for p in prompts if words(p["text"]) in generated]
+    assert len({words(p["text"]) for p in prompts}) == len(prompts)

@@ -127,9 +127,11 @@ def training_hints(joints: torch.Tensor, lengths, generator: torch.Generator | N
 
 
 def protocol_hints(joints: torch.Tensor, lengths, generator: torch.Generator | None = None) -> Hint:
-    """Training hints drawn like the evaluation's: per sample a density from :data:`DENSITIES` and, with
-    probability 1/2, one random controllable joint, else a random non-empty subset of the six (all six
-    included), the subset's joints sharing the keyframes as in :func:`make_hints`.
+    """Training hints at the evaluation's densities: per sample a density from :data:`DENSITIES` and, with
+    probability 1/2, one random controllable joint, else a random non-empty subset of the six (each joint
+    in with probability 1/2, so all six in 1 of 63 subsets), the subset's joints sharing the keyframes as
+    in :func:`make_hints`. The evaluation itself holds one joint or all six; the subsets between are
+    there so that the branch learns to read several joints at once.
 
     Why: :func:`training_hints` draws K ~ U{1..L-1} keyframes of one joint, so half of its hints hold
     more than half of the frames and none holds several joints, while three of the five evaluation
