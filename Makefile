@@ -59,6 +59,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_data.py
 	$(BIN)/python benchmarks/bench_mdm.py
 	$(BIN)/python benchmarks/bench_t2m_quality.py
+	$(BIN)/python benchmarks/bench_prompts.py
 	$(BIN)/python benchmarks/bench_noise_leak.py
 	$(BIN)/python benchmarks/bench_control.py
 	$(BIN)/python benchmarks/bench_branch_chain.py
