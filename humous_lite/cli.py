@@ -76,7 +76,7 @@ def _notebooks(args):
 
 def _verify_full(args):
     from .full_check import verify_full
-    return verify_full(Path(args.out).resolve(), args.timeout)
+    return verify_full(Path(args.out).resolve(), args.timeout, every=args.all)
 
 
 def _reproduce(args):
@@ -131,6 +131,7 @@ def main(argv=None):
                                            "decide, and record what passed (tests/test_full_profile_guard.py)")
     p.add_argument("--out", default=str(REPO / "build" / "verify-full"))
     p.add_argument("--timeout", type=int, default=1800, help="per-cell timeout in seconds")
+    p.add_argument("--all", action="store_true", help="every guarded notebook, not only those whose recorded pass no longer holds")
     p.set_defaults(func=_verify_full)
     p = sub.add_parser("zoo-train", help="retrain a zoo checkpoint with its recorded recipe")
     p.add_argument("name")

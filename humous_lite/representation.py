@@ -339,20 +339,22 @@ def block_mean_std(features: np.ndarray | list[np.ndarray]) -> tuple[np.ndarray,
 
 
 class Normalizer:
-    """z-normalisation with HumanML3D's Mean/Std: ``x_norm = (x - mean) / std``. Works on numpy and torch."""
+    """z-normalisation with HumanML3D's Mean/Std: ``x_norm = (x - mean) / std``. Works on numpy and torch.
 
-    def __init__(self, mean: np.ndarray, std: np.ndarray):
+    ``dim``: channels per frame (263; 66 for the absolute twin, ``representation_abs``)."""
+
+    def __init__(self, mean: np.ndarray, std: np.ndarray, dim: int = FEATURE_DIM):
         mean, std = np.asarray(mean, dtype=np.float32), np.asarray(std, dtype=np.float32)
-        if mean.shape != (FEATURE_DIM,) or std.shape != (FEATURE_DIM,):
-            raise ValueError(f"mean/std: expected shape ({FEATURE_DIM},), got {mean.shape} and {std.shape}")
+        if mean.shape != (dim,) or std.shape != (dim,):
+            raise ValueError(f"mean/std: expected shape ({dim},), got {mean.shape} and {std.shape}")
         if not np.all(std > 0):
             raise ValueError(f"std: every entry must be > 0, got minimum {std.min()}")
-        self.mean, self.std = mean, std
+        self.mean, self.std, self.dim = mean, std, dim
 
     def _stats(self, x):
         if isinstance(x, torch.Tensor):
             if not x.is_floating_point():  # the statistics cast to an integer dtype would be truncated
-                raise ValueError(f"x: expected float features (..., {FEATURE_DIM}), got dtype {x.dtype}")
+                raise ValueError(f"x: expected float features (..., {self.dim}), got dtype {x.dtype}")
             return (torch.as_tensor(self.mean, dtype=x.dtype, device=x.device),
                     torch.as_tensor(self.std, dtype=x.dtype, device=x.device))
         return self.mean, self.std

@@ -36,6 +36,7 @@ from .diffusion import GaussianDiffusion
 from .models.controlnet import SpatialMDM
 from .models.mdm import MDM, MDMConfig
 from .representation import Normalizer, features_to_joints, features_to_joints_np
+from .representation_abs import REPRESENTATIONS, abs_normalizer, features_batch_to_abs, to_joints
 from .text import get_text_encoder
 
 
@@ -63,6 +64,9 @@ class TrainConfig:
     t_sampling: str = "uniform"      # training timesteps: "uniform" or "cubic" (more high noise; sample_timesteps)
     train_base: bool = False         # also train the MDM under the branch (OmniControl trains every parameter)
     hint_sampling: str = "omnicontrol"   # training hints: "omnicontrol" (training_hints) or "protocol" (protocol_hints, the evaluation's densities)
+    # what the denoiser predicts: "humanml3d" (the 263 features) or "absolute" (22 x 3 global positions,
+    # representation_abs); an absolute model is trained on the same clips, lifted with T per crop
+    representation: str = "humanml3d"
     # MDM's geometric losses (Tevet et al. 2023, Sec. 3), on global joints through T: see geometric_losses
     pos_weight: float = 0.0          # lambda_pos: joint positions, m^2
     vel_weight: float = 0.0          # lambda_vel: joint velocities, (m/s)^2
@@ -149,7 +153,8 @@ def sample_timesteps(batch_size: int, num_timesteps: int, kind: str = "uniform",
     raise ValueError(f"t_sampling: expected one of {T_SAMPLINGS}, got {kind!r}")
 
 
-def cycle_loss(x0_hat: torch.Tensor, hint: Hint, normalizer: Normalizer, t: torch.Tensor, t_thre: int = 200) -> torch.Tensor:
+def cycle_loss(x0_hat: torch.Tensor, hint: Hint, normalizer: Normalizer, t: torch.Tensor, t_thre: int = 200,
+               lift=features_to_joints) -> torch.Tensor:
     """L_cycle of Eq. 5 with the gate of Eq. 6, as one scalar for the batch.
 
     ``x0_hat (B, N, 263)`` is the single-step prediction D(c_s, c_t, x_t, t) (normalised). It is
@@ -167,8 +172,11 @@ def cycle_loss(x0_hat: torch.Tensor, hint: Hint, normalizer: Normalizer, t: torc
     exact on any prediction, and at high noise the hint is the one thing that pins down where the
     motion goes, so the shipped ``spatial_cycle`` uses t_thre = 1000 (every level); the issue note
     reports both.
+
+    ``lift`` is T of the model's representation (``representation_abs.to_joints``); for the absolute
+    twin it is a reshape, and the loss is a reweighted part of the x0 loss on the hinted channels.
     """
-    joints = features_to_joints(normalizer.denormalize(x0_hat))
+    joints = lift(normalizer.denormalize(x0_hat))
     m = hint.mask.to(joints.dtype)
     dist = torch.linalg.norm((joints - hint.positions) * m[..., None], dim=-1)  # (B, N, 22), zero off the mask
     per_sample = (dist * m).flatten(1).sum(1) / m.flatten(1).sum(1).clamp_min(1.0)
@@ -246,6 +254,12 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         raise ValueError(f"t_sampling: expected one of {T_SAMPLINGS}, got {config.t_sampling!r}")
     if config.train_base and not config.base:
         raise ValueError("train_base: only for spatial training, where base names the MDM under the branch; base is empty")
+    if config.representation not in REPRESENTATIONS:
+        raise ValueError(f"representation: expected one of {tuple(REPRESENTATIONS)}, got {config.representation!r}")
+    absolute = config.representation == "absolute"
+    if absolute and (config.pos_weight or config.vel_weight or config.foot_weight):
+        raise ValueError("pos_weight/vel_weight/foot_weight: MDM's geometric losses are for representation='humanml3d' "
+                         "(on absolute positions they are the x0 loss itself); set them to 0")
     root = resolve_data(config.data, data_cache)
     dataset = HumanML3D(root, "train", seed=config.seed)
     torch.manual_seed(config.seed)  # a trainable text encoder's initialisation
@@ -253,6 +267,8 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         get_text_encoder("bow", captions=[a.caption for e in dataset.entries for a in e.annotations])
     if encoder.dim != model_config.text_dim:
         model_config = MDMConfig(**{**model_config.to_dict(), "text_dim": encoder.dim})
+    if model_config.feature_dim != REPRESENTATIONS[config.representation]:
+        model_config = MDMConfig(**{**model_config.to_dict(), "feature_dim": REPRESENTATIONS[config.representation]})
     diffusion = GaussianDiffusion(config.schedule)
 
     torch.manual_seed(config.seed)  # the denoiser's initialisation and dropout
@@ -262,10 +278,11 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         model = SpatialMDM(spatial["base"].model, spatial["hint_mean"], spatial["hint_std"], config.injection,
                            train_base=config.train_base)
         params = model.trainable_parameters()
+        out_norm = spatial["base"].normalizer
     else:
         model = MDM(model_config)
-        if config.init:
-            _load_init(model, config, encoder, dataset)
+        out_norm = _load_init(model, config, encoder, dataset) if config.init else \
+            abs_normalizer(joints_of(dataset)) if absolute else dataset.normalizer
         if config.train_only:
             for name, p in model.named_parameters():
                 p.requires_grad_(name.startswith(config.train_only))
@@ -326,6 +343,10 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         batch = collate([dataset[i] for i in idx])
         frames = int(math.ceil(int(batch["length"].max()) / 4) * 4)
         x0, mask = batch["motion"][:, :frames], batch["mask"][:, :frames]
+        if absolute:  # gt joints first: the hints come from the clip's features, whatever the model predicts
+            with torch.no_grad():
+                gt = features_to_joints(dataset.normalizer.denormalize(x0))
+            x0 = features_batch_to_abs(x0, mask, dataset.normalizer, out_norm)
         text = encoder.encode(batch["caption"]) if encoder.trainable else torch.stack([texts[c] for c in batch["caption"]])
         t = sample_timesteps(config.batch_size, diffusion.num_train_timesteps, config.t_sampling, gen)
         noise = torch.randn(x0.shape, generator=gen)
@@ -338,13 +359,14 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
                 loss = loss + config.pos_weight * geo["pos"] + config.vel_weight * geo["vel"] + config.foot_weight * geo["foot"]
                 running_geo.append([geo[k].item() for k in ("pos", "vel", "foot")])
         else:
-            with torch.no_grad():
-                gt = features_to_joints(dataset.normalizer.denormalize(x0))
+            if not absolute:
+                with torch.no_grad():
+                    gt = features_to_joints(dataset.normalizer.denormalize(x0))
             hint = HINT_SAMPLINGS[config.hint_sampling](gt, batch["length"], generator=gen)
             pred = model(xt, t, text, mask, hint=hint, generator=gen)
             loss = diff_loss = GaussianDiffusion.x0_loss(pred, x0, mask)
             if config.cycle_weight > 0:
-                cyc = cycle_loss(pred, hint, dataset.normalizer, t, config.t_thre)
+                cyc = cycle_loss(pred, hint, out_norm, t, config.t_thre, to_joints(config.representation))
                 loss = diff_loss + config.cycle_weight * cyc
                 running_cycle.append(cyc.item())
         for g in optimizer.param_groups:
@@ -370,19 +392,26 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
             bar.set_postfix(loss=f"{state.history[-1]['loss']:.4f}")
         bar.update(1)
         if out is not None and (state.step % save_every == 0 or state.step == last):
-            save_checkpoint(out, _payload(state, config, model_config, dataset, encoder, gen, spatial))
+            save_checkpoint(out, _payload(state, config, model_config, dataset, encoder, gen, spatial, out_norm))
     bar.close()
-    payload = _payload(state, config, model_config, dataset, encoder, gen, spatial)
+    payload = _payload(state, config, model_config, dataset, encoder, gen, spatial, out_norm)
     if out is not None:
         save_checkpoint(out, payload)
     return payload
 
 
-def _load_init(model: MDM, config: TrainConfig, encoder, dataset: HumanML3D):
+def _check_representation(what: str, spec: str, base, config: TrainConfig):
+    if base.representation != config.representation:
+        raise CheckpointMismatch(f"{what}: {spec!r} predicts the {base.representation!r} representation, "
+                                 f"but representation={config.representation!r}")
+
+
+def _load_init(model: MDM, config: TrainConfig, encoder, dataset: HumanML3D) -> Normalizer:
     """``config.init``'s EMA weights into ``model``. The two model configs may differ only in layers that
-    the initial model lacks (``output_filter``), which keep their initialisation. The data are normalised
-    with the initial model's statistics."""
+    the initial model lacks (``output_filter``), which keep their initialisation. Returns the initial
+    model's normaliser, which the model keeps (for HumanML3D features, the data are normalised with it)."""
     base = load_base(config.init)
+    _check_representation("init", config.init, base, config)
     if base.text_encoder != encoder.identity:
         raise CheckpointMismatch(f"init: {config.init!r} was trained with text encoder {base.text_encoder!r}, "
                                  f"but text_encoder={config.text_encoder!r} gives {encoder.identity!r}")
@@ -399,7 +428,9 @@ def _load_init(model: MDM, config: TrainConfig, encoder, dataset: HumanML3D):
     assert not unexpected and all(k.startswith("output_filter.") for k in missing), (missing, unexpected)
     if encoder.trainable:  # a learned text encoder starts where the initial model's ended
         encoder.load_state_dict(base.text_state)
-    dataset.normalizer = base.normalizer
+    if config.representation == "humanml3d":
+        dataset.normalizer = base.normalizer
+    return base.normalizer
 
 
 def _train_mode(model, config: TrainConfig):
@@ -417,20 +448,21 @@ def _spatial_extras(config: TrainConfig, dataset: HumanML3D, encoder) -> dict:
     if base.text_encoder != encoder.identity:
         raise CheckpointMismatch(f"base: {config.base!r} was trained with text encoder {base.text_encoder!r}, "
                                  f"but text_encoder={config.text_encoder!r} gives {encoder.identity!r}")
-    # the base model's feature statistics, whatever data the branch is trained on
-    dataset.normalizer = base.normalizer
+    _check_representation("base", config.base, base, config)
+    if config.representation == "humanml3d":  # the base model's feature statistics, whatever data the branch is trained on
+        dataset.normalizer = base.normalizer
     mean, std = hint_statistics(joints_of(dataset))
     return {"base": base, "hint_mean": mean, "hint_std": std}
 
 
-def _payload(state: TrainState, config, model_config, dataset, encoder, gen, spatial=None) -> dict:
+def _payload(state: TrainState, config, model_config, dataset, encoder, gen, spatial, out_norm: Normalizer) -> dict:
     extra = {} if spatial is None else {
         "kind": "spatial", "injection": config.injection, "hint_mean": spatial["hint_mean"], "hint_std": spatial["hint_std"],
         "base_step": spatial["base"].meta["step"]}
     return {**extra,
         "model": state.model.state_dict(), "ema": state.ema.state_dict(), "optimizer": state.optimizer.state_dict(),
         "model_config": model_config.to_dict(), "train_config": config.to_dict(),
-        "mean": dataset.normalizer.mean, "std": dataset.normalizer.std,
+        "mean": out_norm.mean, "std": out_norm.std,
         "text_encoder": encoder.identity, "text_encoder_state": encoder.state_dict() if encoder.trainable else None,
         "text_vocab": getattr(encoder, "vocab", None),
         "diffusion": {"schedule": config.schedule, "num_train_timesteps": 1000},

@@ -9,7 +9,7 @@ load). Weights are stored in float16 (inference only; training state is not ship
 shipped checkpoint with ``humous zoo-train NAME --profile full --export`` in this order: ``mdm_t2m_base``
 (the text-to-motion transformer), ``mdm_t2m`` (the same plus its output filter, fine-tuned from
 ``mdm_t2m_base``), then the spatial branches ``spatial_nocycle``, ``spatial_cycle`` and ``spatial_additive``
-(trained on top of the frozen ``mdm_t2m``).
+(trained on top of the frozen ``mdm_t2m``). The absolute-coordinate twin: ``abs_t2m``, then ``abs_spatial``.
 """
 from __future__ import annotations
 
@@ -30,6 +30,7 @@ from .data.hints import Hint, validate_hint
 from .models.controlnet import SpatialMDM
 from .models.mdm import MDM, MDMConfig
 from .representation import Normalizer
+from .representation_abs import ABS_DIM
 from .text import file_sha256 as sha256
 from .train import TrainConfig, load_checkpoint
 from .train import train as _train_loop
@@ -78,6 +79,19 @@ def _spatial_recipes(injection: str, cycle_weight: float, t_thre: int = 200) -> 
 
 
 SPATIAL_STEPS = 2400
+# The absolute-coordinate twin (notebook 07, ``representation_abs``): the data, model size and budget of
+# mdm_t2m (its two stages' 4,000 + 1,000 steps of 64, here one run of 5,000 steps with the output filter
+# from the start, so that no stage-1 file is shipped) and spatial_nocycle's branch recipe; only what the
+# model predicts changes. No cycle loss: for T = identity it reweights the x0 loss on the hinted channels.
+_ABS = dict(representation="absolute")
+RECIPES["abs_t2m"] = {
+    "full": (TrainConfig(data="synthetic:2000:1", steps=5000, batch_size=64, lr=1e-3, warmup=100,
+                         ema_decay=0.995, seed=0, **_ABS), replace(_T2M_FILTERED, feature_dim=ABS_DIM)),
+    "smoke": (TrainConfig(data="stub", steps=30, batch_size=16, lr=3e-4, warmup=5, ema_decay=0.9,
+                          log_every=5, seed=0, **_ABS), replace(_T2M_FILTERED, feature_dim=ABS_DIM)),
+}
+RECIPES["abs_spatial"] = {p: (TrainConfig(**{**c.to_dict(), **_ABS, "base": "abs_t2m"}), m)
+                          for p, (c, m) in _spatial_recipes("cross_attention", 0.0).items()}
 RECIPES["spatial_nocycle"] = _spatial_recipes("cross_attention", 0.0)   # Sec. 3.2 without the cycle loss
 # Sec. 3.2 + 3.3, the paper's model. t_thre = 1000 (every noise level), not ControlNet++'s 200: with 200,
 # 300 steps of the branch gave no gain over the text-only model (the one-step hint error stayed at the
@@ -107,6 +121,11 @@ class TextToMotion:
         if self.text_encoder.startswith("all-MiniLM"):
             return get_text_encoder("minilm")
         return get_text_encoder("clip")
+
+    @property
+    def representation(self) -> str:
+        """What the model predicts: "humanml3d" (263 features) or "absolute" (22 x 3 positions, ``representation_abs``)."""
+        return self.meta["train_config"].get("representation", "humanml3d")
 
     @property
     def spatial(self) -> bool:
@@ -153,7 +172,8 @@ class TextToMotion:
                sampler: str = "ddim", eta: float = 0.0, progress: bool = False, x_T: torch.Tensor | None = None,
                hint: Hint | None = None, foot_guidance=None, hint_guidance: float = 1.0):
         """Generate motions for ``captions`` with ``lengths`` (frames): returns normalised features
-        ``(B, max_len, 263)`` and global joints ``(B, max_len, 22, 3)`` (frames past a length are padding).
+        ``(B, max_len, D)`` (D = 263, or 66 for an absolute model) and global joints ``(B, max_len, 22, 3)``
+        (frames past a length are padding).
 
         ``foot_guidance``: a :class:`~humous_lite.foot_guidance.FootGuidance` plants the feet while
         sampling (the estimate of each step is corrected; the model is unchanged); None: plain sampling.
@@ -169,7 +189,7 @@ class TextToMotion:
         ``captions`` must be a list (a single string is refused), ``lengths`` integers, ``steps`` >= 1,
         ``guidance`` and ``eta`` finite, ``x_T`` finite floats of shape ``(B, max_len, 263)``."""
         from .diffusion import DDIMScheduler, DDPMScheduler, ddim_sample, ddpm_sample, dual_guided, guided
-        from .representation import features_to_joints
+        from .representation_abs import to_joints
         captions, lengths = as_captions(captions), as_lengths(lengths)
         self._check_sampling(steps, guidance, eta, seed, hint_guidance)
         if hint_guidance != 1.0 and not self.spatial:
@@ -216,7 +236,7 @@ class TextToMotion:
         else:
             raise ValueError(f"sampler: expected 'ddim' or 'ddpm', got {sampler!r}")
         x0 = x0 * mask[..., None]
-        joints = features_to_joints(self.normalizer.denormalize(x0))
+        joints = to_joints(self.representation)(self.normalizer.denormalize(x0))
         return x0, joints
 
 
@@ -312,7 +332,7 @@ def load(name: str = "mdm_t2m", path: str | os.PathLike | None = None, sha256: s
     model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["weights"].items()})
     model.eval()
     diff = ckpt["diffusion"]
-    return TextToMotion(model, Normalizer(ckpt["mean"], ckpt["std"]), GaussianDiffusion(diff["schedule"], diff["num_train_timesteps"]),
+    return TextToMotion(model, Normalizer(ckpt["mean"], ckpt["std"], dim=model.config.feature_dim), GaussianDiffusion(diff["schedule"], diff["num_train_timesteps"]),
                         ckpt["text_encoder"], {k: ckpt[k] for k in ("train_config", "step", "history", "data", "text_vocab")},
                         ckpt.get("text_encoder_state"))
 

@@ -23,11 +23,8 @@ Where the paper is silent or loose, and what we chose:
 
 - The paper writes the branch as P(c_s, c_t). Like ControlNet's trainable copy and OmniControl's branch,
   ours also reads the noisy motion x_t and the timestep t (its copied input projection and condition
-  token), so that a trainable part sees the hint and the current motion together. We tried the literal
-  P(c_s, c_t) first (it would run once per motion instead of once per step): after 1,200 steps without
-  the cycle loss it followed hints no better than the text-only model (pelvis error 1.19 m against
-  1.20 m at densities 1, 5 and 100 %). This branch trained the same way did not do better either, so the
-  input is not what decided it: the cycle loss at every noise level is (see ``train.cycle_loss``).
+  token), so that a trainable part sees the hint and the current motion together (the literal
+  P(c_s, c_t), run once per motion, did no better; see docs/experiments.md).
 - "After every self-attention layer": MDM's layers are whole transformer layers (self-attention and
   feed-forward), so the cross-attention block sits after each of them, leaving the pretrained layers
   intact.
@@ -37,55 +34,10 @@ Where the paper is silent or loose, and what we chose:
 - Classifier-free guidance: the unconditional pass drops the text in both the MDM and P but keeps the
   hint, as OmniControl does.
 
-What the branch alone does (``spatial_cycle`` of 2026-12-15, trained on what is now ``mdm_t2m_base``; synthetic
-test motions, DDIM-10, CFG 2.5; notebook 03, section 5 plots it; the retrained branches of 2026-12-16 on the
-filtered ``mdm_t2m``: average error over all joints and densities 0.430 m against text-only 0.439 m, without
-the cycle loss 0.487 m, ``benchmarks/bench_control.py``). With the pelvis given at every frame,
-the x0 estimate of the first step is 0.66 m from the hint (text-only 1.47 m), 0.33 m at the third,
-and then the error creeps back up to 0.37 m (text-only 0.52 m): the first steps set the trajectory and
-the later ones follow x_t. One-step tests say why: built from noised ground truth, x_t at t = 50 gives
-an x0 estimate 7 cm from the hint; built from the same motion with a consistently wrong root trajectory
-(speed scaled, yaw rate and ground velocity offset, the joint velocities moved with them; 0.86 m off on
-average), the estimate lands 0.32 m from the hint and 0.62 m from the wrong trajectory. Training only
-ever shows x_t that agrees with the hint. Three changes, each 600 steps against the same 600-step
-baseline (dense / one-keyframe pelvis error 0.44 / 0.41 m after sampling), did not help: such perturbed
-x_t for half of the batch (0.51 / 0.57 m), velocity cues derived from the hint as extra branch inputs
-(0.47 / 0.46 m), a 3x learning rate (0.44 / 0.48 m); a guidance term that amplifies the hint
-(``x0 + s (D(hint) - D(no hint))``, no training) made the shipped model worse (s = 1: 0.41 / 0.57 m
-against 0.38 / 0.48 m). The paper reports the same of its model used alone (Sec. 3.4) and refines.
-
-Where the later steps lose the hint (2026-12-16, the retrained branches; 32 test motions, pelvis at every
-frame, CFG 1, DDIM-10). The body slows down along the chain, and the branch does not stop it. With a
-branch fine-tuned with ``t_sampling="cubic"`` (``train.sample_timesteps``), the root's local speed, as a
-share of the test motion's (20 moving ones), is 0.59 in the estimate at t = 999, 0.45 at t = 599 and 0.27
-at the end (shipped ``spatial_cycle``: 0.36 -> 0.31; text-only: 0.48 -> 0.37), and the hint error of the
-estimate grows step by step from 0.21 m to 0.37 m. Putting the test motion's root velocity channels (1, 2)
-into that final sample brings its error to 0.12 m; its yaw rate (channel 0) only to 0.35 m. The growth
-follows the noise level, not the number of steps (the t + 300 variant below: DDIM-5, -10 and -25 end at 0.33,
-0.33 and 0.34 m). Also measured, each 800 steps on from the shipped ``spatial_cycle`` (DDIM-10, CFG 2.5,
-mean over five joint/density settings; text-only 0.436 m, shipped 0.415 m): the same recipe 0.422 m;
-lambda = 10 0.401 m; cubic timesteps 0.451 m (lambda 1) and 0.409 m (lambda 10); and, on top, half of each
-batch built as the sampler builds x_t, one DDIM step of the model from noised ground truth at t + 100 or
-t + 300 (so that the branch sees and undoes its own errors; option not kept), 0.412 and 0.398 m. Training
-the MDM together with the branch (``TrainConfig(train_base=True)``; OmniControl trains every parameter;
-cubic, lambda 10) is the best of them, 0.360 m (pelvis at every frame 0.294, one pelvis keyframe 0.287,
-but all joints at 5 keyframes 0.574 against 0.468), and it removes the slowing (speed share 0.62 -> 0.57),
-yet the estimate's error still grows along the chain (0.17 -> 0.37 m at CFG 1); with the shipped recipe
-otherwise (uniform t, lambda 1) training the MDM too keeps the speed (0.52 -> 0.67) and gives 0.419 m, no
-better than frozen. The slowing is part of the loss of the hint, not all of it. On one fixed batch at
-t = 999 the cross-attention branch fits the pelvis to 0.13 m in 300 steps (additive: 0.30 m), so the branch
-can read a hint. ``benchmarks/bench_branch_chain.py`` measures all of this in a minute; its speed share is
-the ratio of mean root ground speeds (the norm of channels 1-2), which gives other figures than the
-ratios above: at CFG 1, ``spatial_cycle`` 0.66 at t = 999 and 0.58 in the sample, the text-only model
-0.82 and 0.91; at CFG 2.5, 1.51 -> 0.72 and 1.85 -> 0.79.
-
-More steps do not close the gap (2026-12-17). Trained on from the shipped ``spatial_cycle`` with
-``train_base=True, t_sampling="cubic", cycle_weight=10`` (2,000-step cosine schedule, warm-up 50, one
-thread), the five-setting mean above went 0.415 m (start) -> 0.360 (400 steps) -> 0.356 (800) -> 0.370
-(1,200), while the training cycle loss kept falling (0.42 -> 0.22 m): more steps fit the one-step
-objective, not the chain. At 800 steps the pelvis chain (every frame, CFG 2.5) keeps the speed (share
-0.94 -> 0.92) and goes 0.22 m at the second step -> 0.28 m in the sample (text-only 0.47); all joints at
-5 keyframes got worse along the run (0.43 -> 0.60 m): training hints hold one joint, "all" holds six.
+Used alone (no refinement, no spatial guidance), the shipped branch follows a hint only a little better
+than the text-only model: the first DDIM steps set the trajectory towards the hint and the later ones
+follow x_t, which training never shows disagreeing with the hint. ``benchmarks/bench_control.py`` and
+``benchmarks/bench_branch_chain.py`` measure it; docs/experiments.md keeps the figures and what was tried.
 """
 from __future__ import annotations
 

@@ -1,0 +1,3 @@
+PROFILE: full
+SEED: 0
+SHOW_SOLUTION: false

@@ -1,0 +1,6 @@
+PROFILE: smoke
+SEED: 0
+N_EVAL: 4
+JOINTS: [pelvis]
+DENSITIES: [5]
+SHOW_SOLUTION: true
