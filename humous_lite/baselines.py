@@ -1,4 +1,4 @@
-"""The methods of the paper's tables, each one call from a hint to motions (issue 7 builds on these).
+"""The methods of the paper's tables, each one call from a hint to motions (``evaluation`` runs them).
 
 Table 1 (Sec. 4), in lite form on the same data and model sizes:
 

@@ -319,7 +319,7 @@ def ddim_invert(denoise, x0: torch.Tensor, scheduler: DDIMInverseScheduler, prog
     ``first_step="skip"``: ``x0`` is not clean but the sampler's own state at the first grid level t_1
     (``ddim_sample(..., return_states=True)[-2]``); the singular step is avoided altogether, because the
     sample's noise at t_1 is known. This is what the refinement's initialisation uses: the returned noise
-    has unit std and correlates 0.99 with the x_T the sample came from (measured, issue 5 note).
+    has unit std and correlates 0.99 with the x_T the sample came from (measured; notebook 04 shows it).
     """
     if first_step not in ("zero_eps", "model", "skip"):
         raise ValueError(f"first_step: expected 'zero_eps', 'model' or 'skip', got {first_step!r}")

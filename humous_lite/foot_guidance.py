@@ -1,13 +1,9 @@
 """Foot-contact guidance: planting the feet while sampling. A sampler option; the model is unchanged.
 
-Why. The shipped text-to-motion model's walks slide: with DDIM-50 and CFG 2.5 their foot-skating ratio is
-0.35 (real motions 0.0). The sliding is not the denoiser's local skill: one step from a *real* walk noised
-to t <= 600 gives an x0 estimate that skates 0.03-0.05. It is made by the chain: the first estimates (t >=
-900) are the posterior mean of a walk whose gait phase is still unknown, and in that mean the feet stay
-under the body and so travel with the root (x0 estimate at t = 999: skating 0.36); every later step takes
-that layout as signal and keeps it (0.45 at t = 899, 0.37 at the end; measured on 24 test walks,
-2026-12-16). Other samplers do not undo it (DDIM-10 0.32, eta = 1 0.32, DDPM-100 0.32, restart sampling
-0.31, CFG 1.5 0.34).
+Why. The shipped text-to-motion model's walks slide, and the sliding is made by the sampling chain rather
+than by one denoising step: the first estimates are the posterior mean of a walk whose gait phase is still
+unknown, in which the feet travel with the body, and every later step keeps that layout. Other samplers do
+not undo it (docs/experiments.md, "Foot-contact guidance", has the figures).
 
 What. Inside every denoising step with t <= ``t_max`` the x0 estimate is corrected before the sampler
 uses it, as OmniControl's spatial guidance corrects toward a hint (``humous_lite.guidance``), but with
@@ -23,59 +19,14 @@ labels as the weights, since there is no ground truth at sampling time:
 ``iterations`` gradient steps x <- x - eta * g~, where g~ is the gradient low-passed along time (Gaussian,
 ``sigma`` frames) with the root channels 0..3 zeroed, and eta is Polyak's step for the linearised
 objective, eta = ``strength`` * S / <grad S, g~>: each iteration aims to remove that fraction of what is
-left, whatever the scale of the gradient. The three choices are measured (24 test walks, DDIM-50):
-- a fixed-length (normalised) step overshoots: skating 0.09 at one step length, 0.66 at twice that;
-- without the low-pass the correction makes the feet shake instead (raw skating 0.83, 0.17 low-passed);
-- with the root free, the cheapest way to stop a sliding foot is to stop the body: root speed 0.58 ->
-  0.30 m/s. With the root held, only the legs move relative to the body and the root speed stays
-  (0.52 against 0.58).
+left, whatever the scale of the gradient. Each of the three choices is measured (docs/experiments.md):
+- Polyak's step, because a fixed-length step overshoots;
+- the low-pass, because without it the correction makes the feet shake instead of plant;
+- the root held, because with it free the cheapest way to stop a sliding foot is to stop the body.
 
-With CFG 3.0, which by itself passes as many probes as 2.5 (0.825 at seed 0) and skates as much, the
-default guidance keeps the probes and cuts the skating sevenfold: the setting that meets both of the
-text-to-motion targets (probes >= 0.80, locomotion skating < 0.08) on all three sampling seeds is
-``t2m.sample(captions, lengths, guidance=3.0, foot_guidance=FootGuidance())``. Without the guidance the
-model alone does not meet the skating target.
-
-Measured with ``benchmarks/bench_t2m_quality.py --foot-guidance ...`` (160 held-out captions, DDIM-50,
-CFG 2.5 unless given; strength 0.3, sigma 2, and 10 iterations unless given; 2026-12-16, shipped ``mdm_t2m``):
-
-| sampling | seed | probe pass | walk | locomotion skating (low-passed) | jitter cm/f^2 | s (1 thread) |
-|---|---|---|---|---|---|---|
-| plain | 0 / 1000 / 2000 | 0.831 / 0.806 / 0.831 | 60/77 (seed 0) | 0.352 / 0.355 / 0.374 | 0.43 | 142 |
-| plain, CFG 3.0 | 0 | 0.825 | 61 | 0.376 (0.367) | 0.43 | 138 |
-| **default** (t_max 400, 20 iterations), **CFG 3.0** | 0 / 1000 / 2000 | **0.825 / 0.831 / 0.850** | 60 / 59 / 64 | **0.048 / 0.052 / 0.064** (0.066-0.086) | 0.35 | 187-202 |
-| default (t_max 400, 20 iterations) | 0 / 1000 / 2000 | 0.800 / 0.794 / 0.806 | 55 / 54 / 58 | 0.041 / 0.040 / 0.051 (0.061-0.078) | 0.35 | 193-198 |
-| t_max 600 | 0 / 1000 / 2000 | 0.794 / 0.794 / 0.806 | 53 / 54 / 58 | 0.078 / 0.089 / 0.089 (0.10-0.11) | 0.35 | 175-185 |
-| t_max 999 | 0 | 0.781 | 52 | 0.071 (0.092) | 0.34 | 202 |
-| t_max 400 | 0 / 1000 | 0.800 / 0.787 | 55 / 53 | 0.085 / 0.091 (0.111 / 0.121) | 0.36 | 162-167 |
-| t_max 400, strength 0.5 | 0 | 0.800 | 55 | 0.092 (0.109) | 0.36 | 160 |
-| t_max 999, 6 iterations | 0 | 0.781 | 52 | 0.107 (0.126) | 0.36 | 178 |
-| t_max 600, strength 0.5, 5 iterations | 0 | 0.794 | 54 | 0.135 (0.149) | 0.36 | 156 |
-| t_max 600, CFG 3.0 | 0 | 0.825 | 60 | 0.094 (0.113) | 0.35 | 187 |
-| t_max 999, CFG 3.0 | 0 | 0.794 | 54 | 0.085 (0.102) | 0.35 | 211 |
-| hold_path, t_max 600 | 0 | 0.875 | 64 | 0.182 (0.212) | 0.39 | 177 |
-| hold_path, t_max 600, 20 iterations, strength 0.5 | 0 | 0.875 | 64 | 0.143 (0.157) | 0.37 | 220 |
-| hold_path, t_max 400 | 0 | 0.850 | 60 | 0.168 (0.197) | 0.38 | 165 |
-| hold_path, t_max 600, released below t = 400 | 0 | 0.794 | 53 | 0.084 (0.105) | 0.35 | 184 |
-| hold_path, t_max 600, released below t = 200 | 0 | 0.806 | 55 | 0.083 (0.105) | 0.35 | 180 |
-
-(Times on one thread with another benchmark beside it; the same for the plain row.)
-
-So the guidance cuts the sliding four- to ninefold at a cost of 2-4 probe points at CFG 2.5, almost all of
-them walks that the later steps slow below the probe's 0.25 m/s (the root is held during the correction, but the
-model re-predicts it at the next step from legs that now step in place). With t_max 600 and 10 iterations,
-what is left is about half sliding in contact and half swings that do not lift the toe above 5 cm (the model's own contact label is
-off there, so the term does not act; 24 test walks, 41 % of the remaining skating frames in contact).
-"hold_path" tested that reading (an option written, measured and removed again): after the first guided
-step the estimate's root channels were replaced by that step's, so later steps could not slow the body.
-The walks are then kept (64 of 77, more than plain sampling's 60: the plain chain itself slows walks, root
-speed 0.78 m/s at t = 599 and 0.61 at the end), but the feet, planted against the faster body, slide twice
-as much as with t_max 600. Released below t = 200, the last steps slow the walks again (55 of 77) and the
-sliding returns to t_max 600's:
-planted feet and the walking speed trade against each other at every setting tried. Part of the reason
-is measured: the plain samples' strides are 11 % shorter than the data's at the same speed (toe forward
-excursion relative to the root 0.75 against 0.86 m at 0.95 m/s; 17 moving test walks), which planted feet
-can only match with a slower body; the share of contact frames agrees (0.76 against 0.75).
+``t2m.sample(captions, lengths, guidance=3.0, foot_guidance=FootGuidance())`` is the setting that meets
+both text-to-motion targets (probes >= 0.80, locomotion skating < 0.08) in ``bench_t2m_quality.py``; planted
+feet and walking speed trade against each other at every setting tried.
 """
 from __future__ import annotations
 

@@ -11,9 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .skeleton import TOE_JOINTS
+from .skeleton import FPS, TOE_JOINTS
 
-FPS = 20
 
 
 def foot_skating_ratio(joints: np.ndarray, lengths=None, height_threshold: float = 0.05,

@@ -22,8 +22,8 @@ from __future__ import annotations
 import numpy as np
 
 from .representation import facing_direction
+from .skeleton import FPS
 
-FPS = 20
 
 
 def _heading(j):

@@ -23,13 +23,9 @@ The pieces:
 The paper's optimiser settings are incomplete: "Adam ... learning rate from 1e-5" is a fine-tuning rate
 (ControlNet++ and OmniControl fine-tune with 1e-5). Optimising a noise tensor whose entries are O(1) with
 1e-5 moves it by at most 4e-3 in 400 steps, which changes nothing; we follow motion DNO instead (linear
-warm-up, cosine decay, each sample's gradient normalised to unit norm) with twice its lr 5e-2. The
-defaults were measured with ``benchmarks/bench_refine.py`` (30 test motions, one of the 30 (joint,
-density) settings each, 2-core CPU): 100 iterations at lr 5e-2 reached 3.5 cm average error; 200 with
-``stop_below`` 5 mm 2.7 cm; 400 at lr 0.1 with ``stop_below`` 1.3 cm (the unrefined spatial model:
-43 cm). lr 0.1 beat 5e-2 at 40 iterations too (6.2 vs 7.1 cm). With ``stop_below`` the paper's 400
-iterations cost about half of 400 x batch sample-iterations: the sparse hints are met within tens of
-iterations, the dense ones (25 %, 100 % of the frames) take most of them.
+warm-up, cosine decay, each sample's gradient normalised to unit norm) with twice its lr 5e-2, which
+measured better at every budget tried (``benchmarks/bench_refine.py``; docs/experiments.md has the
+figures).
 
 Cost. Every iteration runs G forward and backward: 10 DDIM steps x 2 (guidance) calls of the spatial
 model. What keeps it down: the spatial branch's cross-attention reads only the condition token and the
@@ -50,7 +46,8 @@ from tqdm.auto import tqdm
 from .checks import as_captions, as_int, as_lengths, finite_number, float_tensor
 from .data.hints import Hint, validate_hint
 from .diffusion import DDIMInverseScheduler, DDIMScheduler, ddim_invert, ddim_sample, guided
-from .representation import features_to_joints
+from .representation import FEATURE_BLOCKS, features_to_joints
+from .skeleton import CONTACT_JOINTS, FPS
 
 LN2 = math.log(2.0)
 
@@ -144,11 +141,11 @@ def foot_contact_loss(features: torch.Tensor, joints: torch.Tensor, lengths, squ
     (m/s)^2, whose gradient fades as the slide does (what ``foot_guidance``'s Polyak steps need).
     """
     # detached: otherwise the cheapest way down is to switch the contact labels off, not to stop sliding
-    contact = features[..., :-1, 259:263].detach().clamp(0, 1)             # (B, N-1, 4)
-    feet = joints[..., [7, 10, 8, 11], :][..., [0, 2]]
+    contact = features[..., :-1, FEATURE_BLOCKS["foot_contacts"]].detach().clamp(0, 1)   # (B, N-1, 4)
+    feet = joints[..., list(CONTACT_JOINTS), :][..., [0, 2]]
     step = feet[:, 1:] - feet[:, :-1]
     d2 = (step ** 2).sum(-1)                                                # (B, N-1, 4) m^2 per frame^2
-    speed = d2 * 400.0 if squared else safe_sqrt(d2) * 20.0                 # (m/s)^2 or m/s; planted: 0
+    speed = d2 * FPS ** 2 if squared else safe_sqrt(d2) * FPS                 # (m/s)^2 or m/s; planted: 0
     n = joints.shape[1]
     valid = (torch.arange(n - 1)[None] < (torch.as_tensor(lengths)[:, None] - 1)).to(joints.dtype)
     return (contact * speed * valid[..., None]).sum((1, 2)) / (4 * valid.sum(1)).clamp_min(1)

@@ -67,7 +67,7 @@ FEATURE_BLOCKS: dict[str, slice] = {
     "foot_contacts": slice(259, 263),
 }
 CONTACT_THRESHOLD = 0.002  # m^2 per frame^2, i.e. about 0.89 m/s at 20 fps
-FPS = 20
+FPS = sk.FPS
 
 
 # --------------------------------------------------------------------------- canonical frame

@@ -24,6 +24,7 @@ JOINT_NAMES: tuple[str, ...] = (
     "left_elbow", "right_elbow", "left_wrist", "right_wrist",
 )
 NUM_JOINTS = 22
+FPS = 20  # HumanML3D's frame rate (every clip is resampled to it)
 JOINT_INDEX: dict[str, int] = {name: i for i, name in enumerate(JOINT_NAMES)}
 
 #: parent of every joint, -1 for the root (pelvis)

@@ -35,7 +35,8 @@ from .data.humanml3d import HumanML3D, collate
 from .diffusion import GaussianDiffusion
 from .models.controlnet import SpatialMDM
 from .models.mdm import MDM, MDMConfig
-from .representation import Normalizer, features_to_joints, features_to_joints_np
+from .representation import FEATURE_BLOCKS, Normalizer, features_to_joints, features_to_joints_np
+from .skeleton import CONTACT_JOINTS, FPS
 from .representation_abs import REPRESENTATIONS, abs_normalizer, features_batch_to_abs, to_joints
 from .text import get_text_encoder
 
@@ -170,8 +171,8 @@ def cycle_loss(x0_hat: torch.Tensor, hint: Hint, normalizer: Normalizer, t: torc
     cosine schedule), and ControlNet++ needs that because its reward model (a segmenter, a depth net)
     is unreliable on the blurry one-step images of high noise levels. Here the "reward model" is T,
     exact on any prediction, and at high noise the hint is the one thing that pins down where the
-    motion goes, so the shipped ``spatial_cycle`` uses t_thre = 1000 (every level); the issue note
-    reports both.
+    motion goes, so the shipped ``spatial_cycle`` uses t_thre = 1000 (every level; docs/experiments.md
+    compares the two).
 
     ``lift`` is T of the model's representation (``representation_abs.to_joints``); for the absolute
     twin it is a reshape, and the loss is a reweighted part of the x0 loss on the hinted channels.
@@ -204,10 +205,10 @@ def geometric_losses(x0_hat: torch.Tensor, x0: torch.Tensor, mask: torch.Tensor,
     m = mask.to(j.dtype)
     m2 = m[:, 1:] * m[:, :-1]
     pos = ((j_hat - j) ** 2).sum(-1).mean(-1)                                   # (B, N)
-    v_hat, v = (j_hat[:, 1:] - j_hat[:, :-1]) * 20.0, (j[:, 1:] - j[:, :-1]) * 20.0
+    v_hat, v = (j_hat[:, 1:] - j_hat[:, :-1]) * FPS, (j[:, 1:] - j[:, :-1]) * FPS
     vel = ((v_hat - v) ** 2).sum(-1).mean(-1)                                    # (B, N-1)
-    contact = (feats[:, :-1, 259:263] > 0.5).to(j.dtype)                         # (B, N-1, 4)
-    foot = ((v_hat[:, :, [7, 10, 8, 11]] ** 2).sum(-1) * contact).mean(-1)       # (B, N-1)
+    contact = (feats[:, :-1, FEATURE_BLOCKS["foot_contacts"]] > 0.5).to(j.dtype)   # (B, N-1, 4)
+    foot = ((v_hat[:, :, list(CONTACT_JOINTS)] ** 2).sum(-1) * contact).mean(-1)  # (B, N-1)
     return {"pos": (pos * m).sum() / m.sum().clamp_min(1), "vel": (vel * m2).sum() / m2.sum().clamp_min(1),
             "foot": (foot * m2).sum() / m2.sum().clamp_min(1)}
 

@@ -95,7 +95,7 @@ RECIPES["abs_spatial"] = {p: (TrainConfig(**{**c.to_dict(), **_ABS, "base": "abs
 RECIPES["spatial_nocycle"] = _spatial_recipes("cross_attention", 0.0)   # Sec. 3.2 without the cycle loss
 # Sec. 3.2 + 3.3, the paper's model. t_thre = 1000 (every noise level), not ControlNet++'s 200: with 200,
 # 300 steps of the branch gave no gain over the text-only model (the one-step hint error stayed at the
-# base model's), with 1000 it fell at every level (see cycle_loss and the issue note).
+# base model's), with 1000 it fell at every level (see cycle_loss).
 RECIPES["spatial_cycle"] = _spatial_recipes("cross_attention", 1.0, t_thre=1000)
 RECIPES["spatial_additive"] = _spatial_recipes("additive", 0.0)         # OmniControl-style injection
 

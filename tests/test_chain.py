@@ -5,7 +5,6 @@ The quality checks of the issue (actions within 10 cm, no pops, skating) need th
 """
 import numpy as np
 import pytest
-import torch
 
 from humous_lite import zoo
 from humous_lite.refine import RefineConfig

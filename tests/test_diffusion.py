@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from humous_lite.diffusion import (
-    DDIMInverseScheduler, DDIMScheduler, DDPMScheduler, GaussianDiffusion, ddim_invert, ddim_sample, dual_guided, guided, make_betas,
+    DDIMInverseScheduler, DDIMScheduler, DDPMScheduler, GaussianDiffusion, ddim_invert, ddim_sample, dual_guided, guided,
 )
 
 diffusers = pytest.importorskip("diffusers")

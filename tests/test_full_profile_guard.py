@@ -24,11 +24,12 @@ def test_stale_names_each_notebook_and_what_changed(monkeypatch, tmp_path):
     assert all(s.endswith("no recorded pass") for s in full_check.stale())
     assert full_check.record(_passes(tmp_path, full_check.GUARDED)) and full_check.stale() == []
     entry = json.loads(path.read_text())
-    n02, n07 = sorted(entry["notebooks"])[0], sorted(entry["notebooks"])[-1]
-    entry["notebooks"][n02]["digest"] = "f" * 64
-    entry["notebooks"][n07]["checkpoints"]["abs_spatial"] = "0" * 64
+    first, last = sorted(entry["notebooks"])[0], sorted(entry["notebooks"])[-1]
+    ckpt = sorted(entry["notebooks"][last]["checkpoints"])[-1]
+    entry["notebooks"][first]["digest"] = "f" * 64
+    entry["notebooks"][last]["checkpoints"][ckpt] = "0" * 64
     path.write_text(json.dumps(entry))
-    assert full_check.stale() == [f"{n02}: code changed", f"{n07}: abs_spatial changed"]
+    assert full_check.stale() == [f"{first}: code changed", f"{last}: {ckpt} changed"]
 
 
 def test_a_pass_is_kept_only_while_its_code_and_its_checkpoints_are_unchanged(monkeypatch, tmp_path):
@@ -45,15 +46,17 @@ def test_a_pass_is_kept_only_while_its_code_and_its_checkpoints_are_unchanged(mo
     # a failing rerun drops that notebook's pass
     assert not full_check.record([dict(ok[0], error="cell 9: AssertionError")])
     assert len(full_check.stale()) == 1
-    # a checkpoint that only notebook 07 loads: 02, 03 and 05 keep their pass, 07 must run again
+    # a checkpoint that only one guarded notebook loads: the others keep their pass, that one must run again
+    only, name1 = next((c, k) for k, cs in full_check.GUARDED.items() for c in cs
+                       if sum(c in other for other in full_check.GUARDED.values()) == 1)
     assert full_check.record(ok)
     entry = json.loads(path.read_text())
-    name07 = ok[-1]["notebook"].name
-    entry["notebooks"][name07]["checkpoints"]["abs_spatial"] = "0" * 64
+    one = next(r for r in ok if r["notebook"].name.startswith(name1))
+    entry["notebooks"][one["notebook"].name]["checkpoints"][only] = "0" * 64
     path.write_text(json.dumps(entry))
-    assert not full_check.record(ok[:1])
-    assert full_check.stale() == [f"{name07}: no recorded pass"]
-    assert full_check.record(ok[-1:])
+    assert not full_check.record([])                        # nothing rerun: that notebook's pass is gone
+    assert full_check.stale() == [f"{one['notebook'].name}: no recorded pass"]
+    assert full_check.record([one])
     # spatial_cycle is loaded by every guarded notebook: all of them must run again
     entry = json.loads(path.read_text())
     for e in entry["notebooks"].values():

@@ -1,13 +1,12 @@
 """Notebooks: committed clean, parameterised, and every one runs alone with its smoke profile."""
 import json
-import time
 
 import nbformat
 import papermill as pm
 import pytest
 import yaml
 
-from conftest import NOTEBOOKS, execute_smoke, notebook_paths
+from conftest import NOTEBOOKS, notebook_paths
 
 NBS = notebook_paths()
 

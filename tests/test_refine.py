@@ -210,7 +210,6 @@ def spatial():
 def test_inversion_from_the_chain_state_gives_unit_noise(spatial):
     """The refinement's start: "skip" inverts from the sampler's own state at t_1 and returns noise
     with unit std that stays close to the x_T the sample came from; the textbook first step does not."""
-    from humous_lite.refine import initial_noise
     n = 40
     j = torch.zeros(2, n, 22, 3)
     j[:, :, 0, 1] = 0.9

@@ -75,8 +75,9 @@ def abs_pair(tmp_path_factory):
     d = tmp_path_factory.mktemp("abs")
     cfg, mcfg = zoo._recipe("abs_t2m", "smoke")
     train(TrainConfig(**{**cfg.to_dict(), "steps": 6, "log_every": 3}), mcfg, out=d / "t2m.pt", progress=False)
-    cfg, mcfg = zoo._recipe("abs_spatial", "smoke")
-    spatial = TrainConfig(**{**cfg.to_dict(), "steps": 4, "log_every": 2, "base": str(d / "t2m.pt")})
+    cfg, mcfg = zoo._recipe("spatial_nocycle", "smoke")   # the same branch recipe, on the absolute model
+    spatial = TrainConfig(**{**cfg.to_dict(), "representation": "absolute", "steps": 4, "log_every": 2,
+                             "base": str(d / "t2m.pt")})
     train(spatial, mcfg, out=d / "sp.pt", progress=False)
     return d, spatial
 

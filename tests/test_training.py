@@ -1,5 +1,4 @@
 """MDM, training loop, checkpoints and the zoo."""
-import json
 
 import pytest
 import torch

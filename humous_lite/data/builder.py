@@ -21,9 +21,9 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from ..rotations import yaw_matrix
+from ..skeleton import FPS
 from . import rig
 
-FPS = 20
 STANCE_PITCH = 0.45          # foot bone pitch while planted: toe on the floor, ankle about 6 cm up
 ROLL = 0.25                  # seconds of heel-off (rolling onto the toe) before a step
 ROLL_PITCH = 0.6             # extra foot pitch at the end of the roll

@@ -28,10 +28,9 @@ import numpy as np
 import torch
 
 from ..checks import as_int, as_lengths
-from ..skeleton import CONTROLLABLE_JOINTS, JOINT_NAMES, NUM_JOINTS
+from ..skeleton import CONTROLLABLE_JOINTS, FPS, JOINT_NAMES, NUM_JOINTS
 
 DENSITIES = (1, 2, 5, 25, 100)   # 1, 2, 5 keyframes; 25 % and 100 % of the frames
-FPS = 20
 
 
 @dataclass

@@ -29,9 +29,9 @@ from torch.utils.data import Dataset
 from ..checks import as_int
 from ..atomic import TEMP_NAME, staged, sweep, temp_path
 from ..representation import FEATURE_DIM, Normalizer, block_mean_std, features_to_joints_np, joints_to_features
+from ..skeleton import FPS
 
 SPLITS = ("train", "val", "test")
-FPS = 20
 
 
 # ------------------------------------------------------------------------------------------ writing

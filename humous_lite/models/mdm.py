@@ -16,84 +16,22 @@ every later stage multiplies this cost (the spatial branch doubles it, refinemen
 10 DDIM steps 400 times), so the small size is deliberate. Training crops each batch to its longest clip
 (see ``train``), which removes most of the padding cost.
 
-``frame_condition``: MDM's encoder reads the condition only through its one extra token, so every frame
-has to fetch the text through attention. In this small model that is learnt slowly (the first shipped
-``mdm_t2m``, 4,000 steps, turned most jumps and kicks into standing). With ``frame_condition`` the same
-token is also added to every frame's input, as diffusion U-Nets add their timestep embedding to every
-feature map; the cost is one addition. Measured (``benchmarks/bench_t2m_quality.py``, 160 held-out
-captions, DDIM-50, CFG 2.5): 0.525 of the probes passed after 1,000 steps and 0.656 after 2,000, against
-0.506 for the first shipped (token-only) model after 4,000; jumps still fail and locomotion skates more
-(0.33 against 0.15).
+Options where this small model departs from MDM (each measured in docs/experiments.md, "The text-to-motion
+model"; all off in ``MDMConfig()``, on in the shipped ``mdm_t2m``):
 
-``text_norm``: the sentence embeddings have norm 1, so the projected text is the weakest part of the
-condition token. In the first shipped ``mdm_t2m`` (4,000 steps) it has norm 2.2-3.0, against 6-10 for
-the timestep embedding and 8 for a positional encoding, and captions of different actions are only 1.1-3.5
-apart ("jumps" - "kicks": 1.1). A LayerNorm after the projection gives it norm sqrt(d) from the first step.
-Measured as above: frame_condition + text_norm 0.606 of the probes after 1,000 steps and 0.675 after 2,000
-(frame_condition alone 0.525 and 0.656); token only + text_norm 0.487 after 1,000. Jumps still fail, and the
-samples jitter (3.96 cm per frame^2 after 2,000 steps against 0.55 in the data).
+- ``frame_condition``: the condition token is also added to every frame's input, as diffusion U-Nets add
+  their timestep embedding to every feature map. MDM reads the condition only through its extra token,
+  which this small model learnt slowly (jumps and kicks came out as standing).
+- ``text_norm``: a LayerNorm after the text projection. The sentence embeddings have norm 1, so without it
+  the text is the weakest part of the condition token and different actions sit close together.
+- ``output_filter``: :class:`OutputFilter`, a per-channel 5-tap temporal filter on x0_hat whose strength is a
+  function of the timestep, zero at the start. At high noise the x0 estimate copies part of the noise,
+  which DDIM turns into shaking joints; the filter gives the network a cheap way to drop that
+  frame-to-frame change. It acts on the output because the copied noise reaches x0_hat through the
+  residual stream of every layer.
 
-Both options are off in ``MDMConfig()`` (older checkpoints record their own config) and on in the shipped
-``mdm_t2m_base`` (stage 1 of the shipped ``mdm_t2m``, see the output filter below), whose recipe (``zoo.RECIPES``) also raises the learning rate from 3e-4 to 1e-3: after 1,000
-steps lr 1e-3 passed 0.706 of the probes, lr 3e-4 0.606 (0.675 after 2,000). After 4,000 steps: 0.850
-(136 of 160; the real motions 1.00), jumps 10 of 11, kicks 6/8, spins 5/6, turns 5/5, walks 60/77, runs
-12/15; 0.831 with the samples low-pass filtered, so the passes are not shaking. What it still does badly:
-it jitters (3.85 cm per frame^2, the data 0.55) and its feet slide (locomotion foot skating 0.449, 0.331
-after the low-pass filter; the real motions 0.0; the first shipped model 0.150 at 0.506 of the probes). MDM's
-geometric losses (``TrainConfig.pos_weight`` etc., 0.1 each, same recipe otherwise) trade the one for the
-other: jitter 1.62, skating 0.234, but 0.662 of the probes (jumps 2/11, kicks 0/8).
-
-Where the jitter and most of the sliding start (``benchmarks/bench_noise_leak.py``): at high noise the
-x0 estimate copies some of the noise. From noised test motions, the second differences of its leg
-channels follow the noise's with a coefficient of 0.076 at t = 900 (the best linear estimator: 0.002,
-because the data hardly changes from frame to frame), and along a DDIM-50 chain the leg flicker of the
-estimate rises from 0.30 at t = 999 to 0.75 by t = 600 and ends at 0.67 (the data 0.072): the later steps
-take the copied noise for motion and keep it. On 32 walks the toes then jump (root-relative second
-difference 16 cm against 1.5 in the data; at "standing" frames toe speed median 0.4 m/s, 90th percentile
-9 m/s) while the model's own toe-velocity channels say 0.05 m/s. The leak hardly falls with training
-(0.080 after 1,000 steps, 0.072-0.076 after 4,000; the first, token-only model 0.108). Two tries that
-did not help (the code was removed): the network reading sqrt(alpha_bar_t) x_t instead of x_t (nothing to
-copy at t = 999, but 0.095 at t = 900 after 1,000 steps: the network scales it back up), and L_foot only
-where t <= 200 (0.1, gated like Eq. 6; 4,000 steps): the late steps flicker less (0.40 at the end of the
-chain), but locomotion skating stays at 0.382 (0.319 filtered) and the probes fall to 0.781 (walks 51/77).
-L_vel alone (``vel_weight`` 0.1, 4,000 steps) cuts the leak to a third (0.027 at t = 900; chain end 0.36),
-the jitter to 1.83 and the skating to 0.272 (0.234 filtered), but passes 0.731 of the probes (kicks 2/8,
-turns 2/5): the same trade as the three geometric losses together.
-
-The output filter (``output_filter``, on in the shipped ``mdm_t2m``): ``OutputFilter`` gives the network
-what the leak above says it lacks, a cheap way to drop frame-to-frame change from its estimate at the noise
-levels where that change is noise. A per-channel 5-tap temporal filter on x0_hat, whose strength g(t) is an
-MLP of the timestep (zero at the start, so the filtered model starts as the unfiltered one). The shipped
-model is stage 1 (``mdm_t2m_base``: the recipe above, 4,000 steps) with the filter added and everything
-fine-tuned together for 1,000 steps at lr 3e-4 (``zoo.RECIPES["mdm_t2m"]``, 13 min on two threads).
-Measured with ``benchmarks/bench_noise_leak.py`` and ``bench_t2m_quality.py`` (three sampling seeds: 0,
-1000, 2000; the data: chain flicker 0.072, jitter 0.55, skating 0.0):
-
-==========================================  =========  =============  ===================  ===================  ================
-model                                       leak 900   chain flicker  probes passed        locomotion skating   jitter (cm/f^2)
-==========================================  =========  =============  ===================  ===================  ================
-stage 1 (``mdm_t2m_base``)                  0.076      0.67           0.850 0.863 0.894    0.449 0.442 0.458    3.85 3.95 3.85
-filter alone on frozen stage 1, 1,500 steps -0.003     0.20           0.775 0.800 0.831    0.329 0.321 0.371    1.16 1.17 1.16
-fine-tuned together (shipped ``mdm_t2m``)   -0.001     0.060          0.831 0.806 0.831    0.352 0.355 0.374    0.43 0.43 0.43
-==========================================  =========  =============  ===================  ===================  ================
-
-The leak is gone at every level (0.0009-0.006 from t = 999 to 50, under the linear estimator's bound), the
-chain no longer builds flicker (0.061 at t = 999, 0.10 at t = 600, 0.060 at the end) and the jitter falls
-ninefold, to below the data's. The cost is 3-6 points of the probes (kicks 5/8, 5/8, 6/8 against 6/8 each
-time; spins 4, 3, 2 of 6 against 5, 3, 5), and the feet still slide (0.35-0.37): what is left of the skating
-is sliding, not shaking (the low-pass filtered samples skate almost as much, 0.34-0.36). The filter learnt
-alone on the frozen stage 1 (``TrainConfig.train_only = "output_filter"``) removes the leak too but keeps
-more of the late-step flicker and loses more probes; its gate, opened only where t >= 200 or t >= 400 at
-inference, did not win the probes back (0.781, 0.769 at seed 0), so the lost passes are made at high noise.
-The filter acts on the output, not the input, because the copied noise reaches x0_hat through the residual
-stream of every layer, not only through the input projection.
-
-Why x0 and not v: predicting v (x0_hat = sqrt(abar) x_t - sqrt(1 - abar) v, Salimans & Ho 2022) was tried
-for 1,000 steps and left noise in every sample (the normalised features' mean |second difference| 2.09
-against 0.125 in the data; one-step error at t = 300 0.18 against 0.15 for the x0 model). Karras et al.'s
-skip with a smaller data scale (0.22, 0.39) still jittered 5.0-8.2 cm per frame^2 (joint positions; the data
-0.55, the shipped x0 model 2.8). A skip hands the network the 263-channel noise to cancel through its
-128-channel stream, which these runs did not learn to do.
+Why x0 and not v or a skip connection: both leave the 263-channel noise for the 128-channel network to
+cancel, which runs here did not learn (docs/experiments.md).
 """
 from __future__ import annotations
 

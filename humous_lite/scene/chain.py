@@ -39,7 +39,7 @@ class ChainResult:
     seconds: dict = field(default_factory=dict)
 
     def report(self, plan: ChainPlan) -> dict:
-        """The checks of issue 6: obstacle-free root, action points reached, no pops, foot skating."""
+        """The chain's checks: obstacle-free root, action points reached, no pops, foot skating."""
         root_xz = self.joints[:, 0, [0, 2]]
         inside = ~plan.occupancy.is_free(root_xz)
         reach = []

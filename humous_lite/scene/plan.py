@@ -35,10 +35,10 @@ from scipy import ndimage
 from ..checks import as_int, finite_number
 from ..data.captions import SUBJECTS
 from ..data.hints import Hint, joint_index
+from ..skeleton import FPS
 from .astar import astar, path_length, smooth_path
 from .occupancy import Occupancy
 
-FPS = 20
 #: median pelvis height of the synthetic walking clips (1 000 motions, seed 1): the root's height at waypoints
 WALK_PELVIS_HEIGHT = 0.93
 
@@ -175,10 +175,10 @@ def plan_chain(occupancy: Occupancy, start_xz, action_points: list[ActionPoint],
     ``split_actions`` (default): give each action its own in-place segment (caption: the action text)
     after a walk-only segment to the standing spot; ``False``: one segment "walks forward and then
     <action>". The shipped model acts composite captions out in place (it does not walk first), so
-    splitting keeps every caption one that it follows; the price is one more junction per action point.
-    Measured on the default room (issue 6 note): root frames in obstacles 60 -> 0, the worst action point
-    37 cm -> 0.1 cm, foot skating 0.18 -> 0.05. A walk shorter than one waypoint interval stays in the
-    action's segment.
+    splitting keeps every caption one that it follows (on the default room it kept the root out of the
+    obstacles and the action points reached, where the joined captions did not; docs/experiments.md);
+    the price is one more junction per action point. A walk shorter than one waypoint interval stays in
+    the action's segment.
 
     Raises :class:`~humous_lite.scene.astar.NoPathError` when an action point cannot be reached.
     """

@@ -14,10 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..skeleton import KINEMATIC_CHAINS, PARENTS
+from ..skeleton import FPS, KINEMATIC_CHAINS, PARENTS
+from .static import CHAIN_COLORS
 
-FPS = 20
-CHAIN_COLORS = ("#d62728", "#1f77b4", "#555555", "#ff7f0e", "#2ca02c")  # right leg, left leg, spine, right arm, left arm
 HINT_COLOR = "#e377c2"
 
 

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..skeleton import KINEMATIC_CHAINS
 
-CHAIN_COLORS = ("#d62728", "#1f77b4", "#333333", "#ff7f0e", "#2ca02c")  # right leg, left leg, spine, right arm, left arm
+CHAIN_COLORS = ("#d62728", "#1f77b4", "#555555", "#ff7f0e", "#2ca02c")  # right leg, left leg, spine, right arm, left arm
 
 
 def _check(joints):
