@@ -1,3 +1,0 @@
-PROFILE: full
-SEED: 0
-SHOW_SOLUTION: false

@@ -1,6 +1,0 @@
-PROFILE: smoke
-SEED: 0
-N_EVAL: 4
-JOINTS: [pelvis]
-DENSITIES: [5]
-SHOW_SOLUTION: true
