@@ -28,8 +28,10 @@ Where the paper is unclear or inconsistent (recorded in :data:`PAPER_TABLES`):
 - Table 2 does not say which setting it uses. Its "Full" row equals Table 1's "Ours, All" row in five of
   six columns (foot skating differs: 0.0621 against 0.0561), so it reads as the all-joints setting; this
   package averages Table 2 over every setting (all 35 cells), which is the more informative figure here.
-- Sec. 4.1 says the learning-part ablations use no refinement, but its "w/o cycle" row is identical to
-  Table 1's "Ours, Pelvis" row. Both readings are reported: Table 2 with refinement, and the learning part
+- Sec. 4.1 says the learning-part ablations use no refinement, but its "w/o cycle" row shares three of
+  its six columns with Table 1's "Ours, Pelvis" row (R-precision 0.724, diversity 9.72, trajectory error
+  0.0389; foot skating, location and average error differ), and "w/o spatial" shares three with
+  "OmniControl, Pelvis" (0.691, 9.545, 0.0571). Both readings are reported: Table 2 with refinement, and the learning part
   alone (plain samples of the spatial models with and without the cycle loss, and of the text-only MDM).
 - Some entries look like typing errors: DNO's three pelvis/foot rows are identical, its right-hand
   trajectory error 0.819 is ten times its neighbours, its "All" location error 0.0011 is ten times
