@@ -4,6 +4,7 @@
     humous stub                                            regenerate data_stubs/humanml3d from its recipe
     humous notebooks [--profile smoke|full] [--only 02,03] execute the notebook sequence with papermill
     humous verify-full                                     the full-profile checks that depend on the checkpoints
+    humous handout --out DIR                               student (solutions cleared) and instructor copies
     humous zoo-train mdm_t2m --profile full --export      retrain a shipped checkpoint from its recipe
     humous reproduce [--profile smoke|full|paper]          the paper's Tables 1 and 2 into results/<profile>/
 """
@@ -74,6 +75,13 @@ def _notebooks(args):
     return 0
 
 
+def _handout(args):
+    from .handout import write_handouts
+    written = write_handouts(Path(args.out), args.only)
+    for kind, paths in written.items():
+        print(f"{kind:>10}: {len(paths)} notebooks in {Path(args.out) / kind}")
+
+
 def _verify_full(args):
     from .full_check import verify_full
     return verify_full(Path(args.out).resolve(), args.timeout, every=args.all)
@@ -127,6 +135,10 @@ def main(argv=None):
     p.add_argument("--only", default=None, help="a comma list of notebook numbers, e.g. 02,03")
     p.add_argument("--no-progress", action="store_true", help="no per-cell progress bar")
     p.set_defaults(func=_notebooks)
+    p = sub.add_parser("handout", help="student copies (solutions cleared with nbgrader) and instructor copies of the notebooks")
+    p.add_argument("--out", required=True, help="a new or empty folder")
+    p.add_argument("--only", default=None, help="notebook numbers, e.g. 02,03 (default: all)")
+    p.set_defaults(func=_handout)
     p = sub.add_parser("verify-full", help="run the notebooks whose full-profile checks the shipped checkpoints "
                                            "decide, and record what passed (tests/test_full_profile_guard.py)")
     p.add_argument("--out", default=str(REPO / "build" / "verify-full"))

@@ -1,4 +1,3 @@
 PROFILE: full
 SEED: 0
 N_MOTIONS: 48
-SHOW_SOLUTION: false

@@ -1,4 +1,3 @@
 PROFILE: smoke
 SEED: 0
 N_MOTIONS: 12
-SHOW_SOLUTION: true

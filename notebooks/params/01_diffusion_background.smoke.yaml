@@ -5,4 +5,3 @@ DDPM_STEPS: 50
 INVERSION_KS: [5, 20]
 GUIDANCE_SCALES: [0.0, 2.5]
 PROMPTS: ["a person walks forward in a circle"]
-SHOW_SOLUTION: true

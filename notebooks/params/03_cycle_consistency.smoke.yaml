@@ -6,4 +6,3 @@ N_EVAL: 8
 DENSITIES: [1, 100]
 JOINTS: ["pelvis"]
 T_LEVELS: [0, 200, 999]
-SHOW_SOLUTION: true

@@ -1,4 +1,3 @@
 PROFILE: full
 SEED: 0
 LIVE_EXAMPLE: true
-SHOW_SOLUTION: false

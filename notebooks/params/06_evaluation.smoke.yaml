@@ -1,4 +1,3 @@
 PROFILE: smoke
 SEED: 0
 LIVE_EXAMPLE: true
-SHOW_SOLUTION: true

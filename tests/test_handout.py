@@ -1,0 +1,69 @@
+"""Student and instructor copies: nbgrader clears every solution, the student copy still runs, nothing is overwritten."""
+import json
+import re
+
+import nbformat
+import papermill as pm
+import pytest
+import yaml
+
+from conftest import NOTEBOOKS, notebook_paths
+
+pytest.importorskip("nbgrader")
+from humous_lite.handout import MARKER, write_handouts  # noqa: E402
+
+SOLUTION = re.compile(r"### BEGIN SOLUTION\n(.*?)### END SOLUTION", re.S)
+
+
+def solutions(path) -> list[str]:
+    cells = json.loads(path.read_text())["cells"]
+    return [m.group(1) for c in cells if c["cell_type"] == "code" for m in SOLUTION.finditer("".join(c["source"]))]
+
+
+def test_every_notebook_has_a_marked_exercise_in_a_solution_cell():
+    for nb in notebook_paths():
+        cells = json.loads(nb.read_text())["cells"]
+        marked = [c for c in cells if "### BEGIN SOLUTION" in "".join(c["source"])]
+        assert marked, f"{nb.name}: no exercise marked with ### BEGIN SOLUTION / ### END SOLUTION"
+        for c in marked:
+            assert c["metadata"].get("nbgrader", {}).get("solution") is True, f"{nb.name}: a solution outside a solution cell"
+
+
+def test_student_copies_hold_no_solution_line(tmp_path):
+    written = write_handouts(tmp_path / "h")
+    assert (tmp_path / "h" / MARKER).is_file()
+    for src, student, instructor in zip(notebook_paths(), written["student"], written["instructor"]):
+        assert student.name == instructor.name == src.name
+        text = student.read_text()
+        assert "### BEGIN SOLUTION" not in text and "raise NotImplementedError()" in text
+        for body in solutions(src):
+            for line in body.strip().splitlines():
+                if len(line.strip()) > 12:      # a solution's real lines, not "return avg, traj"-sized fragments
+                    assert json.dumps(line)[1:-1] not in text, f"{student.name} still shows {line.strip()!r}"
+        assert solutions(instructor) == solutions(src)
+        for copy in (student, instructor):
+            assert all(not c.get("outputs") for c in json.loads(copy.read_text())["cells"] if c["cell_type"] == "code")
+            assert (copy.parent / "params" / f"{src.stem}.smoke.yaml").is_file()
+
+
+def test_a_student_copy_runs_and_says_not_attempted(tmp_path):
+    student = write_handouts(tmp_path / "h", only="00")["student"][0]
+    params = yaml.safe_load((NOTEBOOKS / "params" / "00_motion_representation.smoke.yaml").read_text())
+    out = tmp_path / "run.ipynb"
+    pm.execute_notebook(str(student), str(out), parameters=params, kernel_name="python3", cwd=str(NOTEBOOKS),
+                        progress_bar=False)
+    text = "".join(o.get("text", "") for c in nbformat.read(str(out), as_version=4).cells for o in c.get("outputs", []))
+    assert "Not attempted yet: fill in my_root" in text
+
+
+def test_nothing_is_overwritten(tmp_path):
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "thesis.tex").write_text("x")
+    with pytest.raises(FileExistsError, match="is not empty; choose a new or empty folder"):
+        write_handouts(tmp_path / "mine")
+    write_handouts(tmp_path / "h", only="02")
+    with pytest.raises(FileExistsError, match="an earlier handout"):
+        write_handouts(tmp_path / "h", only="02")
+    assert (tmp_path / "mine" / "thesis.tex").read_text() == "x"
+    with pytest.raises(ValueError, match="out: expected a folder"):
+        write_handouts("")
