@@ -6,15 +6,9 @@ import time
 
 import torch
 
+from humous_lite.doctor import matmul_gflops
 from humous_lite.diffusion import DDIMScheduler, GaussianDiffusion, ddim_sample, guided
 from humous_lite.models.mdm import MDM, MDMConfig
-
-
-def matmul_rate():
-    a = torch.randn(1024, 1024)
-    a @ a
-    best = min(_t(lambda: a @ a) for _ in range(5))
-    return 2 * 1024 ** 3 / best
 
 
 def _t(fn):
@@ -29,7 +23,7 @@ def main():
     d = GaussianDiffusion()
     opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
     out = {"threads": torch.get_num_threads(), "parameters": model.num_parameters()}
-    rate = matmul_rate()
+    rate = matmul_gflops() * 1e9
     out["matmul_gflops_per_s"] = round(rate / 1e9, 1)
     for frames in (196, 112):
         b = 32

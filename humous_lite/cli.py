@@ -5,6 +5,7 @@
     humous notebooks [--profile smoke|full] [--only 02,03] execute the notebook sequence with papermill
     humous verify-full                                     the full-profile checks that depend on the checkpoints
     humous handout --out DIR                               student (solutions cleared) and instructor copies
+    humous doctor                                          pre-flight check of a laptop, time per notebook
     humous zoo-train mdm_t2m --profile full --export      retrain a shipped checkpoint from its recipe
     humous reproduce [--profile smoke|full|paper]          the paper's Tables 1 and 2 into results/<profile>/
 """
@@ -56,6 +57,9 @@ def _notebooks(args):
     from .full_check import RECORD, fingerprint, record
     from .runner import run_notebooks
     before = fingerprint()
+    if args.profile == "full":
+        from .doctor import matmul_gflops
+        gflops = matmul_gflops()
     done = run_notebooks(args.profile, Path(args.out).resolve(), args.only, args.timeout, progress=not args.no_progress)
     print("\nexecuted notebooks:")
     for r in done:
@@ -66,6 +70,8 @@ def _notebooks(args):
     print(f"evaluation results (Tables 1 and 2, plots): {results}"
           + ("" if (results / "tables.md").is_file() else "  (not there yet: run `humous reproduce --profile full`)"))
     if args.profile == "full":
+        from .doctor import record_timings
+        record_timings(done, gflops)
         if record(done, before):
             print(f"the full-profile checks of the shipped checkpoints passed: recorded in {RECORD}")
     failed = [r for r in done if r["error"]]
@@ -73,6 +79,13 @@ def _notebooks(args):
         print(f"{len(failed)} of {len(done)} notebooks failed: {', '.join(r['notebook'].name for r in failed)}")
         return 1
     return 0
+
+
+def _doctor(args):
+    from .doctor import report
+    text, code = report()
+    print(text)
+    return code
 
 
 def _handout(args):
@@ -135,6 +148,8 @@ def main(argv=None):
     p.add_argument("--only", default=None, help="a comma list of notebook numbers, e.g. 02,03")
     p.add_argument("--no-progress", action="store_true", help="no per-cell progress bar")
     p.set_defaults(func=_notebooks)
+    p = sub.add_parser("doctor", help="pre-flight check of this machine for the notebooks, with a time estimate per notebook")
+    p.set_defaults(func=_doctor)
     p = sub.add_parser("handout", help="student copies (solutions cleared with nbgrader) and instructor copies of the notebooks")
     p.add_argument("--out", required=True, help="a new or empty folder")
     p.add_argument("--only", default=None, help="notebook numbers, e.g. 02,03 (default: all)")

@@ -1,0 +1,140 @@
+"""``humous doctor``: a pre-flight check of one laptop before a workshop, and how long each notebook will take there.
+
+Each check prints one line, ✅ (fine), ⚠️ (works, but read the advice) or ❌ (a notebook will fail); the
+command exits 1 when any check fails. The time estimate scales the full-profile times recorded by the last
+full ``humous notebooks`` run (:data:`TIMINGS`, with the float32 matrix-multiply rate of the machine that
+ran it) by this machine's own rate: the notebooks are dominated by small matrix products, so the ratio of
+the rates is a fair first guess (it ignores memory bandwidth and the number of cores).
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import platform
+import shutil
+import time
+from pathlib import Path
+
+import torch
+
+from .runner import NOTEBOOKS, REPO
+
+TIMINGS = NOTEBOOKS / "params" / "timings.json"
+PINNED_TORCH = "2.13.0"
+DATA_BYTES = 290e6          # the notebooks' 2,000-motion dataset (``make data``)
+OK, WARN, FAIL = "✅", "⚠️", "❌"
+
+
+def matmul_gflops(size: int = 1024, repeat: int = 5) -> float:
+    """The best of ``repeat`` float32 ``size`` x ``size`` matrix products, in GFLOP/s (2 n^3 per product)."""
+    a = torch.randn(size, size, generator=torch.Generator().manual_seed(0))
+    a @ a
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        a @ a
+        best = min(best, time.perf_counter() - t)
+    return 2 * size ** 3 / best / 1e9
+
+
+def record_timings(done: list[dict], gflops: float) -> Path | None:
+    """Store the seconds of a full-profile run (records of ``runner.run_notebooks``) with the machine's
+    matrix-multiply rate; notebooks not run keep their earlier figure. Only runs without a failure count."""
+    from .atomic import write_text
+    if not done or any(r["error"] for r in done):
+        return None
+    old = json.loads(TIMINGS.read_text()) if TIMINGS.is_file() else {}
+    seconds = dict(old.get("seconds", {}))
+    if old.get("matmul_gflops") and abs(old["matmul_gflops"] / gflops - 1) > 0.25:
+        seconds = {}          # another machine: do not mix its figures with these
+    seconds.update({r["notebook"].name: round(r["seconds"], 1) for r in done})
+    entry = {"seconds": dict(sorted(seconds.items())), "matmul_gflops": round(gflops, 1),
+             "machine": f"{platform.machine()} CPU ({os.cpu_count()} cores), torch {torch.__version__}, "
+                        f"{torch.get_num_threads()} threads"}
+    return write_text(TIMINGS, json.dumps(entry, indent=2) + "\n")
+
+
+def _checks(gflops: float) -> list[tuple[str, str, str]]:
+    """(status, what, advice) for each check."""
+    out = []
+    py = platform.python_version_tuple()
+    out.append((OK if py[:2] == ("3", "11") else WARN, f"Python {platform.python_version()}",
+                "" if py[:2] == ("3", "11") else "the package is tested on Python 3.11"))
+    tv = torch.__version__.split("+")[0]
+    out.append((OK if tv == PINNED_TORCH else WARN, f"torch {torch.__version__}",
+                "" if tv == PINNED_TORCH else f"tested with torch=={PINNED_TORCH} (the CPU build `make` installs)"))
+    threads = torch.get_num_threads()
+    out.append((OK if threads >= 2 else WARN, f"{os.cpu_count()} CPU cores, torch uses {threads} threads",
+                "" if threads >= 2 else "one thread: every notebook takes about twice as long"))
+    out.append((OK, f"float32 matrix multiply: {gflops:.0f} GFLOP/s", ""))
+    for module, why in [("jupyterlab", "make lab"), ("ipywidgets", "the 3D player"), ("pythreejs", "the 3D player"),
+                        ("papermill", "make / humous notebooks"), ("trimesh", "notebook 05"), ("networkx", "notebook 05")]:
+        try:
+            importlib.import_module(module)
+            out.append((OK, f"{module} imports", ""))
+        except ImportError:
+            out.append((FAIL, f"{module} is missing", f"needed by {why}: run `make install`"))
+    try:
+        from jupyter_client.kernelspec import KernelSpecManager
+        found = "python3" in KernelSpecManager().find_kernel_specs()
+    except ImportError:
+        found = False
+    out.append((OK if found else FAIL, "Jupyter kernel 'python3'" + ("" if found else " not found"),
+                "" if found else "run `make install` (it registers the kernel)"))
+    out += _checkpoint_checks()
+    data = sorted((REPO / "data").glob("synthetic-v*-n2000-s1"))
+    free = shutil.disk_usage(REPO).free
+    if data:
+        out.append((OK, f"the notebooks' dataset is built ({data[-1].name})", ""))
+    else:
+        out.append((WARN if free > 2 * DATA_BYTES else FAIL, "the notebooks' 2,000-motion dataset is not built yet",
+                    "run `make data` before the workshop (about 290 MB); otherwise notebook 01 builds it on first use"))
+    out.append((OK if free > 1e9 else WARN, f"{free / 1e9:.1f} GB free on the disk of the checkout",
+                "" if free > 1e9 else "keep at least 1 GB free (data, executed notebooks, results)"))
+    return out
+
+
+def _checkpoint_checks() -> list[tuple[str, str, str]]:
+    from . import zoo
+    try:
+        names = sorted(zoo.manifest())
+    except FileNotFoundError as e:
+        return [(FAIL, "no shipped checkpoints", str(e))]
+    bad = []
+    for name in names:
+        try:
+            zoo._shipped(name)
+        except (ValueError, FileNotFoundError) as e:
+            bad.append(f"{name}: {e}")
+    if bad:
+        return [(FAIL, f"{len(bad)} of {len(names)} shipped checkpoints fail their sha256", "; ".join(bad))]
+    return [(OK, f"{len(names)} shipped checkpoints, sha256 as in the manifest", "")]
+
+
+def estimates(gflops: float) -> dict[str, float] | None:
+    """Seconds each notebook's full profile should take here, from :data:`TIMINGS`; None if nothing is recorded."""
+    if not TIMINGS.is_file():
+        return None
+    t = json.loads(TIMINGS.read_text())
+    scale = t["matmul_gflops"] / gflops
+    return {name: s * scale for name, s in t["seconds"].items()}
+
+
+def report(gflops: float | None = None) -> tuple[str, int]:
+    """The doctor's text and exit code (1 when a check fails)."""
+    gflops = matmul_gflops() if gflops is None else gflops
+    rows = _checks(gflops)
+    lines = [f"{status} {what}" + (f"\n     {advice}" if advice else "") for status, what, advice in rows]
+    est = estimates(gflops)
+    if est:
+        t = json.loads(TIMINGS.read_text())
+        lines.append(f"\nFull-profile time per notebook here (the recorded run on {t['machine']}, "
+                     f"{t['matmul_gflops']:.0f} GFLOP/s, scaled by this machine's rate):")
+        lines += [f"  {name:40s} {s / 60:5.1f} min" for name, s in est.items()]
+        total = sum(est.values()) / 60
+        lines.append(f"  {'all of them (make)':40s} {total:5.1f} min")
+        if total > 40:
+            lines.append(f"{WARN} slow machine: run `make PROFILE=smoke` to check it works, and open the notebooks "
+                         "with their smoke parameters (notebooks/params/*.smoke.yaml) during the workshop")
+    return "\n".join(lines), int(any(status == FAIL for status, _, _ in rows))

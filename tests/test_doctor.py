@@ -1,0 +1,53 @@
+"""``humous doctor``: each check can fail, and the time estimate scales the recorded run by the matmul rate."""
+import json
+from pathlib import Path
+
+from humous_lite import doctor, zoo
+
+
+def test_report_on_this_machine_and_a_broken_checkpoint(monkeypatch):
+    text, code = doctor.report(gflops=50.0)
+    assert code == 0, text
+    assert "shipped checkpoints, sha256 as in the manifest" in text and "50 GFLOP/s" in text
+    real = zoo._shipped
+
+    def broken(name):
+        if name == "spatial_cycle":
+            raise ValueError("sha256 differs from the manifest")
+        return real(name)
+    monkeypatch.setattr(zoo, "_shipped", broken)
+    text, code = doctor.report(gflops=50.0)
+    assert code == 1 and "❌ 1 of" in text and "spatial_cycle: sha256 differs" in text
+
+
+def test_a_missing_package_fails(monkeypatch):
+    import importlib
+    real = importlib.import_module
+
+    def no_trimesh(name, *a):
+        if name == "trimesh":
+            raise ImportError(name)
+        return real(name, *a)
+    monkeypatch.setattr(importlib, "import_module", no_trimesh)
+    text, code = doctor.report(gflops=50.0)
+    assert code == 1 and "❌ trimesh is missing" in text and "notebook 05" in text
+
+
+def test_timings_are_recorded_and_scaled(monkeypatch, tmp_path):
+    monkeypatch.setattr(doctor, "TIMINGS", tmp_path / "timings.json")
+    assert doctor.estimates(10.0) is None
+    run = [{"notebook": Path("01_x.ipynb"), "seconds": 60.0, "error": None}]
+    assert doctor.record_timings(run + [{"notebook": Path("02_y.ipynb"), "seconds": 1.0, "error": "boom"}], 100.0) is None
+    doctor.record_timings(run, 100.0)
+    doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 30.0, "error": None}], 110.0)
+    assert json.loads((tmp_path / "timings.json").read_text())["seconds"] == {"01_x.ipynb": 60.0, "02_y.ipynb": 30.0}
+    est = doctor.estimates(55.0)                      # half the recorded rate: twice the time
+    assert abs(est["01_x.ipynb"] - 120.0) < 1e-9
+    doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 5.0, "error": None}], 400.0)   # another machine
+    assert json.loads((tmp_path / "timings.json").read_text())["seconds"] == {"02_y.ipynb": 5.0}
+    text, _ = doctor.report(gflops=40.0)
+    assert "all of them (make)" in text and "0.8 min" in text    # 5 s at 400 GFLOP/s is 50 s at 40
+
+
+def test_matmul_rate_is_positive():
+    assert doctor.matmul_gflops(size=128, repeat=2) > 0
