@@ -70,3 +70,24 @@ def test_bad_inputs_get_clear_errors(tmp_path):
     with pytest.raises(ValueError, match="fps: expected a positive integer"):
         export.to_bvh(good, fps=20.5)
     assert not list(tmp_path.iterdir())
+
+
+def test_animation_gif_has_every_frame(tmp_path):
+    from PIL import Image
+
+    from humous_lite.viz.video import save_animation
+    joints = np.load(sorted(glob.glob(str(stub_path() / "new_joints" / "*.npy")))[0])[:12]
+    hints = (joints, np.zeros(joints.shape[:2], dtype=bool))
+    hints[1][5, 0] = True
+    path = save_animation(joints, tmp_path / "walk.gif", hints=hints, size=2.0, dpi=40)
+    im = Image.open(path)
+    assert im.n_frames == 12 and im.info["duration"] == 50          # 20 fps
+    assert [p.name for p in tmp_path.iterdir()] == ["walk.gif"]       # no temporary left behind
+    with pytest.raises(ValueError, match=r"path: expected a file name ending in \.gif or \.mp4"):
+        save_animation(joints, tmp_path / "walk.png")
+    bad = joints.copy()
+    bad[2, 3, 0] = np.inf
+    with pytest.raises(ValueError, match="joints: contains NaN or infinite"):
+        save_animation(bad, tmp_path / "bad.gif")
+    with pytest.raises(ValueError, match=r"hints: expected \(positions \(12, 22, 3\), mask \(12, 22\)\)"):
+        save_animation(joints, tmp_path / "h.gif", hints=(joints[:5], hints[1]))

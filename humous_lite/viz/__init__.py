@@ -1,10 +1,17 @@
-"""Visualisation: a pythreejs 3D player (``player``) and matplotlib figures for static output (``static``)."""
+"""Visualisation: a pythreejs 3D player (``player``), matplotlib figures for static output (``static``) and
+video files (``video``)."""
 from .static import plot_frame_strip, plot_trajectory
 
-__all__ = ["plot_frame_strip", "plot_trajectory", "show_motion"]
+__all__ = ["plot_frame_strip", "plot_trajectory", "save_animation", "show_motion"]
 
 
 def show_motion(*args, **kwargs):
     """Lazy alias of :func:`humous_lite.viz.player.show_motion` (pythreejs imports only when used)."""
     from .player import show_motion as _show
     return _show(*args, **kwargs)
+
+
+def save_animation(*args, **kwargs):
+    """Lazy alias of :func:`humous_lite.viz.video.save_animation` (a GIF or MP4 of a motion)."""
+    from .video import save_animation as _save
+    return _save(*args, **kwargs)
