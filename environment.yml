@@ -24,5 +24,6 @@ dependencies:
   - shapely>=2
   - rtree>=1
   - networkx>=3
+  - pygltflib>=1.16
   - pip:
       - -e .[notebooks,test,scene]

@@ -1,18 +1,21 @@
-"""Motion export: global joints to a BVH file that Blender, MotionBuilder or any BVH reader plays.
+"""Motion export: global joints to a BVH file or an animated glTF skeleton that Blender, three.js or any
+BVH / glTF reader plays.
 
-    joints (N, 22, 3) --IK (rotations from bone directions)--> root position + 22 local rotations per frame
+    joints (N, 22, 3) --IK (rotations from bone directions)--> root position + 23 local rotations per frame
                       --Euler ZXY, degrees--> BVH (HIERARCHY from the skeleton, MOTION at 20 fps)
+                      --quaternions--> glTF 2.0 binary (.glb): one node per joint, a line mesh per bone
 
-The hierarchy is HumanML3D's 22-joint tree (``skeleton.PARENTS``) in its rest pose (``skeleton.RAW_OFFSETS``
-directions, and below the pelvis and spine3 the clip's own geometry; see :func:`rest_offsets`). Each bone's
+The hierarchy is HumanML3D's 22-joint tree (``skeleton.PARENTS``) plus one helper joint, ``spine_base``, on the
+pelvis between it and spine1, in its rest pose (``skeleton.RAW_OFFSETS`` directions, and below the pelvis and
+spine3 the clip's own geometry; see :func:`rest_offsets`). Each bone's
 length is the clip's own median, so that forward kinematics of the file gives back the input positions
 exactly where the clip's skeleton is rigid (the data and the real HumanML3D files), and to within the clip's
 own bone-length wobble otherwise (a generated motion's bones stretch a little).
 
 Rotations from positions (the inverse kinematics): a joint with several children (pelvis, spine3) takes the
 rotation that best maps its children's rest directions onto their current ones (Kabsch, scipy's
-``Rotation.align_vectors``); a joint with one child takes the smallest rotation that turns the bone, as its
-parent has oriented it, onto the current bone (a bone's twist about itself is not in the positions, so none
+``Rotation.align_vectors``; the pelvis from its two hips); a joint with one child takes the smallest rotation
+that turns the bone, as its parent has oriented it, onto the current bone (a bone's twist about itself is not in the positions, so none
 is invented). Leaves (head, toes, wrists) carry no rotation. HumanML3D's own rotation channels are not used:
 they come from an IK whose chains mix frames (``representation.local_rotations``) and do not give back the
 positions through a BVH hierarchy.
@@ -29,9 +32,15 @@ from .atomic import write_text
 
 EULER_ORDER = "ZXY"   # the most common BVH channel order (CMU, Mixamo), intrinsic
 
+#: the file's joints: HumanML3D's 22, and "spine_base" at the pelvis between it and spine1 (see rest_offsets)
+NAMES: tuple[str, ...] = sk.JOINT_NAMES + ("spine_base",)
+SPINE_BASE = len(sk.JOINT_NAMES)
+PARENTS: tuple[int, ...] = tuple(SPINE_BASE if j == 3 else p for j, p in enumerate(sk.PARENTS)) + (0,)
+_REST_DIRECTIONS = np.concatenate([sk.RAW_OFFSETS, np.zeros((1, 3))])
+
 
 def _children() -> list[list[int]]:
-    return [sk.children(j) for j in range(sk.NUM_JOINTS)]
+    return [[c for c, p in enumerate(PARENTS) if p == j] for j in range(len(NAMES))]
 
 
 def _check(joints) -> np.ndarray:
@@ -43,48 +52,7 @@ def _check(joints) -> np.ndarray:
     bones = np.linalg.norm(j[:, 1:] - j[:, list(sk.PARENTS[1:])], axis=-1)
     if (bones < 1e-6).any():
         raise ValueError("joints: a bone has zero length (a joint sits on its parent): no rotation can be read from it")
-    return j
-
-
-def rest_offsets(joints: np.ndarray, rotations: list[Rotation]) -> np.ndarray:
-    """The rest pose of the clip ``(22, 3)``: each bone's offset in its parent's frame.
-
-    Below a joint with one child, HumanML3D's rest direction times the clip's median bone length (the IK
-    turns that direction onto the bone exactly). Below a joint with several children (pelvis, spine3), the
-    median of the bone in the parent's frame: the children of one rigid body (hips and spine on the pelvis)
-    do not sit exactly on HumanML3D's idealised axes, and no single rotation could put all of them there."""
-    j, kids = _check(joints), _children()
-    offsets = np.zeros((sk.NUM_JOINTS, 3))
-    for joint in range(1, sk.NUM_JOINTS):
-        parent = sk.PARENTS[joint]
-        bone = j[:, joint] - j[:, parent]
-        if len(kids[parent]) == 1:
-            offsets[joint] = sk.RAW_OFFSETS[joint] * np.median(np.linalg.norm(bone, axis=-1))
-        else:
-            offsets[joint] = np.median(rotations[parent].inv().apply(bone), axis=0)
-    return offsets
-
-
-def global_rotations(joints: np.ndarray) -> list[Rotation]:
-    """Per joint, the rotations ``(N,)`` that orient its child bones in each frame (see the module docstring)."""
-    j = _check(joints)
-    kids, n = _children(), len(j)
-    rot: list[Rotation | None] = [None] * sk.NUM_JOINTS
-    for joint in range(sk.NUM_JOINTS):            # parents come before their children
-        parent = sk.PARENTS[joint]
-        base = rot[parent] if parent >= 0 else Rotation.identity(n)
-        if not kids[joint]:
-            rot[joint] = base
-        elif len(kids[joint]) == 1:
-            c = kids[joint][0]
-            bone = j[:, c] - j[:, joint]
-            turned = base.apply(np.tile(sk.RAW_OFFSETS[c], (n, 1)))
-            rot[joint] = _smallest_rotation(turned, bone) * base
-        else:
-            rest = sk.RAW_OFFSETS[kids[joint]]
-            rot[joint] = Rotation.concatenate([
-                Rotation.align_vectors(_unit(j[f, kids[joint]] - j[f, joint]), rest)[0] for f in range(n)])
-    return rot
+    return np.concatenate([j, j[:, :1]], 1)      # spine_base sits on the pelvis
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -103,12 +71,68 @@ def _smallest_rotation(a: np.ndarray, b: np.ndarray) -> Rotation:
     return Rotation.from_rotvec(_unit(axis) * angle[:, None])
 
 
+def _pelvis(j: np.ndarray) -> Rotation:
+    """The pelvis from its two hips alone, with the clip's frame 0 as the rest pose, turned to face the way
+    frame 0 faces (for a canonical clip, +Z: then frame 0's pelvis rotation is the identity)."""
+    from .representation import facing_direction
+    fwd = facing_direction(j[0, : sk.NUM_JOINTS])
+    start = Rotation.from_rotvec([0.0, np.arctan2(fwd[0], fwd[2]), 0.0])
+    hips = j[:, 1:3] - j[:, :1]
+    rest = start.inv().apply(hips[0])
+    return Rotation.concatenate([Rotation.align_vectors(hips[f], rest)[0] for f in range(len(j))])
+
+
+def global_rotations(joints: np.ndarray) -> list[Rotation]:
+    """Per joint of :data:`NAMES`, the rotations ``(N,)`` that orient its child bones in each frame."""
+    j = _check(joints)
+    kids, n = _children(), len(j)
+    rot: list[Rotation | None] = [None] * len(NAMES)
+    rot[0] = _pelvis(j)
+    for joint in _depth_first(kids)[1:]:             # parents before children
+        base = rot[PARENTS[joint]]
+        if not kids[joint]:
+            rot[joint] = base
+        elif len(kids[joint]) == 1:
+            c = kids[joint][0]
+            turned = base.apply(np.tile(_REST_DIRECTIONS[c], (n, 1)))
+            rot[joint] = _smallest_rotation(turned, j[:, c] - j[:, joint]) * base
+        else:
+            rest = _REST_DIRECTIONS[kids[joint]]
+            rot[joint] = Rotation.concatenate([
+                Rotation.align_vectors(_unit(j[f, kids[joint]] - j[f, joint]), rest)[0] for f in range(n)])
+    return rot
+
+
+def rest_offsets(joints: np.ndarray, rotations: list[Rotation]) -> np.ndarray:
+    """The rest pose of the clip ``(23, 3)``: each joint's offset in its parent's frame.
+
+    Below a joint with one child, HumanML3D's rest direction times the clip's median bone length (the IK
+    turns that direction onto the bone exactly). Below a joint with several children (the hips below the
+    pelvis, neck and collars below spine3), the median of the bone in the parent's frame: the children of
+    one rigid body do not sit on HumanML3D's idealised axes. ``spine_base`` sits on the pelvis and turns the
+    spine on its own, because a motion's spine may turn apart from its hips (the synthetic generator's
+    does), which no single pelvis rotation could follow."""
+    j, kids = _check(joints), _children()
+    offsets = np.zeros((len(NAMES), 3))
+    for joint in range(1, len(NAMES)):
+        parent = PARENTS[joint]
+        bone = j[:, joint] - j[:, parent]
+        if joint == SPINE_BASE:
+            continue
+        if len(kids[parent]) == 1:
+            offsets[joint] = _REST_DIRECTIONS[joint] * np.median(np.linalg.norm(bone, axis=-1))
+        else:
+            offsets[joint] = np.median(rotations[parent].inv().apply(bone), axis=0)
+    return offsets
+
+
 def forward_kinematics(root: np.ndarray, rotations: list[Rotation], offsets: np.ndarray) -> np.ndarray:
-    """Global joints ``(N, 22, 3)`` of a hierarchy: root positions ``(N, 3)``, per-joint global rotations, rest offsets."""
-    out = np.zeros((len(root), sk.NUM_JOINTS, 3))
+    """Global joints ``(N, 23, 3)`` of the file's hierarchy: root positions ``(N, 3)``, per-joint global
+    rotations, rest offsets ``(23, 3)``. The first 22 are HumanML3D's joints."""
+    out = np.zeros((len(root), len(NAMES), 3))
     out[:, 0] = root
-    for joint in range(1, sk.NUM_JOINTS):
-        parent = sk.PARENTS[joint]
+    for joint in _depth_first(_children())[1:]:
+        parent = PARENTS[joint]
         out[:, joint] = out[:, parent] + rotations[parent].apply(np.tile(offsets[joint], (len(root), 1)))
     return out
 
@@ -120,8 +144,8 @@ def to_bvh(joints, fps: int = sk.FPS, scale: float = 100.0) -> str:
         raise ValueError(f"scale: expected a positive number (file units per metre), got {scale!r}")
     if isinstance(fps, bool) or not isinstance(fps, (int, np.integer)) or fps < 1:
         raise ValueError(f"fps: expected a positive integer (frames per second), got {fps!r}")
-    rot = global_rotations(j)
-    offsets = rest_offsets(j, rot) * scale
+    rot = global_rotations(joints)
+    offsets = rest_offsets(joints, rot) * scale
     kids = _children()
     lines = ["HIERARCHY"]
 
@@ -129,7 +153,7 @@ def to_bvh(joints, fps: int = sk.FPS, scale: float = 100.0) -> str:
         pad = "  " * depth
         head = "ROOT" if joint == 0 else "JOINT"
         channels = "6 Xposition Yposition Zposition" if joint == 0 else "3"
-        lines.append(f"{pad}{head} {sk.JOINT_NAMES[joint]}")
+        lines.append(f"{pad}{head} {NAMES[joint]}")
         lines.append(pad + "{")
         lines.append(f"{pad}  OFFSET {' '.join(f'{v:.6f}' for v in offsets[joint])}")
         lines.append(f"{pad}  CHANNELS {channels} Zrotation Xrotation Yrotation")
@@ -145,8 +169,8 @@ def to_bvh(joints, fps: int = sk.FPS, scale: float = 100.0) -> str:
 
     joint_block(0, 0)
     order = _depth_first(kids)
-    local = [rot[0]] + [rot[sk.PARENTS[k]].inv() * rot[k] for k in range(1, sk.NUM_JOINTS)]
-    euler = np.stack([local[k].as_euler(EULER_ORDER, degrees=True) for k in order], 1)   # (N, 22, 3)
+    local = [rot[0]] + [rot[PARENTS[k]].inv() * rot[k] for k in range(1, len(NAMES))]
+    euler = np.stack([local[k].as_euler(EULER_ORDER, degrees=True) for k in order], 1)   # (N, 23, 3)
     frames = np.concatenate([j[:, 0] * scale, euler.reshape(len(j), -1)], 1)
     lines += ["MOTION", f"Frames: {len(j)}", f"Frame Time: {1.0 / fps:.8f}"]
     lines += [" ".join(f"{v:.6f}" for v in row) for row in frames]
@@ -169,3 +193,64 @@ def save_bvh(joints, path, fps: int = sk.FPS, scale: float = 100.0) -> Path:
     if path.suffix.lower() != ".bvh":
         raise ValueError(f"path: expected a file name ending in .bvh, got {str(path)!r}")
     return write_text(path, to_bvh(joints, fps=fps, scale=scale))
+
+
+def save_glb(joints, path, fps: int = sk.FPS) -> Path:
+    """Write global joints ``(N, 22, 3)`` (metres) as an animated skeleton in glTF 2.0 binary (``.glb``).
+
+    One node per joint of :data:`NAMES`, translated by its rest offset; each node carries a line mesh of its
+    bones (so the skeleton is visible in any glTF viewer) and an animation channel of its rotation, the root
+    one of its translation too, sampled at ``fps`` with linear interpolation."""
+    import pygltflib as g
+
+    path = Path(path)
+    if path.suffix.lower() != ".glb":
+        raise ValueError(f"path: expected a file name ending in .glb, got {str(path)!r}")
+    if isinstance(fps, bool) or not isinstance(fps, (int, np.integer)) or fps < 1:
+        raise ValueError(f"fps: expected a positive integer (frames per second), got {fps!r}")
+    j = _check(joints)
+    rot = global_rotations(joints)
+    offsets = rest_offsets(joints, rot)
+    kids, n = _children(), len(j)
+    local = [rot[0]] + [rot[PARENTS[k]].inv() * rot[k] for k in range(1, len(NAMES))]
+    blob, views, accessors = bytearray(), [], []
+
+    def add(array: np.ndarray, kind: str, target=None, minmax: bool = False) -> int:
+        data = np.ascontiguousarray(array, dtype=np.float32 if array.dtype.kind == "f" else np.uint16)
+        while len(blob) % 4:
+            blob.append(0)
+        views.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=data.nbytes, target=target))
+        blob.extend(data.tobytes())
+        ctype = g.FLOAT if data.dtype == np.float32 else g.UNSIGNED_SHORT
+        extra = dict(min=np.atleast_1d(data.min(0)).tolist(), max=np.atleast_1d(data.max(0)).tolist()) if minmax else {}
+        accessors.append(g.Accessor(bufferView=len(views) - 1, componentType=ctype, count=len(data), type=kind, **extra))
+        return len(accessors) - 1
+
+    nodes, meshes = [], []
+    for joint in range(len(NAMES)):
+        node = g.Node(name=NAMES[joint], children=kids[joint], translation=offsets[joint].tolist(),
+                      rotation=local[joint][0].as_quat().tolist())
+        if kids[joint]:
+            ends = np.concatenate([np.zeros((1, 3)), offsets[kids[joint]]])
+            pairs = np.array([[0, k + 1] for k in range(len(kids[joint]))], dtype=np.uint16).reshape(-1)
+            pos = add(ends, g.VEC3, g.ARRAY_BUFFER, minmax=True)
+            idx = add(pairs, g.SCALAR, g.ELEMENT_ARRAY_BUFFER)
+            meshes.append(g.Mesh(primitives=[g.Primitive(attributes=g.Attributes(POSITION=pos), indices=idx, mode=g.LINES)]))
+            node.mesh = len(meshes) - 1
+        nodes.append(node)
+    nodes[0].translation = j[0, 0].tolist()
+    times = add(np.arange(n, dtype=np.float64) / fps, g.SCALAR, minmax=True)
+    samplers, channels = [], []
+    for joint in range(len(NAMES)):
+        samplers.append(g.AnimationSampler(input=times, output=add(local[joint].as_quat(), g.VEC4), interpolation="LINEAR"))
+        channels.append(g.AnimationChannel(sampler=len(samplers) - 1, target=g.AnimationChannelTarget(node=joint, path="rotation")))
+    samplers.append(g.AnimationSampler(input=times, output=add(j[:, 0], g.VEC3), interpolation="LINEAR"))
+    channels.append(g.AnimationChannel(sampler=len(samplers) - 1, target=g.AnimationChannelTarget(node=0, path="translation")))
+    gltf = g.GLTF2(asset=g.Asset(generator="humous_lite.export"), scene=0, scenes=[g.Scene(nodes=[0])], nodes=nodes,
+                   meshes=meshes, accessors=accessors, bufferViews=views, buffers=[g.Buffer(byteLength=len(blob))],
+                   animations=[g.Animation(name="motion", samplers=samplers, channels=channels)])
+    gltf.set_binary_blob(bytes(blob))
+    from .atomic import atomic_path
+    with atomic_path(path) as tmp:
+        gltf.save_binary(str(tmp))
+    return path

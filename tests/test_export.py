@@ -37,17 +37,12 @@ def test_synthetic_clip_and_the_file_layout(tmp_path):
     joints = np.load(sorted(glob.glob(str(stub_path() / "new_joints" / "*.npy")))[0])[:50]
     text = export.to_bvh(joints)
     assert text.startswith("HIERARCHY\nROOT pelvis") and "Frames: 50\nFrame Time: 0.05000000" in text
-    assert text.count("JOINT ") == 21 and text.count("End Site") == 5    # head, two toes, two wrists
+    assert text.count("JOINT ") == 22 and text.count("End Site") == 5    # + spine_base; head, two toes, two wrists
     back = read_back(export.save_bvh(joints, tmp_path / "s.bvh"))
-    # the generator's pelvis is not one rigid body (its hips and spine turn apart), which a BVH cannot hold:
-    # the hips and legs are off by about a centimetre, everything above the pelvis is exact
-    err = np.abs(back - joints).max(axis=(0, 2))
-    legs = [JOINT_NAMES.index(n) for n in ("left_hip", "right_hip", "left_knee", "right_knee",
-                                          "left_ankle", "right_ankle", "left_foot", "right_foot")]
-    assert err[legs].max() < 0.02
-    assert np.delete(err, legs).max() < 1e-5
+    # the generator's spine turns apart from its hips: spine_base carries that, and every joint comes back
+    np.testing.assert_allclose(back, joints, atol=1e-5)
     rot = export.global_rotations(joints)
-    own = export.forward_kinematics(joints[:, 0], rot, export.rest_offsets(joints, rot))
+    own = export.forward_kinematics(joints[:, 0], rot, export.rest_offsets(joints, rot))[:, :22]
     np.testing.assert_allclose(own, back, atol=1e-5)   # bvhio reads what we meant to write
 
 
@@ -91,3 +86,45 @@ def test_animation_gif_has_every_frame(tmp_path):
         save_animation(bad, tmp_path / "bad.gif")
     with pytest.raises(ValueError, match=r"hints: expected \(positions \(12, 22, 3\), mask \(12, 22\)\)"):
         save_animation(joints, tmp_path / "h.gif", hints=(joints[:5], hints[1]))
+
+
+def _decode(gltf, accessor):
+    """An accessor's data as a numpy array (float32 or uint16), read from the GLB's binary chunk."""
+    a = gltf.accessors[accessor]
+    view = gltf.bufferViews[a.bufferView]
+    width = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}[a.type]
+    dtype = np.float32 if a.componentType == 5126 else np.uint16
+    raw = gltf.binary_blob()[view.byteOffset:view.byteOffset + view.byteLength]
+    return np.frombuffer(raw, dtype=dtype).reshape(a.count, width)
+
+
+def test_glb_animation_read_back_with_pygltflib(tmp_path):
+    """Node count, animation length, the root track, and forward kinematics of the decoded tracks."""
+    from pygltflib import GLTF2
+    from scipy.spatial.transform import Rotation
+
+    joints = np.load(sorted(glob.glob(str(stub_path() / "new_joints" / "*.npy")))[1])[:40]
+    path = export.save_glb(joints, tmp_path / "m.glb")
+    gltf = GLTF2.load(str(path))
+    assert [n.name for n in gltf.nodes] == list(export.NAMES) and len(gltf.animations) == 1
+    anim = gltf.animations[0]
+    times = _decode(gltf, anim.samplers[0].input)[:, 0]
+    assert len(times) == 40 and abs(times[-1] - 39 / 20) < 1e-6
+    tracks = {(c.target.node, c.target.path): _decode(gltf, anim.samplers[c.sampler].output) for c in anim.channels}
+    np.testing.assert_allclose(tracks[(0, "translation")], joints[:, 0], atol=1e-6)
+    # forward kinematics of the file's nodes and tracks gives back the joints
+    out = np.zeros((40, len(export.NAMES), 3))
+    glob_rot = [None] * len(export.NAMES)
+    for k in export._depth_first(export._children()):
+        r = Rotation.from_quat(tracks[(k, "rotation")])
+        parent = export.PARENTS[k]
+        if parent < 0:
+            out[:, k], glob_rot[k] = tracks[(0, "translation")], r
+        else:
+            out[:, k] = out[:, parent] + glob_rot[parent].apply(np.tile(gltf.nodes[k].translation, (40, 1)))
+            glob_rot[k] = glob_rot[parent] * r
+    np.testing.assert_allclose(out[:, :22], joints, atol=1e-5)
+    import trimesh
+    assert len(trimesh.load(str(path), force="scene").graph.nodes) >= 23   # another reader opens it
+    with pytest.raises(ValueError, match=r"path: expected a file name ending in \.glb"):
+        export.save_glb(joints, tmp_path / "m.gltf")
