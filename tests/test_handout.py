@@ -46,14 +46,26 @@ def test_student_copies_hold_no_solution_line(tmp_path):
             assert (copy.parent / "params" / f"{src.stem}.smoke.yaml").is_file()
 
 
-def test_a_student_copy_runs_and_says_not_attempted(tmp_path):
-    student = write_handouts(tmp_path / "h", only="00")["student"][0]
-    params = yaml.safe_load((NOTEBOOKS / "params" / "00_motion_representation.smoke.yaml").read_text())
+@pytest.fixture(scope="module")
+def handout(tmp_path_factory):
+    return write_handouts(tmp_path_factory.mktemp("handout") / "h")
+
+
+@pytest.mark.parametrize("nb", notebook_paths(), ids=lambda p: p.stem)
+def test_every_student_copy_runs_and_says_not_attempted(nb, handout, tmp_path):
+    """CI's other half: the instructor copies are the notebooks themselves (test_notebooks runs them and
+    checks that every self-check passes); the student copies must run too, and say "Not attempted yet"."""
+    student = next(p for p in handout["student"] if p.name == nb.name)
+    params = yaml.safe_load((NOTEBOOKS / "params" / f"{nb.stem}.smoke.yaml").read_text())
     out = tmp_path / "run.ipynb"
     pm.execute_notebook(str(student), str(out), parameters=params, kernel_name="python3", cwd=str(NOTEBOOKS),
-                        progress_bar=False)
-    text = "".join(o.get("text", "") for c in nbformat.read(str(out), as_version=4).cells for o in c.get("outputs", []))
-    assert "Not attempted yet: fill in my_root" in text
+                        progress_bar=False, execution_timeout=600)
+    cells = nbformat.read(str(out), as_version=4).cells
+    checks = [c for c in cells if c.cell_type == "code" and c.source.startswith("# Self-check")]
+    assert checks, f"{nb.name}: no self-check cell"
+    for c in checks:
+        text = "".join(o.get("text", "") for o in c.get("outputs", []))
+        assert "Not attempted yet" in text, (nb.name, text)
 
 
 def test_nothing_is_overwritten(tmp_path):
@@ -67,3 +79,15 @@ def test_nothing_is_overwritten(tmp_path):
     assert (tmp_path / "mine" / "thesis.tex").read_text() == "x"
     with pytest.raises(ValueError, match="out: expected a folder"):
         write_handouts("")
+
+
+def test_the_student_copy_is_what_nbgrader_itself_produces(handout):
+    """Conformance: the same notebook through nbgrader's ClearSolutions (and nbconvert's ClearOutput) directly."""
+    from nbconvert.preprocessors import ClearOutputPreprocessor
+    from nbgrader.preprocessors import ClearSolutions
+    for src, student in zip(notebook_paths(), handout["student"]):
+        nb = nbformat.read(str(src), as_version=4)
+        nb, res = ClearOutputPreprocessor().preprocess(nb, {})
+        nb, _ = ClearSolutions().preprocess(nb, res)
+        ours = nbformat.read(str(student), as_version=4)
+        assert [c.source for c in ours.cells] == [c.source for c in nb.cells], student.name

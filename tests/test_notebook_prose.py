@@ -27,6 +27,7 @@ CONSTANTS = {
     "0.41": "OmniControl's published average error of its branch alone (m)",
     "0.60": "MDM's published average error in OmniControl's ablation (m)",
     "9.5": "the paper's diversity figure",
+    "2.5": "the classifier-free guidance scale every sample uses (a setting)",
     "0.136": "the foot-skating ratio of the real HumanML3D clip 012314 (a fixed file; a conformance test checks it)",
     "2.0": "the exercise's target position", "1.65": "the exercise's target position", "2.2": "the exercise's target position",
 }

@@ -53,3 +53,14 @@ def test_smoke_run(nb, executed_notebooks):
     assert len(ran) == sum(c.cell_type == "code" for c in out.cells)
     injected = [c for c in out.cells if "injected-parameters" in c.metadata.get("tags", [])]
     assert injected and "PROFILE = \"smoke\"" in injected[0].source
+
+
+@pytest.mark.parametrize("nb", NBS, ids=lambda p: p.stem)
+def test_every_self_check_passes_in_the_instructor_copy(nb, executed_notebooks):
+    """The notebooks carry their solutions (the instructor copy): every self-check must say it matched."""
+    out = nbformat.read(executed_notebooks[nb.stem], as_version=4)
+    checks = [c for c in out.cells if c.cell_type == "code" and c.source.startswith("# Self-check")]
+    assert checks, f"{nb.name}: no self-check cell"
+    for c in checks:
+        text = "".join(o.get("text", "") for o in c.get("outputs", []))
+        assert "✅" in text and "Not attempted" not in text, (nb.name, text)
