@@ -57,9 +57,8 @@ def _notebooks(args):
     from .full_check import RECORD, fingerprint, record
     from .runner import run_notebooks
     before = fingerprint()
-    if args.profile == "full":
-        from .doctor import matmul_gflops
-        gflops = matmul_gflops()
+    from .doctor import matmul_gflops, record_timings
+    gflops = matmul_gflops()
     done = run_notebooks(args.profile, Path(args.out).resolve(), args.only, args.timeout, progress=not args.no_progress)
     print("\nexecuted notebooks:")
     for r in done:
@@ -69,9 +68,8 @@ def _notebooks(args):
     results = REPO / "results" / "full"
     print(f"evaluation results (Tables 1 and 2, plots): {results}"
           + ("" if (results / "tables.md").is_file() else "  (not there yet: run `humous reproduce --profile full`)"))
+    record_timings(done, gflops, args.profile)
     if args.profile == "full":
-        from .doctor import record_timings
-        record_timings(done, gflops)
         if record(done, before):
             print(f"the full-profile checks of the shipped checkpoints passed: recorded in {RECORD}")
     failed = [r for r in done if r["error"]]
@@ -86,6 +84,12 @@ def _doctor(args):
     text, code = report()
     print(text)
     return code
+
+
+def _headers(args):
+    from .doctor import update_headers
+    for path in update_headers():
+        print("updated", path.name)
 
 
 def _handout(args):
@@ -150,6 +154,8 @@ def main(argv=None):
     p.set_defaults(func=_notebooks)
     p = sub.add_parser("doctor", help="pre-flight check of this machine for the notebooks, with a time estimate per notebook")
     p.set_defaults(func=_doctor)
+    p = sub.add_parser("headers", help="write the recorded times (notebooks/params/timings.json) into each notebook's header")
+    p.set_defaults(func=_headers)
     p = sub.add_parser("handout", help="student copies (solutions cleared with nbgrader) and instructor copies of the notebooks")
     p.add_argument("--out", required=True, help="a new or empty folder")
     p.add_argument("--only", default=None, help="notebook numbers, e.g. 02,03 (default: all)")

@@ -38,21 +38,68 @@ def matmul_gflops(size: int = 1024, repeat: int = 5) -> float:
     return 2 * size ** 3 / best / 1e9
 
 
-def record_timings(done: list[dict], gflops: float) -> Path | None:
-    """Store the seconds of a full-profile run (records of ``runner.run_notebooks``) with the machine's
+def record_timings(done: list[dict], gflops: float, profile: str = "full") -> Path | None:
+    """Store the seconds of a run of ``profile`` (records of ``runner.run_notebooks``) with the machine's
     matrix-multiply rate; notebooks not run keep their earlier figure. Only runs without a failure count."""
+    import datetime
+
     from .atomic import write_text
     if not done or any(r["error"] for r in done):
         return None
     old = json.loads(TIMINGS.read_text()) if TIMINGS.is_file() else {}
-    seconds = dict(old.get("seconds", {}))
     if old.get("matmul_gflops") and abs(old["matmul_gflops"] / gflops - 1) > 0.25:
-        seconds = {}          # another machine: do not mix its figures with these
-    seconds.update({r["notebook"].name: round(r["seconds"], 1) for r in done})
-    entry = {"seconds": dict(sorted(seconds.items())), "matmul_gflops": round(gflops, 1),
-             "machine": f"{platform.machine()} CPU ({os.cpu_count()} cores), torch {torch.__version__}, "
-                        f"{torch.get_num_threads()} threads"}
+        old = {}              # another machine: do not mix its figures with these
+    entry = {k: old.get(k, {"seconds": {}}) for k in ("full", "smoke")}
+    entry[profile] = {"seconds": dict(sorted({**entry[profile]["seconds"],
+                                              **{r["notebook"].name: round(r["seconds"], 1) for r in done}}.items())),
+                      "date": datetime.date.today().isoformat()}
+    entry.update(matmul_gflops=round(gflops, 1), machine=f"{platform.machine()} CPU ({os.cpu_count()} cores), "
+                                                         f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     return write_text(TIMINGS, json.dumps(entry, indent=2) + "\n")
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 90 else f"{seconds / 60:.1f} minutes"
+
+
+def time_line(name: str) -> str | None:
+    """The header line of notebook ``name`` from :data:`TIMINGS` (None until its full profile is recorded)."""
+    if not TIMINGS.is_file():
+        return None
+    t = json.loads(TIMINGS.read_text())
+    full, smoke = t.get("full", {}), t.get("smoke", {})
+    if name not in full.get("seconds", {}):
+        return None
+    line = f"**Time:** full profile {_duration(full['seconds'][name])}"
+    if name in smoke.get("seconds", {}):
+        line += f", smoke profile {_duration(smoke['seconds'][name])}"
+    cores = os.cpu_count()
+    return line + f" on a {cores}-core CPU (stored figures, measured {full['date']}; `humous doctor` estimates them for your machine)."
+
+
+def update_headers(paths=None) -> list[Path]:
+    """Write each notebook's measured times (:func:`time_line`) into its first cell, replacing an earlier
+    ``**Time:**`` sentence; returns the notebooks changed."""
+    import re
+
+    from .atomic import write_text
+    from .runner import notebook_paths
+    changed = []
+    for path in paths or notebook_paths(NOTEBOOKS):
+        line = time_line(path.name)
+        if line is None:
+            continue
+        nb = json.loads(path.read_text())
+        head = "".join(nb["cells"][0]["source"])
+        new = re.sub(r"\*\*Time:\*\*.*?(?=\n\n|\Z)", lambda _: line, head, count=1, flags=re.S)
+        if new == head and "**Time:**" not in head:
+            new = head.rstrip("\n") + "\n\n" + line
+        if new != head:
+            parts = new.split("\n")
+            nb["cells"][0]["source"] = [p + "\n" for p in parts[:-1]] + [parts[-1]]
+            write_text(path, json.dumps(nb, indent=1, ensure_ascii=False) + "\n")
+            changed.append(path)
+    return changed
 
 
 def _checks(gflops: float) -> list[tuple[str, str, str]]:
@@ -118,7 +165,7 @@ def estimates(gflops: float) -> dict[str, float] | None:
         return None
     t = json.loads(TIMINGS.read_text())
     scale = t["matmul_gflops"] / gflops
-    return {name: s * scale for name, s in t["seconds"].items()}
+    return {name: s * scale for name, s in t.get("full", {}).get("seconds", {}).items()} or None
 
 
 def report(gflops: float | None = None) -> tuple[str, int]:

@@ -40,14 +40,31 @@ def test_timings_are_recorded_and_scaled(monkeypatch, tmp_path):
     assert doctor.record_timings(run + [{"notebook": Path("02_y.ipynb"), "seconds": 1.0, "error": "boom"}], 100.0) is None
     doctor.record_timings(run, 100.0)
     doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 30.0, "error": None}], 110.0)
-    assert json.loads((tmp_path / "timings.json").read_text())["seconds"] == {"01_x.ipynb": 60.0, "02_y.ipynb": 30.0}
+    assert json.loads((tmp_path / "timings.json").read_text())["full"]["seconds"] == {"01_x.ipynb": 60.0, "02_y.ipynb": 30.0}
     est = doctor.estimates(55.0)                      # half the recorded rate: twice the time
     assert abs(est["01_x.ipynb"] - 120.0) < 1e-9
     doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 5.0, "error": None}], 400.0)   # another machine
-    assert json.loads((tmp_path / "timings.json").read_text())["seconds"] == {"02_y.ipynb": 5.0}
+    assert json.loads((tmp_path / "timings.json").read_text())["full"]["seconds"] == {"02_y.ipynb": 5.0}
     text, _ = doctor.report(gflops=40.0)
     assert "all of them (make)" in text and "0.8 min" in text    # 5 s at 400 GFLOP/s is 50 s at 40
 
 
 def test_matmul_rate_is_positive():
     assert doctor.matmul_gflops(size=128, repeat=2) > 0
+
+
+def test_headers_carry_the_recorded_times(monkeypatch, tmp_path):
+    import shutil
+
+    from conftest import notebook_paths
+    monkeypatch.setattr(doctor, "TIMINGS", tmp_path / "timings.json")
+    src = notebook_paths()[2]                       # a header with a Time sentence
+    nb = tmp_path / src.name
+    shutil.copy(src, nb)
+    assert doctor.update_headers([nb]) == []       # nothing recorded yet
+    doctor.record_timings([{"notebook": Path(src.name), "seconds": 150.0, "error": None}], 40.0, "full")
+    doctor.record_timings([{"notebook": Path(src.name), "seconds": 21.0, "error": None}], 40.0, "smoke")
+    assert doctor.update_headers([nb]) == [nb]
+    head = "".join(json.loads(nb.read_text())["cells"][0]["source"])
+    assert head.count("**Time:**") == 1 and "full profile 2.5 minutes, smoke profile 21 s" in head
+    assert "**Prerequisites:**" in head and doctor.update_headers([nb]) == []   # idempotent
