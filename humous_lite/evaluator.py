@@ -32,6 +32,7 @@ from tqdm.auto import tqdm
 
 from .models.mdm import sinusoidal_table
 from .representation import FEATURE_DIM, Normalizer
+from .schedules import warmup_times_cosine
 
 
 @dataclass
@@ -162,7 +163,7 @@ def train_evaluator(config: EvaluatorTrainConfig = EvaluatorTrainConfig(), model
         motion = torch.stack([it["motion"][:n] for it in items])
         lengths = torch.tensor([it["length"] for it in items])
         text = enc.encode([it["caption"] for it in items])
-        lr = config.lr * min(1.0, (step + 1) / config.warmup) * 0.5 * (1 + np.cos(np.pi * step / config.steps))
+        lr = warmup_times_cosine(step, config.steps, config.warmup, config.lr)
         for g in opt.param_groups:
             g["lr"] = lr
         t_emb = nn.functional.normalize(model.text(text), dim=-1)

@@ -47,6 +47,7 @@ from .checks import as_captions, as_int, as_lengths, finite_number, float_tensor
 from .data.hints import Hint, validate_hint
 from .diffusion import DDIMInverseScheduler, DDIMScheduler, ddim_invert, ddim_sample, guided
 from .representation import FEATURE_BLOCKS, features_to_joints
+from .schedules import warmup_times_cosine
 from .skeleton import CONTACT_JOINTS, FPS
 
 LN2 = math.log(2.0)
@@ -321,8 +322,7 @@ def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, sp
 
 def lr_at(step: int, config: RefineConfig) -> float:
     """motion DNO's schedule: linear warm-up over ``warmup`` iterations times a cosine decay over all of them."""
-    warm = min((step + 1) / max(config.warmup, 1), 1.0)
-    return config.lr * warm * 0.5 * (1 + math.cos(math.pi * step / max(config.steps, 1)))
+    return warmup_times_cosine(step, config.steps, config.warmup, config.lr)
 
 
 @dataclass

@@ -38,6 +38,7 @@ from .models.mdm import MDM, MDMConfig
 from .representation import FEATURE_BLOCKS, Normalizer, features_to_joints, features_to_joints_np
 from .skeleton import CONTACT_JOINTS, FPS
 from .representation_abs import REPRESENTATIONS, abs_normalizer, features_batch_to_abs, to_joints
+from .schedules import warmup_then_cosine
 from .text import get_text_encoder
 
 
@@ -121,11 +122,8 @@ def resolve_data(spec: str, cache_root: Path | None = None) -> Path:
 
 
 def lr_at(step: int, cfg: TrainConfig) -> float:
-    """Linear warm-up, then cosine decay to 10 % of the peak."""
-    if step < cfg.warmup:
-        return cfg.lr * (step + 1) / cfg.warmup
-    u = (step - cfg.warmup) / max(cfg.steps - cfg.warmup, 1)
-    return cfg.lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(u, 1.0))))
+    """Linear warm-up, then cosine decay to 10 % of the peak (``schedules.warmup_then_cosine``)."""
+    return warmup_then_cosine(step, cfg.steps, cfg.warmup, cfg.lr, floor=0.1)
 
 
 T_SAMPLINGS = ("uniform", "cubic")
