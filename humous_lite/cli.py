@@ -6,6 +6,7 @@
     humous verify-full                                     the full-profile checks that depend on the checkpoints
     humous handout --out DIR                               student (solutions cleared) and instructor copies
     humous doctor                                          pre-flight check of a laptop, time per notebook
+    humous export-html [--executed build/notebooks]        executed notebooks as offline HTML handouts
     humous zoo-train mdm_t2m --profile full --export      retrain a shipped checkpoint from its recipe
     humous reproduce [--profile smoke|full|paper]          the paper's Tables 1 and 2 into results/<profile>/
 """
@@ -86,6 +87,13 @@ def _doctor(args):
     return code
 
 
+def _export_html(args):
+    from .html_export import export_html
+    from .runner import notebook_paths
+    pages = export_html(notebook_paths(Path(args.executed), args.only), Path(args.out))
+    print(f"wrote {len(pages)} pages and their widget JavaScript into {args.out}; open {pages[0]} in a browser")
+
+
 def _headers(args):
     from .doctor import update_headers
     for path in update_headers():
@@ -154,6 +162,11 @@ def main(argv=None):
     p.set_defaults(func=_notebooks)
     p = sub.add_parser("doctor", help="pre-flight check of this machine for the notebooks, with a time estimate per notebook")
     p.set_defaults(func=_doctor)
+    p = sub.add_parser("export-html", help="executed notebooks as HTML handouts whose players play offline")
+    p.add_argument("--executed", default=str(REPO / "build" / "notebooks"), help="folder of executed notebooks (make writes build/notebooks)")
+    p.add_argument("--out", default=str(REPO / "build" / "html"))
+    p.add_argument("--only", default=None, help="notebook numbers, e.g. 00,05 (default: all)")
+    p.set_defaults(func=_export_html)
     p = sub.add_parser("headers", help="write the recorded times (notebooks/params/timings.json) into each notebook's header")
     p.set_defaults(func=_headers)
     p = sub.add_parser("handout", help="student copies (solutions cleared with nbgrader) and instructor copies of the notebooks")
