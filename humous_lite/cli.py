@@ -87,6 +87,13 @@ def _doctor(args):
     return code
 
 
+def _readme(args):
+    import json
+
+    from .evaluation import update_readme
+    print("updated", update_readme(json.loads(Path(args.results).read_text())), "and RESULTS.md")
+
+
 def _export_html(args):
     from .html_export import export_html
     from .runner import notebook_paths
@@ -162,6 +169,9 @@ def main(argv=None):
     p.set_defaults(func=_notebooks)
     p = sub.add_parser("doctor", help="pre-flight check of this machine for the notebooks, with a time estimate per notebook")
     p.set_defaults(func=_doctor)
+    p = sub.add_parser("readme", help="rewrite README.md's results block and RESULTS.md from a stored results.json")
+    p.add_argument("--results", default=str(REPO / "results" / "full" / "results.json"))
+    p.set_defaults(func=_readme)
     p = sub.add_parser("export-html", help="executed notebooks as HTML handouts whose players play offline")
     p.add_argument("--executed", default=str(REPO / "build" / "notebooks"), help="folder of executed notebooks (make writes build/notebooks)")
     p.add_argument("--out", default=str(REPO / "build" / "html"))

@@ -97,7 +97,8 @@ def test_readme_tables_are_generated_from_the_stored_results(tmp_path):
     if not stored.is_file():
         pytest.skip("results/full/results.json not shipped in this checkout")
     block = ev.readme_block(json.loads(stored.read_text()))
-    assert block in (repo / "README.md").read_text(), "README's tables differ from results/full: run humous reproduce --profile full --update-readme"
+    assert block in (repo / "README.md").read_text(), "README's tables differ from results/full: run humous readme"
+    assert (repo / "RESULTS.md").read_text() == ev.results_page(json.loads(stored.read_text())), "RESULTS.md is stale: run humous readme"
     readme = tmp_path / "README.md"
     readme.write_text("intro\n" + ev.README_BEGIN + "\nold\n" + ev.README_END + "\nrest\n")
     ev.update_readme(json.loads(stored.read_text()), readme)
