@@ -69,11 +69,17 @@ def test_normalizer_dimension_is_checked():
         Normalizer(np.zeros(66), np.ones(66), dim=66).normalize(torch.zeros(3, 66, dtype=torch.long))
 
 
+def abs_t2m_smoke() -> tuple[TrainConfig, object]:
+    """mdm_t2m's smoke budget and model (with the output filter), on the absolute representation."""
+    cfg, _ = zoo._recipe("mdm_t2m_base", "smoke")
+    return TrainConfig(**{**cfg.to_dict(), "representation": "absolute"}), zoo._T2M_FILTERED
+
+
 @pytest.fixture(scope="module")
 def abs_pair(tmp_path_factory):
     """An absolute text-to-motion model and a branch on it, a few smoke steps each."""
     d = tmp_path_factory.mktemp("abs")
-    cfg, mcfg = zoo._recipe("abs_t2m", "smoke")
+    cfg, mcfg = abs_t2m_smoke()
     train(TrainConfig(**{**cfg.to_dict(), "steps": 6, "log_every": 3}), mcfg, out=d / "t2m.pt", progress=False)
     cfg, mcfg = zoo._recipe("spatial_nocycle", "smoke")   # the same branch recipe, on the absolute model
     spatial = TrainConfig(**{**cfg.to_dict(), "representation": "absolute", "steps": 4, "log_every": 2,
@@ -111,6 +117,6 @@ def test_representation_mismatches_are_refused(abs_pair):
         train(TrainConfig(**{**spatial.to_dict(), "representation": "humanml3d"}), progress=False)
     with pytest.raises(ValueError, match="representation: expected one of"):
         train(TrainConfig(**{**spatial.to_dict(), "representation": "abs"}), progress=False)
-    cfg, mcfg = zoo._recipe("abs_t2m", "smoke")
+    cfg, mcfg = abs_t2m_smoke()
     with pytest.raises(ValueError, match="pos_weight/vel_weight/foot_weight"):
         train(TrainConfig(**{**cfg.to_dict(), "pos_weight": 1.0}), mcfg, progress=False)
