@@ -58,8 +58,8 @@ def _notebooks(args):
     from .full_check import RECORD, fingerprint, record
     from .runner import run_notebooks
     before = fingerprint()
-    from .doctor import matmul_gflops, record_timings
-    gflops = matmul_gflops()
+    from .doctor import record_timings, speed
+    measured = speed()
     done = run_notebooks(args.profile, Path(args.out).resolve(), args.only, args.timeout, progress=not args.no_progress)
     print("\nexecuted notebooks:")
     for r in done:
@@ -69,7 +69,7 @@ def _notebooks(args):
     results = REPO / "results" / "full"
     print(f"evaluation results (Tables 1 and 2, plots): {results}"
           + ("" if (results / "tables.md").is_file() else "  (not there yet: run `humous reproduce --profile full`)"))
-    record_timings(done, gflops, args.profile)
+    record_timings(done, measured, args.profile)
     if args.profile == "full":
         if record(done, before):
             print(f"the full-profile checks of the shipped checkpoints passed: recorded in {RECORD}")

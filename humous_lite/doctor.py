@@ -1,10 +1,11 @@
 """``humous doctor``: a pre-flight check of one laptop before a workshop, and how long each notebook will take there.
 
-Each check prints one line, ✅ (fine), ⚠️ (works, but read the advice) or ❌ (a notebook will fail); the
-command exits 1 when any check fails. The time estimate scales the full-profile times recorded by the last
-full ``humous notebooks`` run (:data:`TIMINGS`, with the float32 matrix-multiply rate of the machine that
-ran it) by this machine's own rate: the notebooks are dominated by small matrix products, so the ratio of
-the rates is a fair first guess (it ignores memory bandwidth and the number of cores).
+Each check prints one line, ✅ (fine), ⚠️ (works, but read the advice) or ❌ (a notebook will fail), then the
+expected time of every notebook in both profiles, a recommended profile, and "ready" or what to fix; the
+command exits 1 when a check fails. The times scale those recorded by the last ``humous notebooks`` run
+(:data:`TIMINGS`) by how long this machine takes for one small sampling with the shipped model (4 motions,
+100 frames, DDIM-10 with guidance) against the recorded machine: the notebooks are mostly such forward
+passes, so the ratio is a fair first guess.
 """
 from __future__ import annotations
 
@@ -26,6 +27,25 @@ DATA_BYTES = 290e6          # the notebooks' 2,000-motion dataset (``make data``
 OK, WARN, FAIL = "✅", "⚠️", "❌"
 
 
+def sample_seconds(repeat: int = 2) -> float:
+    """The best of ``repeat`` DDIM-10 samplings of 4 motions of 100 frames with the shipped ``mdm_t2m``."""
+    from . import zoo
+    model = zoo.load("mdm_t2m")
+    captions = ["a person walks forward"] * 4
+    model.sample(captions, [100] * 4, steps=1)            # loads the text encoder
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        model.sample(captions, [100] * 4, steps=10)
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def speed() -> dict:
+    """This machine's speed: the sampling probe (what the estimates scale by) and the matmul rate."""
+    return {"sample_seconds": round(sample_seconds(), 3), "matmul_gflops": round(matmul_gflops(), 1)}
+
+
 def matmul_gflops(size: int = 1024, repeat: int = 5) -> float:
     """The best of ``repeat`` float32 ``size`` x ``size`` matrix products, in GFLOP/s (2 n^3 per product)."""
     a = torch.randn(size, size, generator=torch.Generator().manual_seed(0))
@@ -38,23 +58,23 @@ def matmul_gflops(size: int = 1024, repeat: int = 5) -> float:
     return 2 * size ** 3 / best / 1e9
 
 
-def record_timings(done: list[dict], gflops: float, profile: str = "full") -> Path | None:
+def record_timings(done: list[dict], measured: dict, profile: str = "full") -> Path | None:
     """Store the seconds of a run of ``profile`` (records of ``runner.run_notebooks``) with the machine's
-    matrix-multiply rate; notebooks not run keep their earlier figure. Only runs without a failure count."""
+    :func:`speed`; notebooks not run keep their earlier figure. Only runs without a failure count."""
     import datetime
 
     from .atomic import write_text
     if not done or any(r["error"] for r in done):
         return None
     old = json.loads(TIMINGS.read_text()) if TIMINGS.is_file() else {}
-    if old.get("matmul_gflops") and abs(old["matmul_gflops"] / gflops - 1) > 0.25:
+    if old.get("sample_seconds") and abs(old["sample_seconds"] / measured["sample_seconds"] - 1) > 0.25:
         old = {}              # another machine: do not mix its figures with these
     entry = {k: old.get(k, {"seconds": {}}) for k in ("full", "smoke")}
     entry[profile] = {"seconds": dict(sorted({**entry[profile]["seconds"],
                                               **{r["notebook"].name: round(r["seconds"], 1) for r in done}}.items())),
                       "date": datetime.date.today().isoformat()}
-    entry.update(matmul_gflops=round(gflops, 1), machine=f"{platform.machine()} CPU ({os.cpu_count()} cores), "
-                                                         f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    entry.update(measured, machine=f"{platform.machine()} CPU ({os.cpu_count()} cores), torch {torch.__version__}, "
+                                   f"{torch.get_num_threads()} threads")
     return write_text(TIMINGS, json.dumps(entry, indent=2) + "\n")
 
 
@@ -102,7 +122,7 @@ def update_headers(paths=None) -> list[Path]:
     return changed
 
 
-def _checks(gflops: float) -> list[tuple[str, str, str]]:
+def _checks(measured: dict) -> list[tuple[str, str, str]]:
     """(status, what, advice) for each check."""
     out = []
     py = platform.python_version_tuple()
@@ -114,14 +134,21 @@ def _checks(gflops: float) -> list[tuple[str, str, str]]:
     threads = torch.get_num_threads()
     out.append((OK if threads >= 2 else WARN, f"{os.cpu_count()} CPU cores, torch uses {threads} threads",
                 "" if threads >= 2 else "one thread: every notebook takes about twice as long"))
-    out.append((OK, f"float32 matrix multiply: {gflops:.0f} GFLOP/s", ""))
-    for module, why in [("jupyterlab", "make lab"), ("ipywidgets", "the 3D player"), ("pythreejs", "the 3D player"),
-                        ("papermill", "make / humous notebooks"), ("trimesh", "notebook 05"), ("networkx", "notebook 05")]:
+    out.append((OK, f"one small sampling (4 motions, DDIM-10) in {measured['sample_seconds']:.2f} s; float32 matrix "
+                    f"multiply {measured['matmul_gflops']:.0f} GFLOP/s", ""))
+    for module, why, want in [("jupyterlab", "make lab", None), ("jupyterlab_widgets", "the widgets in JupyterLab", None),
+                              ("ipywidgets", "the 3D player", "8.1.1"), ("pythreejs", "the 3D player", "2.4.2"),
+                              ("papermill", "make / humous notebooks", None), ("trimesh", "notebook 05", None),
+                              ("networkx", "notebook 05", None), ("nbgrader", "humous handout", None)]:
         try:
-            importlib.import_module(module)
-            out.append((OK, f"{module} imports", ""))
+            version = getattr(importlib.import_module(module), "__version__", "?")
         except ImportError:
             out.append((FAIL, f"{module} is missing", f"needed by {why}: run `make install`"))
+            continue
+        old = want is not None and _version(version) < _version(want)
+        out.append((WARN if old else OK, f"{module} {version}", f"{why} needs {want} or later" if old else ""))
+    out.append(_text_encoder_check())
+    out.append(_player_check())
     try:
         from jupyter_client.kernelspec import KernelSpecManager
         found = "python3" in KernelSpecManager().find_kernel_specs()
@@ -142,6 +169,41 @@ def _checks(gflops: float) -> list[tuple[str, str, str]]:
     return out
 
 
+def _version(v: str) -> tuple:
+    return tuple(int(x) for x in v.split(".")[:3] if x.isdigit())
+
+
+def _text_encoder_check() -> tuple[str, str, str]:
+    """The sentence encoder loads and encodes with the network switched off for Hugging Face."""
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    try:
+        from .text import get_text_encoder
+        emb = get_text_encoder("minilm").encode(["a person walks"])
+        return OK, f"the text encoder loads offline ({tuple(emb.shape)[-1]}-d)", ""
+    except Exception as e:  # any failure here means notebook 01 fails the same way
+        return FAIL, "the text encoder does not load offline", f"{type(e).__name__}: {e}"[:300]
+
+
+def _player_check() -> tuple[str, str, str]:
+    """One 3D player built and written to HTML with its widget state (what an exported notebook needs)."""
+    import tempfile
+
+    import numpy as np
+    try:
+        from ipywidgets.embed import embed_minimal_html
+
+        from .viz.player import build_player
+        widget = build_player(np.zeros((4, 22, 3)) + np.linspace(0, 1, 22)[None, :, None])[0]
+        with tempfile.TemporaryDirectory() as d:
+            path = Path(d) / "player.html"
+            embed_minimal_html(str(path), views=[widget], title="player")
+            ok = "jupyter-threejs" in path.read_text()
+        return (OK, "the 3D player renders to HTML", "") if ok else \
+            (FAIL, "the 3D player's HTML has no three.js widget", "reinstall pythreejs (make install)")
+    except Exception as e:
+        return FAIL, "the 3D player does not build", f"{type(e).__name__}: {e}"[:300]
+
+
 def _checkpoint_checks() -> list[tuple[str, str, str]]:
     from . import zoo
     try:
@@ -159,29 +221,37 @@ def _checkpoint_checks() -> list[tuple[str, str, str]]:
     return [(OK, f"{len(names)} shipped checkpoints, sha256 as in the manifest", "")]
 
 
-def estimates(gflops: float) -> dict[str, float] | None:
-    """Seconds each notebook's full profile should take here, from :data:`TIMINGS`; None if nothing is recorded."""
+def estimates(measured: dict) -> dict[str, dict[str, float]] | None:
+    """Seconds each notebook should take here, ``{profile: {notebook: seconds}}``, from :data:`TIMINGS`;
+    None until a run is recorded."""
     if not TIMINGS.is_file():
         return None
     t = json.loads(TIMINGS.read_text())
-    scale = t["matmul_gflops"] / gflops
-    return {name: s * scale for name, s in t.get("full", {}).get("seconds", {}).items()} or None
+    scale = measured["sample_seconds"] / t["sample_seconds"]
+    out = {p: {name: s * scale for name, s in t.get(p, {}).get("seconds", {}).items()} for p in ("full", "smoke")}
+    return out if out["full"] or out["smoke"] else None
 
 
-def report(gflops: float | None = None) -> tuple[str, int]:
+def report(measured: dict | None = None) -> tuple[str, int]:
     """The doctor's text and exit code (1 when a check fails)."""
-    gflops = matmul_gflops() if gflops is None else gflops
-    rows = _checks(gflops)
+    measured = speed() if measured is None else measured
+    rows = _checks(measured)
     lines = [f"{status} {what}" + (f"\n     {advice}" if advice else "") for status, what, advice in rows]
-    est = estimates(gflops)
+    est = estimates(measured)
     if est:
         t = json.loads(TIMINGS.read_text())
-        lines.append(f"\nFull-profile time per notebook here (the recorded run on {t['machine']}, "
-                     f"{t['matmul_gflops']:.0f} GFLOP/s, scaled by this machine's rate):")
-        lines += [f"  {name:40s} {s / 60:5.1f} min" for name, s in est.items()]
-        total = sum(est.values()) / 60
-        lines.append(f"  {'all of them (make)':40s} {total:5.1f} min")
+        names = sorted(set(est["full"]) | set(est["smoke"]))
+        lines.append(f"\nExpected time here (the recorded runs on {t['machine']}, scaled by this machine's sampling speed):")
+        lines.append(f"  {'notebook':40s} {'full':>9s} {'smoke':>9s}")
+        fmt = lambda d, n: f"{d[n] / 60:6.1f} min" if n in d else f"{'-':>9s}"
+        lines += [f"  {n:40s} {fmt(est['full'], n)} {fmt(est['smoke'], n)}" for n in names]
+        total = sum(est["full"].values()) / 60
+        lines.append(f"  {'all of them':40s} {total:6.1f} min {sum(est['smoke'].values()) / 60:6.1f} min")
         if total > 40:
-            lines.append(f"{WARN} slow machine: run `make PROFILE=smoke` to check it works, and open the notebooks "
-                         "with their smoke parameters (notebooks/params/*.smoke.yaml) during the workshop")
-    return "\n".join(lines), int(any(status == FAIL for status, _, _ in rows))
+            lines.append(f"{WARN} recommended profile: smoke (the full one takes over 40 minutes here): "
+                         "`make PROFILE=smoke`, and the smoke parameters in notebooks/params/*.smoke.yaml")
+        else:
+            lines.append(f"{OK} recommended profile: full")
+    failed = [what for status, what, _ in rows if status == FAIL]
+    lines.append("\nready" if not failed else f"\nnot ready: fix {len(failed)} problem(s) marked ❌ above")
+    return "\n".join(lines), int(bool(failed))

@@ -4,11 +4,15 @@ from pathlib import Path
 
 from humous_lite import doctor, zoo
 
+SPEED = {"sample_seconds": 1.0, "matmul_gflops": 50.0}
+
 
 def test_report_on_this_machine_and_a_broken_checkpoint(monkeypatch):
-    text, code = doctor.report(gflops=50.0)
+    text, code = doctor.report(SPEED)
     assert code == 0, text
     assert "shipped checkpoints, sha256 as in the manifest" in text and "50 GFLOP/s" in text
+    assert "the text encoder loads offline" in text and "the 3D player renders to HTML" in text
+    assert text.rstrip().endswith("ready")
     real = zoo._shipped
 
     def broken(name):
@@ -16,8 +20,9 @@ def test_report_on_this_machine_and_a_broken_checkpoint(monkeypatch):
             raise ValueError("sha256 differs from the manifest")
         return real(name)
     monkeypatch.setattr(zoo, "_shipped", broken)
-    text, code = doctor.report(gflops=50.0)
+    text, code = doctor.report(SPEED)
     assert code == 1 and "❌ 1 of" in text and "spatial_cycle: sha256 differs" in text
+    assert text.rstrip().endswith("not ready: fix 1 problem(s) marked ❌ above")
 
 
 def test_a_missing_package_fails(monkeypatch):
@@ -29,24 +34,29 @@ def test_a_missing_package_fails(monkeypatch):
             raise ImportError(name)
         return real(name, *a)
     monkeypatch.setattr(importlib, "import_module", no_trimesh)
-    text, code = doctor.report(gflops=50.0)
+    text, code = doctor.report(SPEED)
     assert code == 1 and "❌ trimesh is missing" in text and "notebook 05" in text
 
 
 def test_timings_are_recorded_and_scaled(monkeypatch, tmp_path):
     monkeypatch.setattr(doctor, "TIMINGS", tmp_path / "timings.json")
-    assert doctor.estimates(10.0) is None
+    assert doctor.estimates(SPEED) is None
+    here = {"sample_seconds": 2.0, "matmul_gflops": 100.0}
     run = [{"notebook": Path("01_x.ipynb"), "seconds": 60.0, "error": None}]
-    assert doctor.record_timings(run + [{"notebook": Path("02_y.ipynb"), "seconds": 1.0, "error": "boom"}], 100.0) is None
-    doctor.record_timings(run, 100.0)
-    doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 30.0, "error": None}], 110.0)
-    assert json.loads((tmp_path / "timings.json").read_text())["full"]["seconds"] == {"01_x.ipynb": 60.0, "02_y.ipynb": 30.0}
-    est = doctor.estimates(55.0)                      # half the recorded rate: twice the time
-    assert abs(est["01_x.ipynb"] - 120.0) < 1e-9
-    doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 5.0, "error": None}], 400.0)   # another machine
-    assert json.loads((tmp_path / "timings.json").read_text())["full"]["seconds"] == {"02_y.ipynb": 5.0}
-    text, _ = doctor.report(gflops=40.0)
-    assert "all of them (make)" in text and "0.8 min" in text    # 5 s at 400 GFLOP/s is 50 s at 40
+    assert doctor.record_timings(run + [{"notebook": Path("02_y.ipynb"), "seconds": 1.0, "error": "boom"}], here) is None
+    doctor.record_timings(run, here)
+    doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 30.0, "error": None}], {**here, "sample_seconds": 2.2})
+    doctor.record_timings([{"notebook": Path("01_x.ipynb"), "seconds": 6.0, "error": None}], here, "smoke")
+    t = json.loads((tmp_path / "timings.json").read_text())
+    assert t["full"]["seconds"] == {"01_x.ipynb": 60.0, "02_y.ipynb": 30.0} and t["smoke"]["seconds"] == {"01_x.ipynb": 6.0}
+    est = doctor.estimates({"sample_seconds": 4.4, "matmul_gflops": 1.0})   # twice as slow: twice the time
+    assert abs(est["full"]["01_x.ipynb"] - 120.0) < 1e-9 and abs(est["smoke"]["01_x.ipynb"] - 12.0) < 1e-9
+    doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 5.0, "error": None}], {"sample_seconds": 0.5, "matmul_gflops": 400.0})
+    assert json.loads((tmp_path / "timings.json").read_text())["full"]["seconds"] == {"02_y.ipynb": 5.0}   # another machine
+    text, _ = doctor.report({"sample_seconds": 5.0, "matmul_gflops": 40.0})
+    assert "all of them" in text and "0.8 min" in text and "recommended profile: full" in text   # 5 s x 10
+    text, _ = doctor.report({"sample_seconds": 300.0, "matmul_gflops": 1.0})
+    assert "recommended profile: smoke" in text
 
 
 def test_matmul_rate_is_positive():
@@ -62,9 +72,13 @@ def test_headers_carry_the_recorded_times(monkeypatch, tmp_path):
     nb = tmp_path / src.name
     shutil.copy(src, nb)
     assert doctor.update_headers([nb]) == []       # nothing recorded yet
-    doctor.record_timings([{"notebook": Path(src.name), "seconds": 150.0, "error": None}], 40.0, "full")
-    doctor.record_timings([{"notebook": Path(src.name), "seconds": 21.0, "error": None}], 40.0, "smoke")
+    doctor.record_timings([{"notebook": Path(src.name), "seconds": 150.0, "error": None}], SPEED, "full")
+    doctor.record_timings([{"notebook": Path(src.name), "seconds": 21.0, "error": None}], SPEED, "smoke")
     assert doctor.update_headers([nb]) == [nb]
     head = "".join(json.loads(nb.read_text())["cells"][0]["source"])
     assert head.count("**Time:**") == 1 and "full profile 2.5 minutes, smoke profile 21 s" in head
     assert "**Prerequisites:**" in head and doctor.update_headers([nb]) == []   # idempotent
+
+
+def test_sampling_probe_is_quick():
+    assert 0 < doctor.sample_seconds(repeat=1) < 60

@@ -12,6 +12,8 @@ instead of moving the target.
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from ..skeleton import FPS, KINEMATIC_CHAINS, PARENTS
@@ -75,7 +77,7 @@ def layout_offsets(motions: list[np.ndarray], spacing: float) -> list[np.ndarray
 
 def build_player(motions, titles=None, hints=None, trajectories=True, fps: int = FPS, spacing: float = 0.8,
                  width: int = 720, height: int = 420, loop: bool = True, side_by_side: bool = True,
-                 extra_objects=(), extent: float | None = None, grid: bool = True):
+                 extra_objects=(), extent: float | None = None, grid: bool = True, strip: bool | None = None):
     """Build the widgets; returns ``(box, parts)`` where ``parts`` exposes the scene, clip, action, slider.
 
     Args:
@@ -88,6 +90,9 @@ def build_player(motions, titles=None, hints=None, trajectories=True, fps: int =
             their own coordinates (motions inside a scene, see :mod:`humous_lite.viz.scene_view`).
         extra_objects: further pythreejs objects for the scene (furniture, paths).
         extent: size of the view in metres (default: from the motions).
+        strip: add a matplotlib frame strip of each motion under the player (a PNG in the widget, which
+            survives printing and static exports where the WebGL canvas does not). Default: on, unless the
+            environment variable ``HUMOUS_PRINT_STRIP`` is "0".
     """
     import ipywidgets as W
     import pythreejs as p3
@@ -168,10 +173,32 @@ def build_player(motions, titles=None, hints=None, trajectories=True, fps: int =
     header = []
     if titles:
         header = [W.HTML(" &nbsp;|&nbsp; ".join(f"<b>{t}</b>" for t in titles))]
-    box = W.VBox(header + [renderer, action, slider])
+    strip = os.environ.get("HUMOUS_PRINT_STRIP", "1") != "0" if strip is None else strip
+    box = W.VBox(header + [renderer, action, slider] + ([_strip_image(motions, titles, hints)] if strip else []))
     parts = {"scene": scene, "renderer": renderer, "clip": clip, "action": action, "slider": slider,
              "offsets": offsets, "tracks": tracks, "camera": camera}
     return box, parts
+
+
+def _strip_image(motions, titles, hints):
+    """A PNG image widget of every motion's frame strip, stacked (for print)."""
+    import io
+
+    import ipywidgets as W
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    from .static import plot_frame_strip
+    with matplotlib.rc_context({"backend": "Agg"}):
+        fig, axes = plt.subplots(len(motions), 1, figsize=(9, 1.7 * len(motions)), squeeze=False, dpi=60)
+        for k, m in enumerate(motions):
+            plot_frame_strip(np.asarray(m), ax=axes[k, 0], title=titles[k] if titles else None,
+                             hints=hints[k] if hints is not None else None)
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png")
+        plt.close(fig)
+    return W.Image(value=buf.getvalue(), format="png", layout=W.Layout(max_width="720px"))
 
 
 def show_motion(motions, backend: str = "auto", **kwargs):
