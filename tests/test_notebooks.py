@@ -64,3 +64,13 @@ def test_every_self_check_passes_in_the_instructor_copy(nb, executed_notebooks):
     for c in checks:
         text = "".join(o.get("text", "") for o in c.get("outputs", []))
         assert "✅" in text and "Not attempted" not in text, (nb.name, text)
+
+
+@pytest.mark.parametrize("nb", NBS, ids=lambda p: p.stem)
+def test_defaults_are_the_full_profile(nb):
+    """Opened in JupyterLab, a notebook runs what `make` runs: its parameter defaults equal its full profile."""
+    import ast
+    declared = pm.inspect_notebook(str(nb))
+    full = yaml.safe_load((NOTEBOOKS / "params" / f"{nb.stem}.full.yaml").read_text())
+    differ = {k: (declared[k]["default"], v) for k, v in full.items() if ast.literal_eval(declared[k]["default"]) != v}
+    assert not differ, f"{nb.name}: defaults differ from the full profile: {differ}"
