@@ -141,7 +141,7 @@ def train_evaluator(config: EvaluatorTrainConfig = EvaluatorTrainConfig(), model
                     progress: bool = True) -> tuple[Evaluator, dict]:
     """Train the evaluator on the training split of ``config.data``; returns the model and a payload."""
     from .data.humanml3d import HumanML3D
-    from .train import resolve_data
+    from .data.spec import resolve_data
     root = resolve_data(config.data)
     ds = HumanML3D(root, "train", seed=config.seed)
     torch.manual_seed(config.seed)
@@ -184,7 +184,7 @@ def train_evaluator(config: EvaluatorTrainConfig = EvaluatorTrainConfig(), model
 
 
 def save_evaluator(payload: dict, path: str | os.PathLike) -> Path:
-    from .train import save_checkpoint
+    from .checkpoint_io import save_checkpoint
     path = Path(path)
     save_checkpoint(path, payload)  # temporary file, then rename
     return path
@@ -192,7 +192,7 @@ def save_evaluator(payload: dict, path: str | os.PathLike) -> Path:
 
 def load_evaluator(path: str | os.PathLike, sha256: str | None = None) -> Evaluator:
     """An evaluator file (weights only, sha256 checked; see ``checkpoint_io``)."""
-    from .train import load_checkpoint
+    from .checkpoint_io import load_checkpoint
     ck = load_checkpoint(path, sha256=sha256)
     if ck.get("kind") != "evaluator":
         raise ValueError(f"{path}: not an evaluator checkpoint (kind {ck.get('kind')!r})")

@@ -31,6 +31,7 @@ from tqdm.auto import tqdm
 from .checkpoint_io import load_checkpoint as _load_checked
 from .checkpoint_io import save_checkpoint
 from .data.hints import Hint, hint_statistics, protocol_hints, training_hints
+from .data.spec import resolve_data  # noqa: F401  (also imported from here by notebooks and benchmarks)
 from .data.humanml3d import HumanML3D, collate
 from .diffusion import GaussianDiffusion
 from .models.controlnet import SpatialMDM
@@ -104,21 +105,6 @@ def load_checkpoint(path, expect_config: MDMConfig | None = None, sha256: str | 
         if diff:
             raise CheckpointMismatch(f"checkpoint {path} does not match the model config:\n  " + "\n  ".join(diff))
     return ckpt
-
-
-def resolve_data(spec: str, cache_root: Path | None = None) -> Path:
-    """A HumanML3D folder for ``spec``; "synthetic:N:S" is generated once into ``data/`` of the checkout."""
-    if spec.startswith("synthetic:"):
-        _, n, seed = spec.split(":")
-        from .data.synthetic import GENERATOR_VERSION, build_dataset
-        root = (cache_root or Path(__file__).resolve().parents[1] / "data") / f"synthetic-v{GENERATOR_VERSION}-n{n}-s{seed}"
-        if not (root / "all.txt").is_file():
-            build_dataset(root, int(n), seed=int(seed), overwrite=True)
-        return root
-    root = Path(spec)
-    if not root.is_dir():
-        raise FileNotFoundError(f"data: {spec!r} is neither a folder nor 'synthetic:<num>:<seed>'")
-    return root
 
 
 def lr_at(step: int, cfg: TrainConfig) -> float:

@@ -266,3 +266,21 @@ def _segment(caption, piece, corners, speed, interval, prev_yaw, pelvis_height, 
         pos[held, action.joint_index] = action.position
     return Segment(caption, length, piece[0].copy(), yaw, pos, mask, piece, action, action_frame,
                    [f for f in frames if f < length])
+
+
+def default_action_points():
+    """Four action points in :func:`~humous_lite.scene.rooms.furnished_room`, and a start: sit in front of the sofa, wave at the
+    shelf, reach over the table, crouch in the open corner. Returns ``(start_xz, [ActionPoint, ...])``.
+
+    Targets for hands sit 0.25 to 0.3 m beyond the nearest free standing spot, within arm's reach; the
+    sitting target is half a metre in front of the sofa's inflated footprint, because the root may not
+    enter it and the synthetic "sit" moves the pelvis back as it sits (a first layout 0.2 m from the
+    footprint put 23 frames of the root inside it; one with the reach target 0.37 m out leaned into the
+    table).
+    """
+    return (3.0, 2.0), [
+        ActionPoint("pelvis", (-2.4, 0.50, -1.15), "a person sits down and stands back up"),
+        ActionPoint("right_wrist", (-3.45, 1.55, 1.2), "a person waves with the right hand"),
+        ActionPoint("right_wrist", (0.72, 0.95, 0.8), "a person reaches forward with the right hand"),
+        ActionPoint("head", (2.8, 1.15, -1.8), "a person crouches down"),
+    ]

@@ -79,7 +79,7 @@ def _place(parts, x, z, yaw):
 def furnished_room() -> trimesh.Scene:
     """The built-in 8 m x 6 m living room: a table with two chairs, a sofa and a shelf.
 
-    Its free floor is connected, and the action points of :func:`default_action_points` sit at the sofa,
+    Its free floor is connected, and the action points of :func:`~humous_lite.scene.plan.default_action_points` sit at the sofa,
     the shelf, the table and a chair.
     """
     scene = trimesh.Scene()
@@ -177,22 +177,3 @@ def export_glb(scene: trimesh.Scene, path: str | os.PathLike, root_path: np.ndar
     with atomic_path(path) as tmp:
         tmp.write_bytes(out.export(file_type="glb"))
     return Path(path)
-
-
-def default_action_points():
-    """Four action points in :func:`furnished_room`, and a start: sit in front of the sofa, wave at the
-    shelf, reach over the table, crouch in the open corner. Returns ``(start_xz, [ActionPoint, ...])``.
-
-    Targets for hands sit 0.25 to 0.3 m beyond the nearest free standing spot, within arm's reach; the
-    sitting target is half a metre in front of the sofa's inflated footprint, because the root may not
-    enter it and the synthetic "sit" moves the pelvis back as it sits (a first layout 0.2 m from the
-    footprint put 23 frames of the root inside it; one with the reach target 0.37 m out leaned into the
-    table).
-    """
-    from .plan import ActionPoint
-    return (3.0, 2.0), [
-        ActionPoint("pelvis", (-2.4, 0.50, -1.15), "a person sits down and stands back up"),
-        ActionPoint("right_wrist", (-3.45, 1.55, 1.2), "a person waves with the right hand"),
-        ActionPoint("right_wrist", (0.72, 0.95, 0.8), "a person reaches forward with the right hand"),
-        ActionPoint("head", (2.8, 1.15, -1.8), "a person crouches down"),
-    ]
