@@ -55,11 +55,10 @@ def _stub(args):
 
 
 def _notebooks(args):
+    from .doctor import record_timings, speed
     from .full_check import RECORD, fingerprint, record
     from .runner import run_notebooks
-    before = fingerprint()
-    from .doctor import record_timings, speed
-    measured = speed()
+    before, measured = fingerprint(), speed()
     done = run_notebooks(args.profile, Path(args.out).resolve(), args.only, args.timeout, progress=not args.no_progress)
     print("\nexecuted notebooks:")
     for r in done:

@@ -73,8 +73,9 @@ def record_timings(done: list[dict], measured: dict, profile: str = "full") -> P
     entry[profile] = {"seconds": dict(sorted({**entry[profile]["seconds"],
                                               **{r["notebook"].name: round(r["seconds"], 1) for r in done}}.items())),
                       "date": datetime.date.today().isoformat()}
-    entry.update(measured, machine=f"{platform.machine()} CPU ({os.cpu_count()} cores), torch {torch.__version__}, "
-                                   f"{torch.get_num_threads()} threads")
+    entry.update(measured, cores=os.cpu_count(),
+                 machine=f"{platform.machine()} CPU ({os.cpu_count()} cores), torch {torch.__version__}, "
+                         f"{torch.get_num_threads()} threads")
     return write_text(TIMINGS, json.dumps(entry, indent=2) + "\n")
 
 
@@ -93,7 +94,7 @@ def time_line(name: str) -> str | None:
     line = f"**Time:** full profile {_duration(full['seconds'][name])}"
     if name in smoke.get("seconds", {}):
         line += f", smoke profile {_duration(smoke['seconds'][name])}"
-    cores = os.cpu_count()
+    cores = t.get("cores", "?")
     return line + f" on a {cores}-core CPU (stored figures, measured {full['date']}; `humous doctor` estimates them for your machine)."
 
 

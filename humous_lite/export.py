@@ -28,7 +28,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import skeleton as sk
-from .atomic import write_text
+from .atomic import atomic_path, write_text
+from .checks import as_int
 
 EULER_ORDER = "ZXY"   # the most common BVH channel order (CMU, Mixamo), intrinsic
 
@@ -84,7 +85,10 @@ def _pelvis(j: np.ndarray) -> Rotation:
 
 def global_rotations(joints: np.ndarray) -> list[Rotation]:
     """Per joint of :data:`NAMES`, the rotations ``(N,)`` that orient its child bones in each frame."""
-    j = _check(joints)
+    return _global_rotations(_check(joints))
+
+
+def _global_rotations(j: np.ndarray) -> list[Rotation]:
     kids, n = _children(), len(j)
     rot: list[Rotation | None] = [None] * len(NAMES)
     rot[0] = _pelvis(j)
@@ -112,7 +116,11 @@ def rest_offsets(joints: np.ndarray, rotations: list[Rotation]) -> np.ndarray:
     one rigid body do not sit on HumanML3D's idealised axes. ``spine_base`` sits on the pelvis and turns the
     spine on its own, because a motion's spine may turn apart from its hips (the synthetic generator's
     does), which no single pelvis rotation could follow."""
-    j, kids = _check(joints), _children()
+    return _rest_offsets(_check(joints), rotations)
+
+
+def _rest_offsets(j: np.ndarray, rotations: list[Rotation]) -> np.ndarray:
+    kids = _children()
     offsets = np.zeros((len(NAMES), 3))
     for joint in range(1, len(NAMES)):
         parent = PARENTS[joint]
@@ -137,15 +145,21 @@ def forward_kinematics(root: np.ndarray, rotations: list[Rotation], offsets: np.
     return out
 
 
+def _solve(joints) -> tuple[np.ndarray, np.ndarray, list[Rotation]]:
+    """Validated joints ``(N, 23, 3)``, the rest offsets ``(23, 3)`` and each joint's local rotations ``(N,)``."""
+    j = _check(joints)
+    rot = _global_rotations(j)
+    local = [rot[0]] + [rot[PARENTS[k]].inv() * rot[k] for k in range(1, len(NAMES))]
+    return j, _rest_offsets(j, rot), local
+
+
 def to_bvh(joints, fps: int = sk.FPS, scale: float = 100.0) -> str:
     """The text of a BVH file for global joints ``(N, 22, 3)`` in metres (``scale`` 100: centimetres in the file)."""
-    j = _check(joints)
     if not scale > 0 or not np.isfinite(scale):
         raise ValueError(f"scale: expected a positive number (file units per metre), got {scale!r}")
-    if isinstance(fps, bool) or not isinstance(fps, (int, np.integer)) or fps < 1:
-        raise ValueError(f"fps: expected a positive integer (frames per second), got {fps!r}")
-    rot = global_rotations(joints)
-    offsets = rest_offsets(joints, rot) * scale
+    fps = as_int(fps, "fps", minimum=1)
+    j, offsets, local = _solve(joints)
+    offsets = offsets * scale
     kids = _children()
     lines = ["HIERARCHY"]
 
@@ -169,7 +183,6 @@ def to_bvh(joints, fps: int = sk.FPS, scale: float = 100.0) -> str:
 
     joint_block(0, 0)
     order = _depth_first(kids)
-    local = [rot[0]] + [rot[PARENTS[k]].inv() * rot[k] for k in range(1, len(NAMES))]
     euler = np.stack([local[k].as_euler(EULER_ORDER, degrees=True) for k in order], 1)   # (N, 23, 3)
     frames = np.concatenate([j[:, 0] * scale, euler.reshape(len(j), -1)], 1)
     lines += ["MOTION", f"Frames: {len(j)}", f"Frame Time: {1.0 / fps:.8f}"]
@@ -206,13 +219,9 @@ def save_glb(joints, path, fps: int = sk.FPS) -> Path:
     path = Path(path)
     if path.suffix.lower() != ".glb":
         raise ValueError(f"path: expected a file name ending in .glb, got {str(path)!r}")
-    if isinstance(fps, bool) or not isinstance(fps, (int, np.integer)) or fps < 1:
-        raise ValueError(f"fps: expected a positive integer (frames per second), got {fps!r}")
-    j = _check(joints)
-    rot = global_rotations(joints)
-    offsets = rest_offsets(joints, rot)
+    fps = as_int(fps, "fps", minimum=1)
+    j, offsets, local = _solve(joints)
     kids, n = _children(), len(j)
-    local = [rot[0]] + [rot[PARENTS[k]].inv() * rot[k] for k in range(1, len(NAMES))]
     blob, views, accessors = bytearray(), [], []
 
     def add(array: np.ndarray, kind: str, target=None, minmax: bool = False) -> int:
@@ -250,7 +259,6 @@ def save_glb(joints, path, fps: int = sk.FPS) -> Path:
                    meshes=meshes, accessors=accessors, bufferViews=views, buffers=[g.Buffer(byteLength=len(blob))],
                    animations=[g.Animation(name="motion", samplers=samplers, channels=channels)])
     gltf.set_binary_blob(bytes(blob))
-    from .atomic import atomic_path
     with atomic_path(path) as tmp:
         gltf.save_binary(str(tmp))
     return path

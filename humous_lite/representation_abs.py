@@ -75,10 +75,15 @@ def abs_normalizer(joints: list[np.ndarray]) -> Normalizer:
 
 
 @torch.no_grad()
+def joints_batch_to_abs(joints: torch.Tensor, mask: torch.Tensor, absolute: Normalizer) -> torch.Tensor:
+    """Global joints ``(B, N, 22, 3)`` to normalised absolute features ``(B, N, 66)``; padding frames stay zero."""
+    return absolute.normalize(joints_to_abs(joints)) * mask[..., None].to(joints.dtype)
+
+
+@torch.no_grad()
 def features_batch_to_abs(x0: torch.Tensor, mask: torch.Tensor, features: Normalizer, absolute: Normalizer) -> torch.Tensor:
     """A normalised batch of HumanML3D features ``(B, N, 263)`` to normalised absolute features ``(B, N, 66)``.
 
     Each clip is lifted with T from its own first frame (a random crop starts at the origin facing +Z,
     like the hints that the evaluation draws), and padding frames stay zero."""
-    joints = features_to_joints(features.denormalize(x0))
-    return absolute.normalize(joints_to_abs(joints)) * mask[..., None].to(x0.dtype)
+    return joints_batch_to_abs(features_to_joints(features.denormalize(x0)), mask, absolute)

@@ -38,7 +38,7 @@ from .models.controlnet import SpatialMDM
 from .models.mdm import MDM, MDMConfig
 from .representation import FEATURE_BLOCKS, Normalizer, features_to_joints, features_to_joints_np
 from .skeleton import CONTACT_JOINTS, FPS
-from .representation_abs import REPRESENTATIONS, abs_normalizer, features_batch_to_abs, to_joints
+from .representation_abs import REPRESENTATIONS, abs_normalizer, joints_batch_to_abs, to_joints
 from .schedules import warmup_then_cosine
 from .text import get_text_encoder
 
@@ -328,10 +328,11 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         batch = collate([dataset[i] for i in idx])
         frames = int(math.ceil(int(batch["length"].max()) / 4) * 4)
         x0, mask = batch["motion"][:, :frames], batch["mask"][:, :frames]
-        if absolute:  # gt joints first: the hints come from the clip's features, whatever the model predicts
+        if absolute or spatial is not None:  # the clip's joints: the hints, and an absolute model's target
             with torch.no_grad():
                 gt = features_to_joints(dataset.normalizer.denormalize(x0))
-            x0 = features_batch_to_abs(x0, mask, dataset.normalizer, out_norm)
+        if absolute:
+            x0 = joints_batch_to_abs(gt, mask, out_norm)
         text = encoder.encode(batch["caption"]) if encoder.trainable else torch.stack([texts[c] for c in batch["caption"]])
         t = sample_timesteps(config.batch_size, diffusion.num_train_timesteps, config.t_sampling, gen)
         noise = torch.randn(x0.shape, generator=gen)
@@ -344,9 +345,6 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
                 loss = loss + config.pos_weight * geo["pos"] + config.vel_weight * geo["vel"] + config.foot_weight * geo["foot"]
                 running_geo.append([geo[k].item() for k in ("pos", "vel", "foot")])
         else:
-            if not absolute:
-                with torch.no_grad():
-                    gt = features_to_joints(dataset.normalizer.denormalize(x0))
             hint = HINT_SAMPLINGS[config.hint_sampling](gt, batch["length"], generator=gen)
             pred = model(xt, t, text, mask, hint=hint, generator=gen)
             loss = diff_loss = GaussianDiffusion.x0_loss(pred, x0, mask)

@@ -62,7 +62,7 @@ def test_bad_inputs_get_clear_errors(tmp_path):
         export.save_bvh(good, tmp_path / "clip.txt")
     with pytest.raises(ValueError, match="scale: expected a positive number"):
         export.to_bvh(good, scale=0)
-    with pytest.raises(ValueError, match="fps: expected a positive integer"):
+    with pytest.raises(ValueError, match="fps: expected an integer, got 20.5"):
         export.to_bvh(good, fps=20.5)
     assert not list(tmp_path.iterdir())
 

@@ -185,19 +185,18 @@ def _strip_image(motions, titles, hints):
     import io
 
     import ipywidgets as W
-    import matplotlib
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     from .static import plot_frame_strip
-    with matplotlib.rc_context({"backend": "Agg"}):
-        fig, axes = plt.subplots(len(motions), 1, figsize=(9, 1.7 * len(motions)), squeeze=False, dpi=60)
-        for k, m in enumerate(motions):
-            plot_frame_strip(np.asarray(m), ax=axes[k, 0], title=titles[k] if titles else None,
-                             hints=hints[k] if hints is not None else None)
-        fig.tight_layout()
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png")
-        plt.close(fig)
+    fig = Figure(figsize=(9, 1.7 * len(motions)), dpi=60)   # not pyplot: the notebook shows only the widget
+    FigureCanvasAgg(fig)
+    for k, (m, ax) in enumerate(zip(motions, fig.subplots(len(motions), 1, squeeze=False)[:, 0])):
+        plot_frame_strip(np.asarray(m), ax=ax, title=titles[k] if titles else None,
+                         hints=hints[k] if hints is not None else None)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
     return W.Image(value=buf.getvalue(), format="png", layout=W.Layout(max_width="720px"))
 
 

@@ -20,11 +20,12 @@ def save_animation(joints, path, fps: int = FPS, hints=None, elev: float = 15.0,
     """Write global joints ``(N, 22, 3)`` (metres, y up) as ``path`` (``.gif``, or ``.mp4`` when ffmpeg is installed).
 
     ``hints``: optional ``(positions (N, 22, 3), mask (N, 22))``. Written to a temporary file, then renamed."""
-    import matplotlib
-    import matplotlib.pyplot as plt
     from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     from ..atomic import atomic_path
+    from ..checks import as_int
 
     j = _check(joints)
     if not np.isfinite(j).all():
@@ -35,46 +36,45 @@ def save_animation(joints, path, fps: int = FPS, hints=None, elev: float = 15.0,
         raise ValueError(f"path: expected a file name ending in .gif or .mp4, got {str(path)!r}")
     if suffix == ".mp4" and shutil.which("ffmpeg") is None:
         raise ValueError("path: an .mp4 needs ffmpeg on the PATH, which is not installed here; write a .gif instead")
-    if isinstance(fps, bool) or not isinstance(fps, (int, np.integer)) or fps < 1:
-        raise ValueError(f"fps: expected a positive integer (frames per second), got {fps!r}")
+    fps = as_int(fps, "fps", minimum=1)
     if hints is not None:
         pos, mask = np.asarray(hints[0], dtype=np.float64), np.asarray(hints[1], dtype=bool)
         if pos.shape != j.shape or mask.shape != j.shape[:2]:
             raise ValueError(f"hints: expected (positions {j.shape}, mask {j.shape[:2]}), got {pos.shape} and {mask.shape}")
 
-    with matplotlib.rc_context({"backend": "Agg"}):
-        fig = plt.figure(figsize=(size, size), dpi=dpi)
-        ax = fig.add_subplot(projection="3d")
-        lo, hi = j.reshape(-1, 3).min(0), j.reshape(-1, 3).max(0)
-        centre, half = (lo + hi) / 2, max((hi - lo).max() / 2, 1.0)
-        # matplotlib's z axis is up: plot (x, z, y)
-        ax.set_xlim(centre[0] - half, centre[0] + half)
-        ax.set_ylim(centre[2] - half, centre[2] + half)
-        ax.set_zlim(0.0, 2 * half)
-        ax.view_init(elev=elev, azim=azim)
-        ax.set_box_aspect((1, 1, 1))
-        ax.set_axis_off()
-        gx, gz = np.meshgrid(np.linspace(centre[0] - half, centre[0] + half, 9), np.linspace(centre[2] - half, centre[2] + half, 9))
-        ax.plot_wireframe(gx, gz, np.zeros_like(gx), color="0.85", lw=0.5)
-        lines = [ax.plot([], [], [], color=c, lw=2)[0] for c in CHAIN_COLORS]
-        crosses = ax.plot([], [], [], "x", color="m", ms=8)[0]
-        title = ax.set_title("", fontsize=9)
+    # a Figure of its own (not pyplot): nothing is shown in a notebook, no global backend is touched
+    fig = Figure(figsize=(size, size), dpi=dpi)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(projection="3d")
+    lo, hi = j.reshape(-1, 3).min(0), j.reshape(-1, 3).max(0)
+    centre, half = (lo + hi) / 2, max((hi - lo).max() / 2, 1.0)
+    # matplotlib's z axis is up: plot (x, z, y)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[2] - half, centre[2] + half)
+    ax.set_zlim(0.0, 2 * half)
+    ax.view_init(elev=elev, azim=azim)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_axis_off()
+    gx, gz = np.meshgrid(np.linspace(centre[0] - half, centre[0] + half, 9), np.linspace(centre[2] - half, centre[2] + half, 9))
+    ax.plot_wireframe(gx, gz, np.zeros_like(gx), color="0.85", lw=0.5)
+    lines = [ax.plot([], [], [], color=c, lw=2)[0] for c in CHAIN_COLORS]
+    crosses = ax.plot([], [], [], "x", color="m", ms=8)[0]
+    title = ax.set_title("", fontsize=9)
 
-        def draw(f):
-            for line, chain in zip(lines, KINEMATIC_CHAINS):
-                p = j[f, list(chain)]
-                line.set_data_3d(p[:, 0], p[:, 2], p[:, 1])
-            if hints is not None and mask[f].any():
-                p = pos[f][mask[f]]
-                crosses.set_data_3d(p[:, 0], p[:, 2], p[:, 1])
-            else:
-                crosses.set_data_3d([], [], [])
-            title.set_text(f"t = {f / fps:.2f} s")
-            return [*lines, crosses, title]
+    def draw(f):
+        for line, chain in zip(lines, KINEMATIC_CHAINS):
+            p = j[f, list(chain)]
+            line.set_data_3d(p[:, 0], p[:, 2], p[:, 1])
+        if hints is not None and mask[f].any():
+            p = pos[f][mask[f]]
+            crosses.set_data_3d(p[:, 0], p[:, 2], p[:, 1])
+        else:
+            crosses.set_data_3d([], [], [])
+        title.set_text(f"t = {f / fps:.2f} s")
+        return [*lines, crosses, title]
 
-        anim = FuncAnimation(fig, draw, frames=len(j), blit=False)
-        writer = PillowWriter(fps=fps) if suffix == ".gif" else FFMpegWriter(fps=fps)
-        with atomic_path(path) as tmp:      # the temporary name keeps the suffix, which picks the format
-            anim.save(str(tmp), writer=writer)
-        plt.close(fig)
+    anim = FuncAnimation(fig, draw, frames=len(j), blit=False)
+    writer = PillowWriter(fps=fps) if suffix == ".gif" else FFMpegWriter(fps=fps)
+    with atomic_path(path) as tmp:      # the temporary name keeps the suffix, which picks the format
+        anim.save(str(tmp), writer=writer)
     return path
