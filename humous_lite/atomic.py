@@ -9,9 +9,16 @@ Temporaries are named ``.<stem>.tmp<pid><suffix>`` (folders ``.<name>.tmp<pid>``
 ``finally`` block and, when the process gets SIGTERM, by a handler that then lets the signal end the
 process as usual. What a SIGKILL leaves behind is swept at the next write to the same folder: only names of
 that pattern, and only those whose process is gone (another writer's live temporary is never touched).
+
+Files that belong together in one folder (weights and their manifest, a checkpoint and its checksum) are
+committed as a group: once all are written, a journal ``.humous-commit.json`` listing the renames is put in
+place (the commit point, itself one rename), the renames follow, and the journal is removed. A writer
+killed between two renames leaves the journal, and the next read or write of that folder
+(:func:`recover`) finishes the renames: the folder holds the old group or the new one, never a mix.
 """
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -21,6 +28,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 TEMP_NAME = re.compile(r"^\.(?P<stem>.+)\.tmp(?P<pid>\d+)(?P<suffix>\.[^.]+)?$")
+JOURNAL = ".humous-commit.json"
 _LIVE: set[Path] = set()  # this process's temporaries, for the SIGTERM handler
 
 
@@ -63,6 +71,44 @@ def sweep(folder) -> list[Path]:
     return gone
 
 
+def recover(folder) -> list[Path]:
+    """Finish the renames of a group that a killed writer committed in ``folder``; returns the targets."""
+    journal = Path(folder) / JOURNAL
+    if not journal.is_file():
+        return []
+    try:
+        pairs = json.loads(journal.read_text())
+    except (OSError, ValueError) as e:
+        raise OSError(f"{journal}: unreadable commit journal ({e}); remove it after checking the files it names") from e
+    done = []
+    for tmp, path in ((journal.parent / a, journal.parent / b) for a, b in pairs):
+        if tmp.exists():  # not yet renamed when the writer died
+            os.replace(tmp, path)
+            done.append(path)
+    journal.unlink()
+    return done
+
+
+def _commit(pairs: list[tuple[Path, Path]]):
+    """Rename ``(tmp, target)`` pairs as one step (see the module docstring)."""
+    folders = {path.parent for _, path in pairs}
+    if len(pairs) == 1 or len(folders) > 1:  # one rename is atomic by itself; a journal covers one folder
+        for tmp, path in pairs:
+            os.replace(tmp, path)
+        return
+    folder = folders.pop()
+    journal, journal_tmp = folder / JOURNAL, temp_path(folder / JOURNAL)
+    try:
+        journal_tmp.write_text(json.dumps([[tmp.name, path.name] for tmp, path in pairs]))
+        os.replace(journal_tmp, journal)  # the commit point: from here on the group is the new one
+    finally:
+        journal_tmp.unlink(missing_ok=True)
+    _LIVE.difference_update(tmp for tmp, _ in pairs)  # a SIGTERM now must not delete what recover needs
+    for tmp, path in pairs:
+        os.replace(tmp, path)
+    journal.unlink()
+
+
 def _on_sigterm(signum, frame):
     for p in list(_LIVE):
         _remove(p)
@@ -94,16 +140,16 @@ def atomic_paths(*paths, folder: bool = False):
     """Yield one temporary path per target; on a clean exit all are renamed onto their targets together.
 
     Used where files belong together (a checkpoint and its checksum): nothing is replaced until every
-    one of them is written, then the renames follow one another with no work in between.
+    one of them is written, then they are committed as one group (the journal of the module docstring).
     """
     paths = [Path(p) for p in paths]
     for parent in {p.parent for p in paths}:
         parent.mkdir(parents=True, exist_ok=True)
+        recover(parent)  # before the sweep: a committed group's temporaries are not leftovers
         sweep(parent)
     with staged([temp_path(p, folder) for p in paths]) as tmps:
         yield tmps
-        for tmp, path in zip(tmps, paths):
-            os.replace(tmp, path)
+        _commit(list(zip(tmps, paths)))
 
 
 @contextmanager

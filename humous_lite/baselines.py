@@ -25,9 +25,11 @@ from functools import lru_cache
 
 import torch
 
+from .checks import as_captions, as_lengths
 from .data.hints import Hint
 from .guidance import guided_ddim_sample
-from .refine import RefineConfig, refine
+from .refine import RefineConfig, initial_noise, refine
+from .seeding import generators, randn_tensor
 
 #: name -> (checkpoint, how: "refine" | "guidance" | "sample", RefineConfig overrides, spatial path)
 METHODS = {
@@ -54,25 +56,28 @@ def _model(name: str):
     return zoo.load(name)
 
 
-def generate(method: str, captions, lengths, hint: Hint, config: RefineConfig = RefineConfig(), seed: int = 0,
-             progress: bool = False) -> torch.Tensor:
+def generate(method: str, captions, lengths, hint: Hint, config: RefineConfig = RefineConfig(),
+             seed: int | list[int] = 0, progress: bool = False) -> torch.Tensor:
     """Joints ``(B, N, 22, 3)`` of ``method`` for the captions, lengths and hint.
 
     ``config``: the refinement budget (steps, DDIM steps, ...) shared by every refining method; each
-    method's own settings (its initialisation, regulariser) are applied on top of it.
+    method's own settings (its initialisation, regulariser) are applied on top of it; ``config.seed``
+    seeds the regularisers' random draws. ``seed``: the starting noise, per sample
+    (:mod:`~humous_lite.seeding`): every method starts a case from the same x_T.
     """
     if method not in METHODS:
         raise ValueError(f"method: expected one of {sorted(METHODS)}, got {method!r}")
     checkpoint, how, overrides, spatial = METHODS[method]
     model = _model(checkpoint)
-    lengths = torch.as_tensor(lengths, dtype=torch.long)
+    captions, lengths = as_captions(captions), as_lengths(lengths)
     n = int(lengths.max())
-    x_T = torch.randn(len(captions), n, model.model.config.feature_dim, generator=torch.Generator().manual_seed(seed))
+    x_T = randn_tensor((len(captions), n, model.model.config.feature_dim), generators(seed, len(captions)), lengths)
     if how == "sample":
         return model.sample(list(captions), lengths, steps=config.ddim_steps, guidance=config.guidance, x_T=x_T,
                             hint=hint if spatial else None)[1]
     if how == "guidance":
         return guided_ddim_sample(model, captions, lengths, hint, steps=config.ddim_steps, guidance=config.guidance,
                                   x_T=x_T, progress=progress)[1]
-    cfg = replace(config, seed=seed, **overrides)
-    return refine(model, list(captions), lengths, hint, cfg, spatial=spatial, progress=progress).joints
+    cfg = replace(config, **overrides)
+    z_init = initial_noise(model, captions, lengths, hint, cfg, spatial, x_T=x_T)  # "random": x_T itself
+    return refine(model, captions, lengths, hint, cfg, spatial=spatial, z_init=z_init, progress=progress).joints

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .atomic import atomic_paths
+from .atomic import atomic_paths, recover
 from .text import file_sha256
 
 # what one pickled ndarray refers to: its reconstructor, its class and its dtype (nothing that runs code)
@@ -67,6 +67,7 @@ def recorded_sha256(path) -> str:
 def load_checkpoint(path, sha256: str | None = None) -> dict:
     """The payload of ``path`` after its sha256 (``sha256``, else the recorded one) is checked."""
     path = Path(path)
+    recover(path.parent)  # a save killed between the checkpoint's and its checksum's rename is finished first
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint: {path} not found")
     expected = sha256 or recorded_sha256(path)

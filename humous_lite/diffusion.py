@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import torch
 from tqdm.auto import tqdm
 
+from .seeding import randn_tensor
+
 NUM_TRAIN_TIMESTEPS = 1000
 
 
@@ -121,7 +123,8 @@ class DDPMScheduler:
     def previous_timestep(self, t: int) -> int:
         return t - self.diffusion.num_train_timesteps // self.num_inference_steps
 
-    def step(self, model_output, timestep: int, sample, generator: torch.Generator | None = None) -> SchedulerOutput:
+    def step(self, model_output, timestep: int, sample, generator=None,
+             variance_noise: torch.Tensor | None = None) -> SchedulerOutput:
         ac = self.diffusion.alphas_cumprod
         t, prev = int(timestep), self.previous_timestep(int(timestep))
         ab = ac[t].item()
@@ -131,7 +134,8 @@ class DDPMScheduler:
         mean = (ab_prev ** 0.5 * beta_t / (1 - ab)) * x0 + ((1 - beta_t) ** 0.5 * (1 - ab_prev) / (1 - ab)) * sample
         if t > 0:
             var = max((1 - ab_prev) / (1 - ab) * beta_t, 1e-20)
-            noise = torch.randn(sample.shape, generator=generator, dtype=sample.dtype, device=sample.device)
+            noise = variance_noise if variance_noise is not None else \
+                randn_tensor(sample.shape, generator, dtype=sample.dtype).to(sample.device)
             mean = mean + var ** 0.5 * noise
         return SchedulerOutput(mean, x0)
 
@@ -166,7 +170,7 @@ class DDIMScheduler:
     def previous_timestep(self, t: int) -> int:
         return t - self.diffusion.num_train_timesteps // self.num_inference_steps
 
-    def step(self, model_output, timestep: int, sample, eta: float = 0.0, generator: torch.Generator | None = None,
+    def step(self, model_output, timestep: int, sample, eta: float = 0.0, generator=None,
              variance_noise: torch.Tensor | None = None) -> SchedulerOutput:
         ac = self.diffusion.alphas_cumprod
         t, prev = int(timestep), self.previous_timestep(int(timestep))
@@ -178,7 +182,7 @@ class DDIMScheduler:
         prev_sample = ab_prev ** 0.5 * x0 + (1 - ab_prev - sigma ** 2) ** 0.5 * eps
         if eta > 0:
             if variance_noise is None:
-                variance_noise = torch.randn(sample.shape, generator=generator, dtype=sample.dtype, device=sample.device)
+                variance_noise = randn_tensor(sample.shape, generator, dtype=sample.dtype).to(sample.device)
             prev_sample = prev_sample + sigma * variance_noise
         return SchedulerOutput(prev_sample, x0)
 
@@ -280,26 +284,36 @@ def dual_guided(denoise, text_scale: float, hint_scale: float):
     return f
 
 
+def _step_noise(x, generator, lengths):
+    """A stochastic step's noise, drawn per sample over its own frames when ``generator`` is a list."""
+    return randn_tensor(x.shape, generator, lengths, dtype=x.dtype).to(x.device)
+
+
 def ddim_sample(denoise, x_T: torch.Tensor, scheduler: DDIMScheduler, eta: float = 0.0,
-                generator: torch.Generator | None = None, progress: bool = True, return_states: bool = False):
+                generator=None, progress: bool = True, return_states: bool = False, lengths=None):
     """Run DDIM from ``x_T`` down the scheduler's grid; ``denoise(x_t, t (B,)) -> x0_hat``.
 
-    ``return_states``: also return the list of K + 1 states, x_T first and the clean sample last."""
+    ``generator``: one generator, or a list with one per sample (:mod:`humous_lite.seeding`; with
+    ``lengths``, each sample's step noise covers its own frames only). ``return_states``: also return
+    the list of K + 1 states, x_T first and the clean sample last."""
     x, states = x_T, [x_T]
     for t in tqdm(scheduler.timesteps.tolist(), desc=f"DDIM-{scheduler.num_inference_steps}", disable=not progress, leave=False):
         tt = torch.full((x.shape[0],), t, dtype=torch.long, device=x.device)
-        x = scheduler.step(denoise(x, tt), t, x, eta=eta, generator=generator).prev_sample
+        noise = _step_noise(x, generator, lengths) if eta > 0 else None
+        x = scheduler.step(denoise(x, tt), t, x, eta=eta, variance_noise=noise).prev_sample
         states.append(x)
     return (x, states) if return_states else x
 
 
-def ddpm_sample(denoise, x_T: torch.Tensor, scheduler: DDPMScheduler, generator: torch.Generator | None = None,
-                progress: bool = True) -> torch.Tensor:
-    """Ancestral sampling down every level of the scheduler (1000 model calls by default)."""
+def ddpm_sample(denoise, x_T: torch.Tensor, scheduler: DDPMScheduler, generator=None,
+                progress: bool = True, lengths=None) -> torch.Tensor:
+    """Ancestral sampling down every level of the scheduler (1000 model calls by default);
+    ``generator`` and ``lengths`` as in :func:`ddim_sample`."""
     x = x_T
     for t in tqdm(scheduler.timesteps.tolist(), desc="DDPM", disable=not progress, leave=False):
         tt = torch.full((x.shape[0],), t, dtype=torch.long, device=x.device)
-        x = scheduler.step(denoise(x, tt), t, x, generator=generator).prev_sample
+        noise = _step_noise(x, generator, lengths) if t > 0 else None
+        x = scheduler.step(denoise(x, tt), t, x, variance_noise=noise).prev_sample
     return x
 
 

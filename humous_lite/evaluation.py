@@ -3,7 +3,8 @@
 Protocol (OmniControl's, which the paper adopts): test motions with their own captions and real lengths;
 a hint drawn from each motion's ground truth for one controlled-joint setting (pelvis, left foot, right
 foot, head, left wrist, right wrist, or all six at once) and one keyframe density (1, 2, 5 keyframes, 25 %
-or 100 % of the frames); every method generates from the same captions, lengths, hints and seeds. The
+or 100 % of the frames); every method generates from the same captions, lengths, hints and seeds (one
+per case, :mod:`humous_lite.seeding`: a case's starting noise does not depend on its chunk). The
 7 x 5 = 35 (joint, density) cells are filled by cycling through the cases, so each cell holds
 ``samples_per_cell`` motions. Figures per method and joint setting are means over the densities (the
 paper: "we report the average performance over all density levels"), each with a bootstrap 95 % interval
@@ -55,6 +56,7 @@ from .atomic import atomic_path, write_text
 from .data.hints import DENSITIES, Hint, make_hints
 from .metrics import control_errors, diversity, foot_skating_ratio, frechet_distance, multimodal_distance
 from .refine import RefineConfig
+from .seeding import sample_seeds
 
 JOINT_SETTINGS = ("pelvis", "left_foot", "right_foot", "head", "left_wrist", "right_wrist", "all")
 TABLE1_METHODS = ("ours", "ours_paper_loss", "omnicontrol_lite", "dno_lite")
@@ -178,7 +180,7 @@ def load_cases(profile: Profile, data: str) -> dict:
         density.append(d)
     return {"caption": [items[i]["caption"] for i in order], "length": lengths, "joints": gt,
             "hint": Hint(torch.cat(pos), torch.cat(mask)), "joint": joint, "density": density,
-            "name": [items[i]["name"] for i in order]}
+            "name": [items[i]["name"] for i in order], "seed": sample_seeds(profile.seed, len(order))}
 
 
 def chunks(cases: dict, size: int) -> list[np.ndarray]:
@@ -240,7 +242,7 @@ def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: 
                 m = int(lengths.max())
                 t0 = time.time()
                 j = generate(method, [cases["caption"][i] for i in idx], lengths, cases["hint"][idx][:, :m],
-                             profile.refine, seed=profile.seed + c)
+                             profile.refine, seed=[cases["seed"][i] for i in idx])
                 with atomic_path(path) as tmp:
                     np.savez_compressed(tmp, joints=j[:, :m].numpy().astype(np.float32), fingerprint=np.array(key),
                                         seconds=np.array(time.time() - t0))

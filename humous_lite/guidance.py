@@ -7,7 +7,7 @@ Inside every denoising step, the sample is pulled toward the hint by gradient st
     mu <- mu - s * sigma^2 * grad G(mu),   the gradient of frame 0 zeroed (every motion starts at the origin)
 
 with sigma^2 the step's posterior variance floored at 0.01, s = 20 / (the largest number of keyframes of
-any joint), K_g = 10 iterations per step and 500 once the sample is nearly clean (t < 10). OmniControl runs
+any joint of that sample: a scale per sample, as OmniControl computes it), K_g = 10 iterations per step and 500 once the sample is nearly clean (t < 10). OmniControl runs
 this inside DDPM's 1000 steps; the lite baseline runs it inside DDIM (eta = 0), where the "posterior
 variance" of the jump from t to t_prev is DDPM's formula for that jump, (1 - abar_prev) / (1 - abar_t) *
 (1 - abar_t / abar_prev), which is 0 on the last step (to abar = 1) and so takes the floor there.
@@ -17,10 +17,12 @@ from __future__ import annotations
 import torch
 from tqdm.auto import tqdm
 
+from .checks import as_captions, as_lengths
 from .data.hints import Hint, validate_hint
 from .diffusion import DDIMScheduler, guided
 from .refine import safe_sqrt
 from .representation import features_to_joints
+from .seeding import generators, randn_tensor
 
 
 def guidance_objective(mu: torch.Tensor, hint: Hint, normalizer) -> torch.Tensor:
@@ -30,8 +32,9 @@ def guidance_objective(mu: torch.Tensor, hint: Hint, normalizer) -> torch.Tensor
     return (d * hint.mask.to(d.dtype)).flatten(1).sum(1)
 
 
-def guidance_step(mu: torch.Tensor, hint: Hint, normalizer, step_size: float, iterations: int) -> torch.Tensor:
-    """``iterations`` gradient steps of size ``step_size`` on G, frame 0 left alone."""
+def guidance_step(mu: torch.Tensor, hint: Hint, normalizer, step_size, iterations: int) -> torch.Tensor:
+    """``iterations`` gradient steps of size ``step_size`` (a number, or ``(B, 1, 1)`` per sample) on G,
+    frame 0 left alone."""
     for _ in range(iterations):
         x = mu.detach().requires_grad_(True)
         g, = torch.autograd.grad(guidance_objective(x, hint, normalizer).sum(), x)
@@ -43,24 +46,28 @@ def guidance_step(mu: torch.Tensor, hint: Hint, normalizer, step_size: float, it
 @torch.no_grad()
 def guided_ddim_sample(model, captions, lengths, hint: Hint, steps: int = 10, guidance: float = 2.5,
                        iterations: tuple[int, int] = (10, 500), scale: float | None = None, floor: float = 0.01,
-                       x_T: torch.Tensor | None = None, seed: int = 0, progress: bool = False):
+                       x_T: torch.Tensor | None = None, seed: int | list[int] = 0, progress: bool = False):
     """DDIM sampling of ``model`` (a spatial model: the hint also goes through its branch, as in
-    OmniControl) with spatial guidance after every step. Returns features ``(B, N, 263)`` and joints."""
-    lengths = torch.as_tensor(lengths, dtype=torch.long)
+    OmniControl) with spatial guidance after every step. Returns features ``(B, N, 263)`` and joints.
+
+    ``scale``: None gives each sample OmniControl's 20 / (its largest keyframe count of one joint).
+    ``seed``: per-sample noise as in :meth:`~humous_lite.zoo.TextToMotion.sample`."""
+    captions, lengths = as_captions(captions), as_lengths(lengths)
+    g = generators(seed, len(captions))
     n = int(lengths.max())
     validate_hint(hint, lengths)
     hint = hint[:, :n]
     mask = torch.arange(n)[None] < lengths[:, None]
     if scale is None:
-        per_joint = hint.mask.sum(1).max()  # the largest number of keyframes of any joint in the batch
-        scale = 20.0 / max(int(per_joint), 1)
+        per_joint = hint.mask.sum(1).amax(1).clamp_min(1)  # (B,): each sample's most constrained joint
+        scale = (20.0 / per_joint.float())[:, None, None]
     text = model.encoder().encode(list(captions))
     den = guided(model.denoiser(text, mask, hint if model.spatial else None), guidance)
     sched = DDIMScheduler(model.diffusion)
     sched.set_timesteps(steps)
     ac = model.diffusion.alphas_cumprod
     if x_T is None:
-        x_T = torch.randn(len(captions), n, model.model.config.feature_dim, generator=torch.Generator().manual_seed(seed))
+        x_T = randn_tensor((len(captions), n, model.model.config.feature_dim), g, lengths)
     x = x_T
     frame_mask = mask[..., None].to(x.dtype)
     for t in tqdm(sched.timesteps.tolist(), desc="guided DDIM", disable=not progress, leave=False):

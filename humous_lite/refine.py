@@ -49,6 +49,7 @@ from .diffusion import DDIMInverseScheduler, DDIMScheduler, ddim_invert, ddim_sa
 from .representation import FEATURE_BLOCKS, features_to_joints
 from .schedules import warmup_times_cosine
 from .skeleton import CONTACT_JOINTS, FPS
+from .seeding import generators, randn_tensor
 
 LN2 = math.log(2.0)
 
@@ -265,7 +266,7 @@ def _check_config(config: RefineConfig):
     for name in ("steps", "ddim_steps"):
         as_int(getattr(config, name), f"config.{name}", minimum=1)
     for name, least in (("warmup", 0), ("inversion_steps", 0), ("early_stop_every", 1), ("num_permutations", 1),
-                        ("block", 1), ("seed", None)):
+                        ("block", 1), ("seed", 0)):
         as_int(getattr(config, name), f"config.{name}", minimum=least)
     for name in ("lr", "gamma", "guidance", "early_stop_tol", "stop_below", "skate_weight"):
         finite_number(getattr(config, name), f"config.{name}")
@@ -282,12 +283,14 @@ def _denoiser(model, text, mask, hint, guidance, spatial: bool):
 
 
 def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, spatial: bool = True,
-                  progress: bool = False) -> torch.Tensor:
+                  progress: bool = False, x_T: torch.Tensor | None = None) -> torch.Tensor:
     """z_0 for the refinement (Sec. 3.4, "Initialization"), ``(B, N, 263)``.
 
     "inversion_empty": sample x = G(c_s, c_t, x_T) with the spatial model, then DDIM-invert x with the
     text set to "" (the paper's choice); "inversion_text": invert with the real text; "random": x_T
-    itself (the noise the unrefined sample came from).
+    itself (the noise the unrefined sample came from). ``x_T``: that noise; None draws it per sample from
+    ``config.seed`` as :meth:`~humous_lite.zoo.TextToMotion.sample` does, so that the motion inverted is
+    the one ``sample`` gives with the same seed.
 
     Where the inversion starts (``inversion_first_step``) is our choice, the paper does not say. The last
     DDIM step (t_1 -> clean) of an x0-predicting model discards the sample's noise, and inverting it
@@ -295,10 +298,10 @@ def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, sp
     "skip" inverts from the chain's own state at t_1, which is known because we just sampled it; "model"
     and "zero_eps" invert the clean motion as in :func:`~humous_lite.diffusion.ddim_invert`.
     """
-    g = torch.Generator().manual_seed(config.seed)
     lengths = torch.as_tensor(lengths)
     n = int(lengths.max())
-    x_T = torch.randn(len(captions), n, model.model.config.feature_dim, generator=g)
+    if x_T is None:
+        x_T = randn_tensor((len(captions), n, model.model.config.feature_dim), generators(config.seed, len(captions)), lengths)
     if config.init == "random":
         return x_T
     if config.init not in ("inversion_empty", "inversion_text"):

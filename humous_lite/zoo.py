@@ -22,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from .atomic import atomic_paths
+from .atomic import atomic_paths, recover
 from .checks import as_captions, as_int, as_lengths, finite_number, float_tensor
 from .checkpoint_io import to_plain
 from .diffusion import GaussianDiffusion
@@ -30,6 +30,7 @@ from .data.hints import Hint, validate_hint
 from .models.controlnet import SpatialMDM
 from .models.mdm import MDM, MDMConfig
 from .representation import Normalizer
+from .seeding import generators, randn_tensor
 from .text import file_sha256 as sha256
 from .train import TrainConfig, load_checkpoint
 from .train import train as _train_loop
@@ -145,16 +146,15 @@ class TextToMotion:
             self._warned_no_hint = True
 
     @staticmethod
-    def _check_sampling(steps, guidance, eta, seed, hint_guidance=1.0):
+    def _check_sampling(steps, guidance, eta, hint_guidance=1.0):
         as_int(steps, "steps", minimum=1)
-        as_int(seed, "seed")
         finite_number(guidance, "guidance")
         finite_number(hint_guidance, "hint_guidance")
         if finite_number(eta, "eta") < 0:
             raise ValueError(f"eta: expected a number >= 0 (0: deterministic DDIM), got {eta}")
 
     @torch.no_grad()
-    def sample(self, captions: list[str], lengths, steps: int = 50, guidance: float = 2.5, seed: int = 0,
+    def sample(self, captions: list[str], lengths, steps: int = 50, guidance: float = 2.5, seed: int | list[int] = 0,
                sampler: str = "ddim", eta: float = 0.0, progress: bool = False, x_T: torch.Tensor | None = None,
                hint: Hint | None = None, foot_guidance=None, hint_guidance: float = 1.0):
         """Generate motions for ``captions`` with ``lengths`` (frames): returns normalised features
@@ -172,12 +172,16 @@ class TextToMotion:
         :func:`~humous_lite.data.hints.validate_hint`; frames past ``max_len`` must be unconstrained. A spatial
         model given no hint samples with an empty one (text only) and warns once.
 
+        ``seed``: an integer >= 0 (caption i draws its noise from (seed, i), see :mod:`~humous_lite.seeding`:
+        a caption's motion does not depend on the rest of the batch) or a list of one seed per caption.
+
         ``captions`` must be a list (a single string is refused), ``lengths`` integers, ``steps`` >= 1,
         ``guidance`` and ``eta`` finite, ``x_T`` finite floats of shape ``(B, max_len, 263)``."""
         from .diffusion import DDIMScheduler, DDPMScheduler, ddim_sample, ddpm_sample, dual_guided, guided
         from .representation_abs import to_joints
         captions, lengths = as_captions(captions), as_lengths(lengths)
-        self._check_sampling(steps, guidance, eta, seed, hint_guidance)
+        self._check_sampling(steps, guidance, eta, hint_guidance)
+        g = generators(seed, len(captions))
         if hint_guidance != 1.0 and not self.spatial:
             raise ValueError(f"hint_guidance: expected 1.0 for a text-only model (it has no hint to guide with), got {hint_guidance}")
         if len(lengths) != len(captions):
@@ -197,10 +201,9 @@ class TextToMotion:
             self._warn_no_hint()
             hint = Hint(torch.zeros(len(captions), n, 22, 3), torch.zeros(len(captions), n, 22, dtype=torch.bool))
         text = self.encoder().encode(list(captions))
-        g = torch.Generator().manual_seed(seed)
         shape = (len(captions), n, self.model.config.feature_dim)
         if x_T is None:
-            x_T = torch.randn(shape, generator=g)
+            x_T = randn_tensor(shape, g, lengths)
         x_T = float_tensor(x_T, "x_T", f"{shape} (the starting noise)")
         if tuple(x_T.shape) != shape:
             raise ValueError(f"x_T: expected shape {shape} (captions, longest length, features), got {tuple(x_T.shape)}")
@@ -214,11 +217,11 @@ class TextToMotion:
         if sampler == "ddim":
             sch = DDIMScheduler(self.diffusion)
             sch.set_timesteps(steps)
-            x0 = ddim_sample(den, x_T, sch, eta=eta, generator=g, progress=progress)
+            x0 = ddim_sample(den, x_T, sch, eta=eta, generator=g, progress=progress, lengths=lengths)
         elif sampler == "ddpm":
             sch = DDPMScheduler(self.diffusion)
             sch.set_timesteps(steps)
-            x0 = ddpm_sample(den, x_T, sch, generator=g, progress=progress)
+            x0 = ddpm_sample(den, x_T, sch, generator=g, progress=progress, lengths=lengths)
         else:
             raise ValueError(f"sampler: expected 'ddim' or 'ddpm', got {sampler!r}")
         x0 = x0 * mask[..., None]
@@ -272,8 +275,9 @@ def export(name: str, payload: dict, where: str | None = None) -> Path:
 
 def _ship(name: str, payload: dict, entry) -> Path:
     """``checkpoints/<name>.pt`` and its manifest entry (``entry(manifest)`` plus file, sha256 and bytes) as
-    one atomic step: both are staged in full, then renamed one after the other with no work in between."""
+    one atomic step: both are staged in full, then committed together (:mod:`~humous_lite.atomic`)."""
     path = CHECKPOINTS / f"{name}.pt"
+    recover(CHECKPOINTS)  # an export killed mid-commit is finished before its manifest is read
     manifest = json.loads(MANIFEST.read_text()) if MANIFEST.is_file() else {}
     with atomic_paths(path, MANIFEST) as (tmp, tmp_manifest):
         torch.save(to_plain(payload), tmp)
@@ -287,6 +291,7 @@ def _this_machine() -> str:
 
 
 def manifest() -> dict:
+    recover(CHECKPOINTS)
     if not MANIFEST.is_file():
         raise FileNotFoundError(f"{MANIFEST} not found: no shipped checkpoints in this installation")
     return json.loads(MANIFEST.read_text())

@@ -28,6 +28,7 @@ from humous_lite.data import stub_path
 from humous_lite.data.hints import Hint, joint_index, make_hints, validate_hint
 from humous_lite.data.humanml3d import (DatasetFormatError, DroppedClipsWarning, HumanML3D, check_target,
                                         parse_text_file)
+from humous_lite.guidance import guided_ddim_sample
 from humous_lite.refine import RefineConfig, refine
 from humous_lite.representation import Normalizer, features_to_joints, joints_to_features
 from humous_lite.scene import ActionPoint, astar, floor_occupancy, furnished_room, plan_chain
@@ -118,6 +119,15 @@ CASES = [
     ("sample x_T NaN", lambda f: f["t2m"]().sample(["a"], [8], steps=1, x_T=torch.full((1, 8, 263), float("nan"))), r"x_T: contains NaN"),
     ("sample x_T int", lambda f: f["t2m"]().sample(["a"], [8], steps=1, x_T=torch.zeros(1, 8, 263, dtype=torch.long)), r"x_T: expected a float"),
     ("sample x_T shape", lambda f: f["t2m"]().sample(["a"], [8], steps=1, x_T=torch.zeros(1, 9, 263)), r"x_T: expected shape"),
+    ("sample seed negative", lambda f: f["t2m"]().sample(["a"], [8], steps=1, seed=-1), r"seed: expected an integer >= 0"),
+    ("sample seed fractional", lambda f: f["t2m"]().sample(["a"], [8], steps=1, seed=2.5), r"seed: expected an integer"),
+    ("sample seed string", lambda f: f["t2m"]().sample(["a"], [8], steps=1, seed="0"), r"seed: expected an integer >= 0 or a list"),
+    ("sample seed bool", lambda f: f["t2m"]().sample(["a"], [8], steps=1, seed=True), r"seed: expected an integer"),
+    ("sample seed NaN", lambda f: f["t2m"]().sample(["a"], [8], steps=1, seed=float("nan")), r"seed: expected an integer"),
+    ("sample seeds too few", lambda f: f["t2m"]().sample(["a", "b"], [8, 8], steps=1, seed=[1]), r"seed: expected 2 seeds"),
+    ("sample seeds one negative", lambda f: f["t2m"]().sample(["a", "b"], [8, 8], steps=1, seed=[1, -2]), r"seed\[1\]: expected an integer >= 0"),
+    ("guidance seed negative", lambda f: guided_ddim_sample(f["spatial"](), ["a"], [20], _hint(), steps=1, seed=-3), r"seed: expected an integer >= 0"),
+    ("refine seed negative", lambda f: refine(f["spatial"](), ["a"], [20], _hint(), RefineConfig(steps=1, seed=-1)), r"config.seed: expected an integer >= 0"),
     ("sample caption not a string", lambda f: f["t2m"]().sample([3], [8], steps=1), r"captions: expected strings"),
     ("sample hint on text-only", lambda f: f["t2m"]().sample(["a"], [20], steps=1, hint=_hint()), r"hint: this is a text-only model"),
     ("sample hint batch", lambda f: f["spatial"]().sample(["a", "b"], [20, 20], steps=1, hint=_hint()), r"hint: expected one motion per length"),
@@ -318,7 +328,7 @@ def test_export_writes_weights_and_manifest_together(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         zoo.export_evaluator({**payload, "weights": {"a": torch.zeros(2)}}, where="test")
     monkeypatch.setattr(os, "replace", real_replace)
-    assert calls == [path]  # the weights' rename failed: the manifest was never touched either
+    assert calls == [tmp_path / ".humous-commit.json"]  # the commit point failed: neither file was touched
     assert sorted(p.name for p in tmp_path.iterdir()) == ["evaluator.pt", "manifest.json"]  # no temporaries left
     assert file_sha256(path) == zoo.manifest()["evaluator"]["sha256"]  # nothing was replaced
 
@@ -354,6 +364,24 @@ def test_sigterm_during_a_write_leaves_no_temporary(tmp_path):
     p.send_signal(signal.SIGTERM)
     assert p.wait(timeout=30) == -signal.SIGTERM  # it still ends as SIGTERM ends a process
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_save_killed_between_two_renames_is_finished_by_the_next_load(tmp_path):
+    """A checkpoint and its checksum are one group: SIGKILL after the first rename, the next load completes it."""
+    path = tmp_path / "a.pt"
+    save_checkpoint(path, {"w": torch.zeros(3)})
+    script = ("import os, signal, torch\nfrom humous_lite import atomic\nfrom humous_lite.checkpoint_io import save_checkpoint\n"
+              "real, calls = os.replace, []\n"
+              "def replace(a, b):\n    real(a, b); calls.append(b)\n"
+              "    if len(calls) == 2: os.kill(os.getpid(), signal.SIGKILL)  # the journal and one file renamed\n"
+              "atomic.os.replace = replace\n"
+              f"save_checkpoint({str(path)!r}, {{'w': torch.ones(3)}})\n")
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=120)
+    assert p.returncode == -signal.SIGKILL, p.stderr
+    assert (tmp_path / ".humous-commit.json").is_file()  # the group was committed but not finished
+    assert (tmp_path / "a.pt.sha256").read_text().split()[0] != file_sha256(path)  # torn: new weights, old checksum
+    assert torch.equal(load_checkpoint(path)["w"], torch.ones(3))  # load recovered the new group
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.pt", "a.pt.sha256"]
 
 
 # ------------------------------------------------------------------------------------------ the CLI and its folders

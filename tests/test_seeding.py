@@ -1,0 +1,95 @@
+"""Per-sample seeds: a sample's motion depends on its seed, caption, length and hint, not on its batch."""
+import pytest
+import torch
+
+from humous_lite import zoo
+from humous_lite.baselines import generate
+from humous_lite.data.hints import Hint, make_hints
+from humous_lite.guidance import guided_ddim_sample
+from humous_lite.refine import RefineConfig
+from humous_lite.seeding import as_seeds, randn_tensor, sample_seeds
+
+CAPTIONS = ["a person walks forward", "a person jumps", "a person waves with the right hand"]
+LENGTHS = [24, 40, 16]  # unequal, so that padding differs between a batch and a sample alone
+ATOL = 1e-4             # metres: batched matmuls may sum in another order
+
+
+@pytest.fixture(scope="module")
+def t2m():
+    return zoo.load("mdm_t2m")
+
+
+@pytest.fixture(scope="module")
+def spatial():
+    return zoo.load("spatial_cycle")
+
+
+def _hints(lengths, densities):
+    """A hint per sample from a straight walk, sample i at keyframe density ``densities[i]``."""
+    n = max(lengths)
+    j = torch.zeros(1, n, 22, 3)
+    j[..., 1] = 0.9
+    j[..., 2] = torch.linspace(0, 1.5, n)[:, None]
+    parts = [make_hints(j[:, :n], [m], joint=0, density=d, generator=torch.Generator().manual_seed(i))
+             for i, (m, d) in enumerate(zip(lengths, densities))]
+    return Hint(torch.cat([p.positions for p in parts]), torch.cat([p.mask for p in parts]))
+
+
+def test_sample_seeds_are_distinct_and_batches_of_two_seeds_share_none():
+    a, b = sample_seeds(0, 50), sample_seeds(1, 50)
+    assert a == sample_seeds(0, 50) and a[:7] == sample_seeds(0, 7)  # a prefix does not depend on n
+    assert len(set(a) | set(b)) == 100
+    assert as_seeds([5, 6], 2) == [5, 6] and as_seeds(3, 2) == sample_seeds(3, 2)
+
+
+def test_randn_tensor_rows_do_not_depend_on_the_batch():
+    gens = lambda: [torch.Generator().manual_seed(s) for s in (1, 2)]
+    wide = randn_tensor((2, 40, 5), gens(), lengths=[10, 30])
+    narrow = randn_tensor((2, 30, 5), gens(), lengths=[10, 30])
+    assert torch.equal(wide[:, :30], narrow) and not wide[:, 30:].any()  # N does not move the numbers
+    alone = randn_tensor((1, 10, 5), [torch.Generator().manual_seed(1)], lengths=[10])
+    assert torch.equal(wide[0, :10], alone[0]) and not wide[0, 10:].any()  # padding is zero, not noise
+    one = torch.Generator().manual_seed(0)
+    assert torch.equal(randn_tensor((2, 3), one), torch.randn((2, 3), generator=torch.Generator().manual_seed(0)))
+
+
+@pytest.mark.parametrize("kwargs", [dict(steps=10), dict(steps=10, eta=0.5), dict(steps=10, sampler="ddpm")],
+                         ids=["ddim", "ddim-eta", "ddpm"])
+def test_a_caption_alone_gives_the_motion_it_gives_in_a_batch(t2m, kwargs):
+    _, batch = t2m.sample(CAPTIONS, LENGTHS, seed=7, **kwargs)
+    seeds = sample_seeds(7, len(CAPTIONS))
+    for i, (c, m) in enumerate(zip(CAPTIONS, LENGTHS)):
+        _, alone = t2m.sample([c], [m], seed=seeds[i:i + 1], **kwargs)
+        assert torch.allclose(alone[0, :m], batch[i, :m], atol=ATOL), (i, float((alone[0, :m] - batch[i, :m]).abs().max()))
+    _, first = t2m.sample(CAPTIONS[:1], LENGTHS[:1], seed=7, **kwargs)  # an int seed: the first caption matches
+    assert torch.allclose(first[0], batch[0, :LENGTHS[0]], atol=ATOL)
+    _, other = t2m.sample(CAPTIONS, LENGTHS, seed=8, **kwargs)
+    assert (other[0, :LENGTHS[0]] - batch[0, :LENGTHS[0]]).abs().max() > 0.01  # the seed matters
+
+
+def test_spatial_sample_and_guidance_are_batch_independent(spatial):
+    hint = _hints(LENGTHS, [1, 100, 2])  # a 1-keyframe case beside a dense one: OmniControl's scale is per sample
+    seeds = [11, 12, 13]
+    _, batch = spatial.sample(CAPTIONS, LENGTHS, steps=10, seed=seeds, hint=hint)
+    _, gbatch = guided_ddim_sample(spatial, CAPTIONS, LENGTHS, hint, steps=2, iterations=(2, 3), seed=seeds)
+    for i, m in enumerate(LENGTHS):
+        h = Hint(hint.positions[i:i + 1, :m], hint.mask[i:i + 1, :m])
+        _, alone = spatial.sample([CAPTIONS[i]], [m], steps=10, seed=seeds[i:i + 1], hint=h)
+        assert torch.allclose(alone[0], batch[i, :m], atol=ATOL)
+        _, galone = guided_ddim_sample(spatial, [CAPTIONS[i]], [m], h, steps=2, iterations=(2, 3), seed=seeds[i:i + 1])
+        assert torch.allclose(galone[0], gbatch[i, :m], atol=ATOL), (i, float((galone[0] - gbatch[i, :m]).abs().max()))
+
+
+def test_the_evaluation_methods_start_a_case_from_the_same_noise_alone_or_batched():
+    """``generate``'s unrefined and guided methods give a case the same joints alone and in a mixed batch.
+
+    (The refining methods share their regulariser's random draws across a batch, so only their start is
+    per case here.)"""
+    hint = _hints(LENGTHS, [1, 5, 100])
+    cfg = RefineConfig(steps=1, ddim_steps=2)
+    for method in ("unrefined_spatial", "unrefined_text", "omnicontrol_lite"):
+        batch = generate(method, CAPTIONS, LENGTHS, hint, cfg, seed=[3, 4, 5])
+        for i, m in enumerate(LENGTHS):
+            alone = generate(method, [CAPTIONS[i]], [m], Hint(hint.positions[i:i + 1, :m], hint.mask[i:i + 1, :m]),
+                             cfg, seed=[[3, 4, 5][i]])
+            assert torch.allclose(alone[0], batch[i, :m], atol=ATOL), (method, i)
