@@ -46,8 +46,11 @@ METHODS = {
     "unrefined_nocycle": ("spatial_nocycle", "sample", {}, True),
     "unrefined_text": ("mdm_t2m", "sample", {}, False),
 }
-TABLE1 = ("ours", "omnicontrol_lite", "dno_lite")
+#: the rows of Table 1 (``ours_paper_loss`` beside ``ours``: the paper's loss exactly), of Table 2 (``ours`` is
+#: its "full" row), and the learning-only rows shown under Table 2
+TABLE1 = ("ours", "ours_paper_loss", "omnicontrol_lite", "dno_lite")
 TABLE2 = ("no_cycle", "no_spatial", "no_initialization", "no_regularization", "ours")
+LEARNING = ("unrefined_nocycle", "unrefined_spatial", "unrefined_text")
 
 
 @lru_cache(maxsize=None)

@@ -129,3 +129,25 @@ def frechet_distance(real_emb, gen_emb) -> float:
         covmean = linalg.sqrtm((s_r + eps) @ (s_g + eps))
     covmean = np.real(covmean)
     return float(np.sum((mu_r - mu_g) ** 2) + np.trace(s_r) + np.trace(s_g) - 2 * np.trace(covmean))
+
+
+def r_precision_per_sample(text_emb: np.ndarray, motion_emb: np.ndarray, batch_size: int = 32, top_k: int = 3,
+                           draws: int = 20, seed: int = 0) -> np.ndarray:
+    """``(B, top_k)`` hit rates: how often motion i is among the k motions nearest to caption i, when
+    ranked with ``batch_size - 1`` other motions of the same set drawn at random (``draws`` times).
+
+    The mean over samples has the expectation of Guo et al.'s R-precision (shuffled batches of 32 pairs)."""
+    t, m = np.asarray(text_emb, dtype=np.float64), np.asarray(motion_emb, dtype=np.float64)
+    b = len(t)
+    if b < batch_size:
+        raise ValueError(f"motion_emb: expected at least batch_size = {batch_size} motions, got {b}")
+    rng = np.random.default_rng(seed)
+    d = np.linalg.norm(t[:, None] - m[None], axis=-1)  # (captions, motions)
+    hits = np.zeros((b, top_k))
+    for i in range(b):
+        others = np.delete(np.arange(b), i)
+        for _ in range(draws):
+            pick = rng.choice(others, batch_size - 1, replace=False)
+            rank = (d[i, pick] < d[i, i]).sum()
+            hits[i] += rank < np.arange(1, top_k + 1)
+    return hits / draws

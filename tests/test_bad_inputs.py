@@ -175,7 +175,7 @@ def lazy(request):
 def test_hostile_input_gives_a_clear_error(call, message, lazy):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        with pytest.raises(ValueError, match=message):
+        with pytest.raises(ValueError, match="^" + message.lstrip("^")):  # the message starts with the argument's name
             call(lazy)
 
 

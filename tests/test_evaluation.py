@@ -114,7 +114,7 @@ def test_code_version_follows_the_generating_code(tmp_path):
     root = tmp_path / "pkg"
     for name in ev.GENERATING_CODE:
         (root / name).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy(Path(ev.__file__).parent / name, root / name)
+        shutil.copy(ev.PACKAGE / name, root / name)
     before = ev.code_version(root)
     assert before == ev.code_version() and len(before) == 16
     (root / "refine.py").write_text((root / "refine.py").read_text() + "\n# changed\n")

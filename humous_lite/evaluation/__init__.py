@@ -1,0 +1,132 @@
+"""The paper's evaluation protocol (Sec. 4, Tables 1 and 2) on the synthetic test split, as one resumable run.
+
+Protocol (OmniControl's, which the paper adopts): test motions with their own captions and real lengths;
+a hint drawn from each motion's ground truth for one controlled-joint setting (pelvis, left foot, right
+foot, head, left wrist, right wrist, or all six at once) and one keyframe density (1, 2, 5 keyframes, 25 %
+or 100 % of the frames); every method generates from the same captions, lengths, hints and seeds (one
+per case, :mod:`humous_lite.seeding`: a case's starting noise does not depend on its chunk). The
+7 x 5 = 35 (joint, density) cells are filled by cycling through the cases, so each cell holds
+``samples_per_cell`` motions. Figures per method and joint setting are means over the densities (the
+paper: "we report the average performance over all density levels"), each with a bootstrap 95 % interval
+(cases resampled within each density).
+
+Metrics: control errors and foot skating from :mod:`humous_lite.metrics`; R-precision (top-3 unless said),
+diversity, multimodal distance and FID from the shipped evaluator (:func:`humous_lite.zoo.load_evaluator`).
+R-precision is computed per sample so that it can be split by setting and bootstrapped: each generated
+motion is ranked against its caption together with 31 other motions of the same method's output, drawn
+at random ``rp_draws`` times; its expectation is Guo et al.'s batch-of-32 R-precision (each batch there is
+also one true motion and 31 others of the same set).
+
+Profiles (:data:`PROFILES`): ``smoke`` (a handful of samples, tiny budgets, for the tests); ``full`` (the
+README's tables: one motion per cell, test motions of at most 64 frames, 40 refinement iterations, under
+60 minutes on 2 cores); ``paper`` (the paper's budget: every test motion once, cycling over the cells, real
+lengths uncut, 400 iterations through DDIM-10). Partial results are written after every chunk of every
+method (``<out>/partial/``), so an interrupted run resumes where it stopped.
+
+Where the paper is unclear or inconsistent (recorded in :data:`PAPER_TABLES`):
+
+- Table 1 has no head row although the protocol lists the head; this package reports it.
+- Table 2 does not say which setting it uses. Its "Full" row equals Table 1's "Ours, All" row in five of
+  six columns (foot skating differs: 0.0621 against 0.0561), so it reads as the all-joints setting; this
+  package averages Table 2 over every setting (all 35 cells), which is the more informative figure here.
+- Sec. 4.1 says the learning-part ablations use no refinement, but its "w/o cycle" row shares three of
+  its six columns with Table 1's "Ours, Pelvis" row (R-precision 0.724, diversity 9.72, trajectory error
+  0.0389; foot skating, location and average error differ), and "w/o spatial" shares three with
+  "OmniControl, Pelvis" (0.691, 9.545, 0.0571). Both readings are reported: Table 2 with refinement, and the learning part
+  alone (plain samples of the spatial models with and without the cycle loss, and of the text-only MDM).
+- Some entries look like typing errors: DNO's three pelvis/foot rows are identical, its right-hand
+  trajectory error 0.819 is ten times its neighbours, its "All" location error 0.0011 is ten times
+  smaller. The claims below use only the "All" rows and Table 2, which have none of these.
+
+The parts: :mod:`.protocol` (profiles, cases, the paper's figures and claims, departures),
+:mod:`.generation` (the cached generation of every method), :mod:`.statistics` (metrics, bootstrap
+intervals, verdicts) and :mod:`.reports` (files, plots, the README block); :func:`evaluate` runs them.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..metrics import frechet_distance, multimodal_distance, r_precision_per_sample  # noqa: F401 (re-exported)
+from .generation import GENERATING_CODE, PACKAGE, code_version, generate_all  # noqa: F401
+from .protocol import (ALL_METHODS, CLAIMS, COLUMNS, DENSITIES, EXTRA, JOINT_SETTINGS, LEARNING,  # noqa: F401
+                       LOWER_IS_BETTER, PAPER_TABLES, PROFILES, TABLE1, TABLE2, Profile, cells, chunks, departures,
+                       load_cases)
+from .reports import (LABELS, README_BEGIN, README_END, REPO, markdown_tables, plot, readme_block,  # noqa: F401
+                      results_page, update_readme, write_outputs)
+from .statistics import (_density_mean, paired_difference, paper_holds, per_sample_metrics, summarize,  # noqa: F401
+                         verdict)
+
+__all__ = ["evaluate", "frechet_distance", "multimodal_distance", "r_precision_per_sample", "GENERATING_CODE", "PACKAGE",
+           "code_version", "generate_all", "ALL_METHODS", "CLAIMS", "COLUMNS", "DENSITIES", "EXTRA", "JOINT_SETTINGS",
+           "LEARNING", "LOWER_IS_BETTER", "PAPER_TABLES", "PROFILES", "TABLE1", "TABLE2", "Profile", "cells", "chunks",
+           "departures", "load_cases", "LABELS", "README_BEGIN", "README_END", "REPO", "markdown_tables", "plot",
+           "readme_block", "results_page", "update_readme", "write_outputs", "paired_difference", "paper_holds",
+           "per_sample_metrics", "summarize", "verdict"]
+
+
+def evaluate(profile: str | Profile = "full", out=None, data: str | None = None, progress: bool = True,
+             device: str = "cpu") -> dict:
+    """Run the protocol for ``profile`` and write its results under ``out`` (default ``results/<profile>``).
+
+    ``data``: the split spec (default: the one the shipped evaluator and models were trained on).
+    ``device``: only ``"cpu"`` for now (the samplers create their tensors on the CPU). Returns the
+    results dict that is also written to ``results.json``."""
+    from .. import zoo
+    if isinstance(profile, str):
+        if profile not in PROFILES:
+            raise ValueError(f"profile: expected one of {sorted(PROFILES)}, got {profile!r}")
+        profile = PROFILES[profile]
+    if device != "cpu":
+        raise ValueError(f"device: only 'cpu' is supported (the samplers build their tensors on the CPU), got {device!r}")
+    unknown = sorted(set(profile.methods) - set(ALL_METHODS))
+    if unknown:
+        raise ValueError(f"profile.methods: expected names from {list(ALL_METHODS)}, got {unknown}")
+    t0 = time.time()
+    out = Path(out) if out is not None else REPO / "results" / profile.name
+    out.mkdir(parents=True, exist_ok=True)
+    evaluator = zoo.load_evaluator()
+    data = data or evaluator.meta["train_config"]["data"]
+    cases = load_cases(profile, data)
+    with torch.no_grad():
+        cases["text_emb"] = evaluator.embed_text(cases["caption"]).numpy()
+    gen = generate_all(profile, cases, out, data, progress)
+    per = {m: per_sample_metrics(gen["joints"][m], cases, evaluator, profile) for m in profile.methods}
+    per["real"] = per_sample_metrics(cases["joints"], cases, evaluator, profile)
+    density, joint = np.array(cases["density"]), np.array(cases["joint"])
+    rows = np.arange(len(density))
+    where = lambda mask: np.nonzero(mask)[0]  # noqa: E731
+    t1 = [m for m in TABLE1 if m in per] + ["real"]
+    t2 = [m for m in TABLE2 + LEARNING if m in per] + ["real"]
+    results = {
+        "profile": profile.to_dict(), "data": data, "cases": len(density), "machine": zoo._this_machine(),
+        "threads": torch.get_num_threads(), "date": time.strftime("%Y-%m-%d"), "departures": departures(profile),
+        "generation_seconds": {m: round(v, 1) for m, v in gen["seconds"].items()},
+        "table1": {m: {s: summarize(per[m], where(joint == s), density) for s in profile.joints}
+                   | {"average": summarize(per[m], rows, density)} for m in t1},
+        "table2": {m: summarize(per[m], rows, density) for m in t2},
+        "by_density": {m: {str(d): summarize(per[m], where(density == d), density) for d in profile.densities}
+                       for m in list(profile.methods) + ["real"]},
+        "embedding": {m: {"multimodal_distance": multimodal_distance(cases["text_emb"], per[m]["embedding"]),
+                          "fid_vs_real": frechet_distance(per["real"]["embedding"], per[m]["embedding"])}
+                      for m in profile.methods},
+        "claims": [],
+    }
+    for cid, text, metric, better, worse, paper_rows in CLAIMS:
+        if better not in per or worse not in per:
+            continue
+        diff = paired_difference(per[better], per[worse], metric, rows, density)
+        sign = -1 if metric in LOWER_IS_BETTER else 1
+        settings = [s for s in profile.joints if np.any(joint == s)]
+        wins = sum(sign * _density_mean((per[better][metric] - per[worse][metric])[joint == s], density[joint == s]) > 0
+                   for s in settings)
+        results["claims"].append({"id": cid, "claim": text, "metric": metric, "better": better, "worse": worse,
+                                  "difference": diff, "verdict": verdict(diff, metric in LOWER_IS_BETTER),
+                                  "joint_settings_in_direction": f"{wins} of {len(settings)}",
+                                  "paper": paper_holds(metric, paper_rows)})
+    results["wall_seconds"] = round(time.time() - t0, 1)
+    write_outputs(results, out)
+    return results

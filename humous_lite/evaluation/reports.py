@@ -1,0 +1,167 @@
+"""The reports: ``results.json``, the CSV tables, ``tables.md``, the two plots, and the README's
+generated block with RESULTS.md."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import atomic_path, write_text
+from .protocol import ALL_METHODS, COLUMNS, TABLE1
+
+REPO = Path(__file__).resolve().parents[2]
+LABELS = {"ours": "Ours (HuMouS)", "ours_paper_loss": "Ours, paper's loss (no foot term)",
+          "omnicontrol_lite": "OmniControl-lite", "dno_lite": "DNO-lite", "no_cycle": "w/o cycle",
+          "no_spatial": "w/o spatial", "no_initialization": "w/o initialization",
+          "no_regularization": "w/o regularization", "unrefined_nocycle": "no refinement, w/o cycle",
+          "unrefined_spatial": "no refinement, with cycle", "unrefined_text": "no refinement, text-only MDM",
+          "real": "Real motions"}
+
+
+def _fmt(cell: dict, digits: int = 3) -> str:
+    v, (lo, hi) = cell["value"], cell["ci95"]
+    if not np.isfinite(v):
+        return "n/a"
+    return f"{v:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def markdown_tables(results: dict) -> str:
+    """Table 1, Table 2 and the paper-versus-package view as markdown (value [95 % interval])."""
+    head = "| Method | Joint | R-precision (top 3) | Diversity | Foot skating | Traj. err. (50 cm) | Loc. err. (50 cm) | Avg. err. (m) |"
+    lines = ["### Table 1 (this package)", "", head, "|" + "---|" * 8]
+    for setting in next(iter(results["table1"].values())):
+        for m, by in results["table1"].items():
+            c = by[setting]
+            lines.append(f"| {LABELS[m]} | {setting.replace('_', ' ')} | " + " | ".join(_fmt(c[k]) for k in COLUMNS) + " |")
+    lines += ["", "### Table 2 (this package, every setting)", "",
+              "| Variant | R-precision (top 3) | Diversity | Foot skating | Traj. err. (50 cm) | Loc. err. (50 cm) | Avg. err. (m) |",
+              "|" + "---|" * 7]
+    for m, c in results["table2"].items():
+        lines.append(f"| {LABELS[m]} | " + " | ".join(_fmt(c[k]) for k in COLUMNS) + " |")
+    lines += ["", "### The paper's claims, here", "",
+              "| Claim | Metric | Paper's figures show it | Here: difference (better - worse) [95 %] | Joint settings in direction | Verdict here |",
+              "|---|---|---|---|---|---|"]
+    for c in results["claims"]:
+        lines.append(f"| {c['claim']} | {c['metric']} | {c['paper']} | {_fmt(c['difference'], 4)} | "
+                     f"{c['joint_settings_in_direction']} | **{c['verdict']}** |")
+    lines += ["", "Departures from the paper's protocol: " + "; ".join(results["departures"]) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def _csv(rows: list[list]) -> str:
+    import io
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows(rows)
+    return buf.getvalue()
+
+
+def write_outputs(results: dict, out: Path):
+    """``results.json``, ``table1.csv``, ``table2.csv``, ``tables.md`` and two plots, each written atomically."""
+    out = Path(out)
+    write_text(out / "results.json", json.dumps(results, indent=1, default=float))
+    cols = [x for k in COLUMNS for x in (k, f"{k}_lo", f"{k}_hi")]
+    t1 = [["method", "joint"] + cols]
+    for m, by in results["table1"].items():
+        for s, c in by.items():
+            t1.append([m, s] + [round(x, 5) for k in COLUMNS for x in (c[k]["value"], *c[k]["ci95"])])
+    t2 = [["method"] + cols] + [[m] + [round(x, 5) for k in COLUMNS for x in (c[k]["value"], *c[k]["ci95"])]
+                                for m, c in results["table2"].items()]
+    write_text(out / "table1.csv", _csv(t1))
+    write_text(out / "table2.csv", _csv(t2))
+    write_text(out / "tables.md", markdown_tables(results))
+    plot(results, out)
+
+
+def _color(method: str):
+    import matplotlib
+    order = list(ALL_METHODS) + ["real"]
+    return matplotlib.colormaps["tab20"](order.index(method) % 20)
+
+
+def plot(results: dict, out: Path):
+    """``error_vs_density.png`` (average error per density and method) and ``skating_vs_error.png``."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    by = results["by_density"]
+    fig, ax = plt.subplots(figsize=(6.4, 4), dpi=100)
+    for m in [m for m in ALL_METHODS if m in by]:
+        ds = list(by[m])
+        v = [by[m][d]["avg_err"]["value"] * 100 for d in ds]
+        lo = [by[m][d]["avg_err"]["ci95"][0] * 100 for d in ds]
+        hi = [by[m][d]["avg_err"]["ci95"][1] * 100 for d in ds]
+        style = "-" if m in TABLE1 else ":" if m.startswith("unrefined") else "--"
+        ax.plot(range(len(ds)), v, style, marker="o", label=LABELS[m], color=_color(m))
+        if m in TABLE1:
+            ax.fill_between(range(len(ds)), lo, hi, alpha=0.1, color=_color(m))
+    ax.set_xticks(range(len(ds)), [f"{d} kf" if int(d) < 25 else f"{d} %" for d in ds])
+    ax.set_yscale("log")
+    ax.set_xlabel("keyframe density")
+    ax.set_ylabel("average control error (cm, log)")
+    ax.legend(fontsize=6, ncol=2)
+    ax.set_title(f"Error against density ({results['profile']['name']} profile)", fontsize=9)
+    fig.tight_layout()
+    with atomic_path(out / "error_vs_density.png") as tmp:
+        fig.savefig(tmp)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(5.6, 4), dpi=100)
+    rows = {m: c for m, c in results["table2"].items()} | {m: by_s["average"] for m, by_s in results["table1"].items()}
+    for m, c in rows.items():
+        x, y = c["avg_err"], c["foot_skating"]
+        ax.errorbar(x["value"] * 100, y["value"], xerr=[[x["value"] * 100 - x["ci95"][0] * 100], [x["ci95"][1] * 100 - x["value"] * 100]],
+                    yerr=[[y["value"] - y["ci95"][0]], [y["ci95"][1] - y["value"]]], fmt="o", capsize=2, label=LABELS[m], color=_color(m))
+    ax.set_xscale("symlog", linthresh=1)
+    ax.set_xlabel("average control error (cm)")
+    ax.set_ylabel("foot-skating ratio")
+    ax.legend(fontsize=6)
+    ax.set_title("Foot skating against control error (95 % intervals)", fontsize=9)
+    fig.tight_layout()
+    with atomic_path(out / "skating_vs_error.png") as tmp:
+        fig.savefig(tmp)
+    plt.close(fig)
+
+
+README_BEGIN = "<!-- results:full (generated by `humous reproduce --profile full --update-readme`; do not edit) -->"
+README_END = "<!-- /results:full -->"
+
+
+def _provenance(results: dict) -> str:
+    p = results["profile"]
+    return (f"Measured with `humous reproduce --profile {p['name']}` on {results['machine']}, {results['threads']} threads, "
+            f"{results['date']}: {results['cases']} cases, {results['wall_seconds'] / 60:.0f} minutes. "
+            f"Values are density averages with bootstrap 95 % intervals; plots in `results/{p['name']}/`.")
+
+
+def readme_block(results: dict) -> str:
+    """The README's results section: provenance, Table 1's "average" rows, the claims and the departures;
+    the whole tables are in RESULTS.md (:func:`results_page`)."""
+    head = "| Method | R-precision (top 3) | Diversity | Foot skating | Traj. err. (50 cm) | Loc. err. (50 cm) | Avg. err. (m) |"
+    lines = [README_BEGIN, _provenance(results), "", "#### Table 1, averaged over the joint settings", "", head, "|" + "---|" * 7]
+    for m, by in results["table1"].items():
+        lines.append(f"| {LABELS[m]} | " + " | ".join(_fmt(by["average"][k]) for k in COLUMNS) + " |")
+    full = markdown_tables(results)
+    claims = full[full.index("### The paper's claims, here"):].replace("### ", "#### ")
+    lines += ["", "Every joint, Table 2 and the plots: [RESULTS.md](RESULTS.md).", "", claims.rstrip(), README_END]
+    return "\n".join(lines)
+
+
+def results_page(results: dict) -> str:
+    """RESULTS.md: the provenance and every table (:func:`markdown_tables`)."""
+    return ("# Results\n\n<!-- generated by `humous reproduce --profile full --update-readme`; do not edit -->\n\n"
+            + _provenance(results) + "\n\n" + markdown_tables(results))
+
+
+def update_readme(results: dict, readme: str | os.PathLike = REPO / "README.md") -> Path:
+    """Replace the generated block of ``readme`` (between the markers) with :func:`readme_block`, and write
+    :func:`results_page` to RESULTS.md beside it."""
+    path = Path(readme)
+    text = path.read_text()
+    if README_BEGIN not in text or README_END not in text:
+        raise ValueError(f"readme: {path} has no generated block; add the two marker lines\n{README_BEGIN}\n{README_END}")
+    a, b = text.index(README_BEGIN), text.index(README_END) + len(README_END)
+    write_text(path.parent / "RESULTS.md", results_page(results))
+    write_text(path, text[:a] + readme_block(results) + text[b:])
+    return path
