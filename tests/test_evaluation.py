@@ -1,6 +1,5 @@
 """The evaluation protocol and the reproduce run (issue 7): statistics, verdicts, the smoke profile, resuming."""
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
