@@ -16,13 +16,13 @@ through the guidance only), which says how much of a guided model's accuracy is 
 """
 import argparse
 import dataclasses
-import json
 import time
 
 import numpy as np
 import torch
 
 from humous_lite import zoo
+from humous_lite.benchmarking import bootstrap_relative_gain, emit, load_model, test_batch
 from humous_lite.data.hints import DENSITIES, make_hints
 from humous_lite.data.humanml3d import HumanML3D, collate
 from humous_lite.foot_guidance import FootGuidance
@@ -33,22 +33,6 @@ from humous_lite.skeleton import CONTROLLABLE_JOINTS, JOINT_NAMES
 from humous_lite.train import resolve_data
 
 SETTINGS = [JOINT_NAMES[j] for j in CONTROLLABLE_JOINTS] + ["all"]
-
-
-def test_batch(spec: str, samples: int):
-    data = HumanML3D(resolve_data(spec), "test", random_crop=False)
-    b = collate([data[i] for i in range(min(samples, len(data)))])
-    n = int(b["length"].max())
-    joints = features_to_joints(data.normalizer.denormalize(b["motion"][:, :n]))
-    return b["caption"], b["length"], joints
-
-
-def bootstrap_relative_gain(a: np.ndarray, b: np.ndarray, reps: int = 2000, seed: int = 0):
-    """1 - mean(b) / mean(a) with a paired bootstrap 95 % interval (a: reference errors, b: new)."""
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(a), (reps, len(a)))
-    gains = 1 - b[idx].mean(1) / a[idx].mean(1)
-    return float(1 - b.mean() / a.mean()), [float(np.percentile(gains, 2.5)), float(np.percentile(gains, 97.5))]
 
 
 def cycle_overhead(reps: int = 8) -> dict:
@@ -111,9 +95,9 @@ def main():
     if args.spatial_guidance and args.foot_guidance:
         ap.error("--spatial-guidance and --foot-guidance: choose one (the guided sampler has no foot guidance)")
     fg = FootGuidance.from_spec(args.foot_guidance) if args.foot_guidance else None
-    models = {m: (zoo.load(path=m) if m.endswith(".pt") else zoo.load(m)) for m in args.models}
-    spec = next(iter(models.values())).meta["train_config"]["data"]
-    captions, lengths, gt = test_batch(spec, args.samples)
+    models = {m: load_model(m) for m in args.models}
+    batch = test_batch(next(iter(models.values())).meta["train_config"]["data"], args.samples)  # the first model's data
+    captions, lengths, gt = batch.captions, batch.lengths, batch.joints
     per_setting, per_sample, skate = {}, {m: [] for m in models}, {m: [] for m in models}
     t0 = time.time()
     for si, setting in enumerate(args.settings):
@@ -160,7 +144,7 @@ def main():
     out["seconds"] = round(time.time() - t0, 1)
     if not args.no_overhead:
         out["training_step"] = cycle_overhead()
-    print(json.dumps(out, indent=2))
+    emit(out)
 
 
 if __name__ == "__main__":

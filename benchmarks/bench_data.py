@@ -3,14 +3,17 @@
 * generating 2,000 synthetic motions (joints and captions), and with their 263-d features;
 * T (features -> joints) on a batch of 256 x 196 frames, with FLOPs counted against the machine's
   measured matrix-multiply rate.
+
+    BENCH_MOTIONS=2000 python benchmarks/bench_data.py
 """
-import json
 import os
 import time
 
 import torch
 
+from humous_lite.benchmarking import emit
 from humous_lite.data.synthetic import generate_motion
+from humous_lite.doctor import matmul_gflops
 from humous_lite.representation import features_to_joints, joints_to_features
 
 
@@ -37,9 +40,7 @@ def main():
     t_T_grad, _ = timed(lambda: features_to_joints(xg).sum().backward(), repeat=3)
     # T per frame: cumsum and trig of the heading, 2 rotations of 22 points (about 4 mul-adds each)
     flops_T = 256 * 196 * (22 * 2 * 4 * 2 + 40)
-    a = torch.randn(1024, 1024)
-    t_mm, _ = timed(lambda: a @ a, repeat=5)
-    print(json.dumps({
+    emit({
         "threads": torch.get_num_threads(),
         "generate_motions": {"motions": n, "frames": frames, "seconds": round(t_gen, 2),
                              "ms_per_motion": round(1000 * t_gen / n, 2), "target_seconds": 60},
@@ -47,8 +48,8 @@ def main():
         "generate_plus_features_seconds": round(t_gen + t_feat, 2),
         "T_batch_256x196": {"forward_ms": round(1000 * t_T, 2), "forward_backward_ms": round(1000 * t_T_grad, 2),
                             "approx_flops": flops_T, "gflops_per_s": round(flops_T / t_T / 1e9, 2)},
-        "matmul_1024_gflops_per_s": round(2 * 1024 ** 3 / t_mm / 1e9, 1),
-    }, indent=2))
+        "matmul_1024_gflops_per_s": round(matmul_gflops(1024, repeat=5), 1),  # next to T's rate, same moment
+    })
 
 
 if __name__ == "__main__":

@@ -1,11 +1,11 @@
 """MDM speed on this machine, printed as JSON: training samples per second, DDIM-10 / DDIM-50 sampling time
 for 32 motions of 196 frames (with classifier-free guidance: two forward passes per step), and the FLOP
 rate the model reaches as a fraction of the measured float32 matrix-multiply rate (same run)."""
-import json
 import time
 
 import torch
 
+from humous_lite.benchmarking import emit
 from humous_lite.doctor import matmul_gflops
 from humous_lite.diffusion import DDIMScheduler, GaussianDiffusion, ddim_sample, guided
 from humous_lite.models.mdm import MDM, MDMConfig
@@ -51,7 +51,7 @@ def main():
             secs = _t(lambda: ddim_sample(den, x_T, s, progress=False))
         flops = 2 * k * model.flops_per_forward(196) * 32
         out[f"ddim{k}_32x196_cfg"] = {"seconds": round(secs, 2), "fraction_of_matmul": round(flops / secs / rate, 3)}
-    print(json.dumps(out, indent=2))
+    emit(out)
 
 
 if __name__ == "__main__":

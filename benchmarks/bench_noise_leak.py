@@ -20,15 +20,12 @@ with the filter; see models/mdm.py):
     python benchmarks/bench_noise_leak.py --checkpoint humous_lite/checkpoints/mdm_t2m_base.pt   # stage 1
 """
 import argparse
-import json
 import time
 
 import torch
 
-from humous_lite import zoo
-from humous_lite.data.humanml3d import HumanML3D, collate
+from humous_lite.benchmarking import add_model_argument, emit, model_from_args, model_label, test_batch
 from humous_lite.diffusion import DDIMScheduler, ddim_sample, guided
-from humous_lite.train import resolve_data
 
 LEG_JOINTS = (4, 5, 7, 8, 10, 11)  # knees, ankles, toes
 LEG_CHANNELS = [4 + (j - 1) * 3 + a for j in LEG_JOINTS for a in range(3)]  # their ric channels
@@ -42,25 +39,23 @@ def second_difference(x: torch.Tensor) -> torch.Tensor:
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--checkpoint", default=None)
+    add_model_argument(ap, "mdm_t2m")
     ap.add_argument("--n", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     t0 = time.perf_counter()
-    model = zoo.load(path=args.checkpoint) if args.checkpoint else zoo.load("mdm_t2m")
-    data = HumanML3D(resolve_data(model.meta["train_config"]["data"]), "test", random_crop=False)
-    b = collate([data[i] for i in range(min(args.n, len(data)))])
-    n = int(b["length"].max())
-    x0, mask = b["motion"][:, :n], b["mask"][:, :n]
+    model = model_from_args(args)
+    b = test_batch(model.meta["train_config"]["data"], args.n)
+    x0, mask = b.x0, b.mask
     keep = (mask[:, 2:] & mask[:, :-2])[..., None].float()
 
     def flicker(x):
         return float((second_difference(x).abs() * keep).sum() / (keep.sum() * len(LEG_CHANNELS)))
 
-    text = model.encoder().encode(b["caption"])
+    text = model.encoder().encode(b.captions)
     power = float((second_difference(x0) ** 2 * keep).sum() / (keep.sum() * len(LEG_CHANNELS)))
     noise = torch.randn(x0.shape, generator=torch.Generator().manual_seed(args.seed))
-    out = {"checkpoint": args.checkpoint or "zoo:mdm_t2m", "motions": len(x0), "data_flicker": round(flicker(x0), 4),
+    out = {"checkpoint": model_label(args), "motions": len(x0), "data_flicker": round(flicker(x0), 4),
            "one_step": []}
     abar = model.diffusion.alphas_cumprod
     with torch.no_grad():
@@ -85,7 +80,7 @@ def main():
         ddim_sample(recording, torch.randn(x0.shape, generator=torch.Generator().manual_seed(args.seed + 1)), sch)
     out["chain"] = out["chain"][::5] + out["chain"][-1:]
     out["seconds"] = round(time.perf_counter() - t0, 1)
-    print(json.dumps(out, indent=1))
+    emit(out)
 
 
 if __name__ == "__main__":

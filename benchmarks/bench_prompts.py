@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humous_lite import zoo
+from humous_lite.benchmarking import add_model_argument, emit, model_from_args, model_label
 from humous_lite.probes import probe, probe_cases
 
 PROMPTS = Path(__file__).with_name("heldout_prompts.json")
@@ -44,7 +44,7 @@ def by_key(items, verdicts, key):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--checkpoint", default=None)
+    add_model_argument(ap, "mdm_t2m")
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--guidance", type=float, default=2.5)
     ap.add_argument("--repeats", type=int, default=4)
@@ -52,7 +52,7 @@ def main():
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    model = zoo.load(path=args.checkpoint) if args.checkpoint else zoo.load("mdm_t2m")
+    model = model_from_args(args)
     t0 = time.time()
     cases = probe_cases(model.meta["train_config"]["data"], limit=args.limit, max_frames=196)
     template = [(c["family"], c["caption"], c["labels"], c["length"]) for c in cases]
@@ -72,11 +72,11 @@ def main():
     rate_t = float(np.mean([per_family[f]["template"] for f in families]))
     rate_h = float(np.mean([per_family[f]["heldout"] for f in families]))
     per_prompt = {text: round(float(np.mean(v)), 2) for text, v in by_key(heldout, v_h, 1).items()}
-    out = {"checkpoint": args.checkpoint or "zoo:mdm_t2m", "sampler": f"DDIM-{args.steps}", "guidance": args.guidance,
+    out = {"checkpoint": model_label(args), "sampler": f"DDIM-{args.steps}", "guidance": args.guidance,
            "repeats": args.repeats, "template_rate": round(rate_t, 3), "heldout_rate": round(rate_h, 3),
            "ratio": round(rate_h / max(rate_t, 1e-9), 3), "per_family": per_family, "per_prompt": per_prompt,
            "seconds": round(time.time() - t0, 1)}
-    print(json.dumps(out, indent=2))
+    emit(out)
 
 
 if __name__ == "__main__":

@@ -24,8 +24,9 @@ import time
 import numpy as np
 import torch
 
-from humous_lite import zoo
+from humous_lite.benchmarking import bootstrap_ci, emit, load_model
 from humous_lite.data.hints import Hint, make_hints
+from humous_lite.doctor import matmul_gflops
 from humous_lite.metrics import control_errors, foot_skating_ratio
 from humous_lite.probes import probe
 from humous_lite.probes import probe_cases as library_probe_cases
@@ -74,10 +75,10 @@ def evaluate(joints, hint, cases, lengths, settings=None):
     e = control_errors(joints.numpy(), hint.positions.numpy(), hint.mask.numpy())
     passed = np.array([probe(f, j[:n].numpy(), lab) for (f, _, lab, n, _), j in zip(cases, joints)], dtype=float)
     skate = np.array([foot_skating_ratio(j[:n].numpy()) for j, n in zip(joints, lengths.tolist())])
-    out = {"avg_err": e["avg_err"], "avg_err_ci95": bootstrap(e["per_sample"]["avg_err"]),
+    out = {"avg_err": e["avg_err"], "avg_err_ci95": ci95(e["per_sample"]["avg_err"]),
            "traj_err_50cm": e["traj_err_50cm"], "loc_err_50cm": e["loc_err_50cm"],
-           "probe_pass": float(passed.mean()), "probe_pass_ci95": bootstrap(passed),
-           "foot_skating": float(skate.mean()), "foot_skating_ci95": bootstrap(skate)}
+           "probe_pass": float(passed.mean()), "probe_pass_ci95": ci95(passed),
+           "foot_skating": float(skate.mean()), "foot_skating_ci95": ci95(skate)}
     if settings is not None:
         per = e["per_sample"]["avg_err"]
         out["avg_err_by_joint"] = {jn: round(float(np.mean([p for p, s in zip(per, settings) if s[0] == jn])), 4) for jn in JOINTS}
@@ -85,16 +86,14 @@ def evaluate(joints, hint, cases, lengths, settings=None):
     return out
 
 
-def bootstrap(x, n=2000, seed=0):
-    x = np.asarray(x, dtype=float)
-    rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, len(x), (n, len(x)))].mean(1)
-    return [round(float(np.percentile(means, 2.5)), 4), round(float(np.percentile(means, 97.5)), 4)]
+def ci95(x) -> list[float]:
+    """The bootstrap 95 % interval of the mean of ``x``, as the JSON shows it."""
+    return [round(c, 4) for c in bootstrap_ci(x)[1]]
 
 
 def quality(args):
     torch.set_num_threads(args.threads) if args.threads else None
-    model = zoo.load(args.model)
+    model = load_model(args.model)
     cases = probe_cases(model.meta["train_config"]["data"], args.samples, args.max_frames)
     lengths = torch.tensor([c[3] for c in cases])
     n = int(lengths.max())
@@ -123,12 +122,12 @@ def quality(args):
             "reward_at": {str(k): round(curve[k - 1], 4) for k in (10, 20, 30, 40, 60, 100, 200, 400) if k <= len(curve)},
             "config": cfg.to_dict()}
         print(json.dumps({name: out["results"][name]}), file=sys.stderr, flush=True)
-    print(json.dumps(out, indent=2))
+    emit(out)
 
 
 def speed_worker(batch: int, checkpointing: bool, iters: int, model_name: str):
     torch.manual_seed(0)
-    model = zoo.load(model_name)
+    model = load_model(model_name)
     n = 196
     lengths = torch.full((batch,), n)
     pos, mask = torch.zeros(batch, n, 22, 3), torch.zeros(batch, n, 22, dtype=torch.bool)
@@ -144,10 +143,7 @@ def speed_worker(batch: int, checkpointing: bool, iters: int, model_name: str):
     # the cross-attention reads the condition token and the hinted frames only (SpatialMDM.key_tokens)
     keys = 1 + int(hint.frame_mask[0].sum())
     flops = 3 * 2 * cfg.ddim_steps * model.model.flops_per_forward(n, n_keys=keys) * batch
-    a = torch.randn(1024, 1024)
-    a @ a
-    best = min(_timed(lambda: a @ a) for _ in range(5))
-    rate = 2 * 1024 ** 3 / best
+    rate = matmul_gflops(1024, repeat=5) * 1e9  # in this worker, beside the refinement it is compared with
     ceiling = kernel_ceiling(model.model.config, batch, n + 1)
     print(json.dumps({"batch": batch, "checkpointing": checkpointing, "s_per_iteration": round(secs, 3),
                       "s_per_iteration_per_sample": round(secs / batch, 4),
@@ -199,7 +195,7 @@ def speed(args):
             cmd = [sys.executable, __file__, "--worker", str(batch), str(int(ckpt)), str(args.iters), args.model]
             res = subprocess.run(cmd, capture_output=True, text=True, check=True)
             out.append(json.loads(res.stdout.strip().splitlines()[-1]))
-    print(json.dumps({"model": args.model, "frames": 196, "ddim_steps": 10, "guidance": 2.5, "cases": out}, indent=2))
+    emit({"model": args.model, "frames": 196, "ddim_steps": 10, "guidance": 2.5, "cases": out})
 
 
 def main():

@@ -5,13 +5,12 @@
     python benchmarks/bench_scene.py --steps 60 --out results/chain.npz
 """
 import argparse
-import json
 import time
 
 import numpy as np
 import torch
 
-from humous_lite import zoo
+from humous_lite.benchmarking import emit, load_model
 from humous_lite.refine import RefineConfig
 from humous_lite.scene import astar, chain, default_action_points, floor_occupancy, furnished_room, plan_chain
 
@@ -55,7 +54,7 @@ def main():
     args = ap.parse_args()
     result = {"threads": torch.get_num_threads(), "astar": astar_timings()}
     if not args.astar_only:
-        model = zoo.load(args.model)
+        model = load_model(args.model)
         occ = floor_occupancy(furnished_room(), cell=0.05)
         start, points = default_action_points()
         t = time.perf_counter()
@@ -79,7 +78,7 @@ def main():
         if args.out:
             np.savez_compressed(args.out, joints=res.joints, path=plan.path,
                                 **{f"segment_{k}": s["joints"] for k, s in enumerate(res.segments)})
-    print(json.dumps(result, indent=2))
+    emit(result)
 
 
 if __name__ == "__main__":

@@ -17,19 +17,15 @@ shaking) and the real motions.
 """
 import argparse
 import dataclasses
-import json
 import time
 from collections import defaultdict
 
 import numpy as np
 
-from humous_lite import zoo
-from humous_lite.data.humanml3d import load_entries
-from humous_lite.data.synthetic import generate_motion
+from humous_lite.benchmarking import add_model_argument, emit, model_from_args, model_label
 from humous_lite.foot_guidance import FootGuidance
 from humous_lite.metrics import foot_skating_ratio
-from humous_lite.probes import family_of, probe
-from humous_lite.train import resolve_data
+from humous_lite.probes import probe, probe_cases
 
 # frames at 20 fps: the filter's gain is 0 for a 2-frame period, 0.06 for 4 frames, 0.5 for 8, 0.9 for 20
 SMOOTH_SIGMA = 1.5
@@ -43,7 +39,7 @@ def smooth(joints: np.ndarray) -> np.ndarray:
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--checkpoint", default=None)
+    add_model_argument(ap, "mdm_t2m")
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--guidance", type=float, default=2.5)
     ap.add_argument("--limit", type=int, default=160)
@@ -53,28 +49,20 @@ def main():
                     help="sample with humous_lite.foot_guidance.FootGuidance ('default' or e.g. strength=0.3,iterations=10)")
     args = ap.parse_args()
     fg = FootGuidance.from_spec(args.foot_guidance) if args.foot_guidance else None
-    model = zoo.load(path=args.checkpoint) if args.checkpoint else zoo.load("mdm_t2m")
-    spec = model.meta["train_config"]["data"]
-    root = resolve_data(spec)
-    _, n, seed = spec.split(":")
-    names = [e.name for e in load_entries(root, "test") if e.name == e.source]
-    cases = []
-    for name in names:
-        m = generate_motion(int(seed), int(name))  # the same motion, with its labels and program
-        fam = family_of(m.labels, m.program)
-        if fam is not None:
-            whole = [c for c in m.captions if c.start == 0 and c.end == 0]
-            cases.append((fam, whole[0].text, m.labels, len(m.joints) - 1, m.joints))
-    cases = cases[: args.limit]
+    model = model_from_args(args)
+    # every probe-able single-action test motion at its real length: no multiple of 4, and no cut below
+    # the longest clip the model samples (196 frames; the synthetic clips are shorter)
+    cases = probe_cases(model.meta["train_config"]["data"], "test", limit=args.limit, max_frames=196, multiple=1)
     results = defaultdict(lambda: {"n": 0, "pass": 0, "gt_pass": 0, "pass_smoothed": 0, "gt_pass_smoothed": 0})
     skate, jitter, gt_jitter, t0 = defaultdict(list), [], [], time.time()
     d2 = lambda j: float(np.abs(np.diff(j, 2, axis=0)).mean() * 100)
     for i in range(0, len(cases), args.batch):
         chunk = cases[i:i + args.batch]
-        lengths = [c[3] for c in chunk]
-        _, joints = model.sample([c[1] for c in chunk], lengths, steps=args.steps, guidance=args.guidance, seed=args.seed + i,
-                                 foot_guidance=fg)
-        for (fam, text, labels, n_frames, gt), j in zip(chunk, joints.numpy()):
+        lengths = [c["length"] for c in chunk]
+        _, joints = model.sample([c["caption"] for c in chunk], lengths, steps=args.steps, guidance=args.guidance,
+                                 seed=args.seed + i, foot_guidance=fg)
+        for c, j in zip(chunk, joints.numpy()):
+            fam, labels, n_frames, gt = c["family"], c["labels"], c["length"], c["joints"]
             r = results[fam]
             r["n"] += 1
             sample = j[:n_frames]
@@ -89,7 +77,7 @@ def main():
     total = sum(r["n"] for r in results.values())
     rate = lambda key: round(sum(r[key] for r in results.values()) / max(total, 1), 3)
     out = {
-        "checkpoint": args.checkpoint or "zoo:mdm_t2m", "sampler": f"DDIM-{args.steps}", "guidance": args.guidance,
+        "checkpoint": model_label(args), "sampler": f"DDIM-{args.steps}", "guidance": args.guidance,
         "foot_guidance": None if fg is None else dataclasses.asdict(fg),
         "samples": total, "pass_rate": rate("pass"), "ground_truth_pass_rate": rate("gt_pass"),
         "smoothing_sigma_frames": SMOOTH_SIGMA,
@@ -101,7 +89,7 @@ def main():
         "jitter_cm": round(float(np.mean(jitter)), 3), "ground_truth_jitter_cm": round(float(np.mean(gt_jitter)), 3),
         "seconds": round(time.time() - t0, 1),
     }
-    print(json.dumps(out, indent=2))
+    emit(out)
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ from functools import lru_cache
 
 import torch
 
+from . import zoo
 from .checks import as_captions, as_lengths
 from .data.hints import Hint
 from .guidance import guided_ddim_sample
@@ -55,7 +56,6 @@ LEARNING = ("unrefined_nocycle", "unrefined_spatial", "unrefined_text")
 
 @lru_cache(maxsize=None)
 def _model(name: str):
-    from . import zoo
     return zoo.load(name)
 
 

@@ -9,10 +9,14 @@
     humous export-html [--executed build/notebooks]        executed notebooks as offline HTML handouts
     humous zoo-train mdm_t2m --profile full --export      retrain a shipped checkpoint from its recipe
     humous reproduce [--profile smoke|full|paper]          the paper's Tables 1 and 2 into results/<profile>/
+
+Each subcommand imports what it needs when it runs (lazy imports), so that ``humous --help`` and a
+mistyped argument answer at once, without loading torch.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -33,11 +37,11 @@ def _split_fractions(text: str) -> tuple[float, float, float]:
 
 
 def _data(args):
-    from .data.synthetic import build_dataset
+    from .data.synthetic import build_dataset  # lazy: see the module docstring
     if args.num < 1:
         raise ValueError(f"--num: expected a number of motions >= 1, got {args.num}")
     fractions = _split_fractions(args.split)
-    from .data.humanml3d import DatasetTargetError, check_target
+    from .data.humanml3d import DatasetTargetError, check_target  # lazy: see the module docstring
     try:
         check_target(args.out, args.overwrite)
     except DatasetTargetError as e:  # the user typed --out, not root
@@ -48,16 +52,16 @@ def _data(args):
 
 
 def _stub(args):
-    from .data.synthetic import STUB_CONFIG, build_dataset
+    from .data.synthetic import STUB_CONFIG, build_dataset  # lazy: see the module docstring
     c = STUB_CONFIG
     root = build_dataset(REPO / "data_stubs" / "humanml3d", c["num_motions"], c["seed"], c["split_fractions"], overwrite=True)
     print(f"regenerated {root}")
 
 
 def _notebooks(args):
-    from .doctor import record_timings, speed
-    from .full_check import RECORD, fingerprint, record
-    from .runner import run_notebooks
+    from .doctor import record_timings, speed  # lazy: see the module docstring
+    from .full_check import RECORD, fingerprint, record  # lazy: see the module docstring
+    from .runner import run_notebooks  # lazy: see the module docstring
     before, measured = fingerprint(), speed()
     done = run_notebooks(args.profile, Path(args.out).resolve(), args.only, args.timeout, progress=not args.no_progress)
     print("\nexecuted notebooks:")
@@ -80,46 +84,45 @@ def _notebooks(args):
 
 
 def _doctor(args):
-    from .doctor import report
+    from .doctor import report  # lazy: see the module docstring
     text, code = report()
     print(text)
     return code
 
 
 def _readme(args):
-    import json
 
-    from .evaluation import update_readme
+    from .evaluation import update_readme  # lazy: see the module docstring
     print("updated", update_readme(json.loads(Path(args.results).read_text())), "and RESULTS.md")
 
 
 def _export_html(args):
-    from .html_export import export_html
-    from .runner import notebook_paths
+    from .html_export import export_html  # lazy: see the module docstring
+    from .runner import notebook_paths  # lazy: see the module docstring
     pages = export_html(notebook_paths(Path(args.executed), args.only), Path(args.out))
     print(f"wrote {len(pages)} pages and their widget JavaScript into {args.out}; open {pages[0]} in a browser")
 
 
 def _headers(args):
-    from .doctor import update_headers
+    from .doctor import update_headers  # lazy: see the module docstring
     for path in update_headers():
         print("updated", path.name)
 
 
 def _handout(args):
-    from .handout import write_handouts
+    from .handout import write_handouts  # lazy: see the module docstring
     written = write_handouts(Path(args.out), args.only)
     for kind, paths in written.items():
         print(f"{kind:>10}: {len(paths)} notebooks in {Path(args.out) / kind}")
 
 
 def _verify_full(args):
-    from .full_check import verify_full
+    from .full_check import verify_full  # lazy: see the module docstring
     return verify_full(Path(args.out).resolve(), args.timeout, every=args.all)
 
 
 def _reproduce(args):
-    from .evaluation import evaluate
+    from .evaluation import evaluate  # lazy: see the module docstring
     results = evaluate(args.profile, out=args.out, data=args.data, device=args.device)
     out = Path(args.out) if args.out else REPO / "results" / args.profile
     print(f"\n{results['cases']} cases, {len(results['generation_seconds'])} methods, {results['wall_seconds']:.0f} s")
@@ -127,20 +130,20 @@ def _reproduce(args):
         print(f"  {c['verdict']:<32} {c['claim']}")
     print(f"results: {out}  (results.json, table1.csv, table2.csv, tables.md, error_vs_density.png, skating_vs_error.png)")
     if args.update_readme:
-        from .evaluation import update_readme
+        from .evaluation import update_readme  # lazy: see the module docstring
         print("updated", update_readme(results))
 
 
 def _zoo_train(args):
-    from . import zoo
+    from . import recipes, zoo  # lazy: see the module docstring
     if args.name == "evaluator":
-        _, payload = zoo.train_evaluator(args.profile)
+        _, payload = recipes.train_evaluator(args.profile)
         print(f"trained the evaluator ({args.profile}): final loss {payload['history'][-1]['loss']:.4f} in {payload['seconds']} s")
         if args.export:
             print("exported", zoo.export_evaluator(payload, where=args.where))
         return
     out = Path(args.out or REPO / "build" / "zoo" / f"{args.name}-{args.profile}.pt")
-    payload = zoo.train(args.name, args.profile, out=out, resume=out if args.resume and out.is_file() else None)
+    payload = recipes.train_recipe(args.name, args.profile, out=out, resume=out if args.resume and out.is_file() else None)
     print(f"trained {args.name} ({args.profile}): {payload['step']} steps, final loss {payload['history'][-1]['loss']:.4f}; {out}")
     if args.export:
         print("exported", zoo.export(args.name, payload, where=args.where))

@@ -6,17 +6,24 @@ command exits 1 when a check fails. The times scale those recorded by the last `
 (:data:`TIMINGS`) by how long this machine takes for one small sampling with the shipped model (4 motions,
 100 frames, DDIM-10 with guidance) against the recorded machine: the notebooks are mostly such forward
 passes, so the ratio is a fair first guess.
+
+The package's own modules are imported inside the checks (lazy imports), so that a broken install is
+reported as a failed check rather than as an import error of the doctor itself.
 """
 from __future__ import annotations
 
+import datetime
 import importlib
 import json
 import os
 import platform
+import re
 import shutil
+import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from .runner import NOTEBOOKS, REPO
@@ -29,7 +36,7 @@ OK, WARN, FAIL = "✅", "⚠️", "❌"
 
 def sample_seconds(repeat: int = 2) -> float:
     """The best of ``repeat`` DDIM-10 samplings of 4 motions of 100 frames with the shipped ``mdm_t2m``."""
-    from . import zoo
+    from . import zoo  # lazy: see the module docstring
     model = zoo.load("mdm_t2m")
     captions = ["a person walks forward"] * 4
     model.sample(captions, [100] * 4, steps=1)            # loads the text encoder
@@ -61,9 +68,8 @@ def matmul_gflops(size: int = 1024, repeat: int = 5) -> float:
 def record_timings(done: list[dict], measured: dict, profile: str = "full") -> Path | None:
     """Store the seconds of a run of ``profile`` (records of ``runner.run_notebooks``) with the machine's
     :func:`speed`; notebooks not run keep their earlier figure. Only runs without a failure count."""
-    import datetime
 
-    from .atomic import write_text
+    from .atomic import write_text  # lazy: see the module docstring
     if not done or any(r["error"] for r in done):
         return None
     old = json.loads(TIMINGS.read_text()) if TIMINGS.is_file() else {}
@@ -101,10 +107,9 @@ def time_line(name: str) -> str | None:
 def update_headers(paths=None) -> list[Path]:
     """Write each notebook's measured times (:func:`time_line`) into its first cell, replacing an earlier
     ``**Time:**`` sentence; returns the notebooks changed."""
-    import re
 
-    from .atomic import write_text
-    from .runner import notebook_paths
+    from .atomic import write_text  # lazy: see the module docstring
+    from .runner import notebook_paths  # lazy: see the module docstring
     changed = []
     for path in paths or notebook_paths(NOTEBOOKS):
         line = time_line(path.name)
@@ -178,7 +183,7 @@ def _text_encoder_check() -> tuple[str, str, str]:
     """The sentence encoder loads and encodes with the network switched off for Hugging Face."""
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     try:
-        from .text import get_text_encoder
+        from .text import get_text_encoder  # lazy: see the module docstring
         emb = get_text_encoder("minilm").encode(["a person walks"])
         return OK, f"the text encoder loads offline ({tuple(emb.shape)[-1]}-d)", ""
     except Exception as e:  # any failure here means notebook 01 fails the same way
@@ -187,13 +192,11 @@ def _text_encoder_check() -> tuple[str, str, str]:
 
 def _player_check() -> tuple[str, str, str]:
     """One 3D player built and written to HTML with its widget state (what an exported notebook needs)."""
-    import tempfile
 
-    import numpy as np
     try:
-        from ipywidgets.embed import embed_minimal_html
+        from ipywidgets.embed import embed_minimal_html  # optional: widgets, in a notebook only
 
-        from .viz.player import build_player
+        from .viz.player import build_player  # lazy: see the module docstring
         widget = build_player(np.zeros((4, 22, 3)) + np.linspace(0, 1, 22)[None, :, None])[0]
         with tempfile.TemporaryDirectory() as d:
             path = Path(d) / "player.html"
@@ -206,7 +209,7 @@ def _player_check() -> tuple[str, str, str]:
 
 
 def _checkpoint_checks() -> list[tuple[str, str, str]]:
-    from . import zoo
+    from . import zoo  # lazy: see the module docstring
     try:
         names = sorted(zoo.manifest())
     except FileNotFoundError as e:

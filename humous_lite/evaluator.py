@@ -30,9 +30,13 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
+from .checkpoints import load_checkpoint, save_checkpoint
+from .data.humanml3d import HumanML3D
+from .data.spec import resolve_data
 from .models.mdm import sinusoidal_table
-from .representation import FEATURE_DIM, Normalizer
+from .representation import FEATURE_DIM, Normalizer, joints_to_features
 from .schedules import warmup_times_cosine
+from .text import SentenceEncoder
 
 
 @dataclass
@@ -98,7 +102,6 @@ class Evaluator(nn.Module):
     def sentence_encoder(self):
         """The frozen MiniLM (kept out of the module tree: it is not part of the evaluator's weights)."""
         if self.__dict__.get("_sentence") is None:
-            from .text import SentenceEncoder
             self.__dict__["_sentence"] = SentenceEncoder()
         return self.__dict__["_sentence"]
 
@@ -120,7 +123,6 @@ class Evaluator(nn.Module):
 
     def embed_joints(self, joints, lengths) -> torch.Tensor:
         """Embeddings of global joints ``(B, N, 22, 3)`` (numpy or torch): recomputes the features first."""
-        from .representation import joints_to_features
         j = np.asarray(joints.detach().cpu() if hasattr(joints, "detach") else joints, dtype=np.float64)
         lengths = [int(v) for v in lengths]
         n = max(lengths) - 1
@@ -140,8 +142,6 @@ def contrastive_loss(text_emb: torch.Tensor, motion_emb: torch.Tensor, logit_sca
 def train_evaluator(config: EvaluatorTrainConfig = EvaluatorTrainConfig(), model_config: EvaluatorConfig = EvaluatorConfig(),
                     progress: bool = True) -> tuple[Evaluator, dict]:
     """Train the evaluator on the training split of ``config.data``; returns the model and a payload."""
-    from .data.humanml3d import HumanML3D
-    from .data.spec import resolve_data
     root = resolve_data(config.data)
     ds = HumanML3D(root, "train", seed=config.seed)
     torch.manual_seed(config.seed)
@@ -184,15 +184,13 @@ def train_evaluator(config: EvaluatorTrainConfig = EvaluatorTrainConfig(), model
 
 
 def save_evaluator(payload: dict, path: str | os.PathLike) -> Path:
-    from .checkpoint_io import save_checkpoint
     path = Path(path)
     save_checkpoint(path, payload)  # temporary file, then rename
     return path
 
 
 def load_evaluator(path: str | os.PathLike, sha256: str | None = None) -> Evaluator:
-    """An evaluator file (weights only, sha256 checked; see ``checkpoint_io``)."""
-    from .checkpoint_io import load_checkpoint
+    """An evaluator file (weights only, sha256 checked; see ``checkpoints``)."""
     ck = load_checkpoint(path, sha256=sha256)
     if ck.get("kind") != "evaluator":
         raise ValueError(f"{path}: not an evaluator checkpoint (kind {ck.get('kind')!r})")

@@ -30,6 +30,7 @@ from scipy.spatial.transform import Rotation
 from . import skeleton as sk
 from .atomic import atomic_path, write_text
 from .checks import as_int
+from .representation import facing_direction
 
 EULER_ORDER = "ZXY"   # the most common BVH channel order (CMU, Mixamo), intrinsic
 
@@ -75,7 +76,6 @@ def _smallest_rotation(a: np.ndarray, b: np.ndarray) -> Rotation:
 def _pelvis(j: np.ndarray) -> Rotation:
     """The pelvis from its two hips alone, with the clip's frame 0 as the rest pose, turned to face the way
     frame 0 faces (for a canonical clip, +Z: then frame 0's pelvis rotation is the identity)."""
-    from .representation import facing_direction
     fwd = facing_direction(j[0, : sk.NUM_JOINTS])
     start = Rotation.from_rotvec([0.0, np.arctan2(fwd[0], fwd[2]), 0.0])
     hips = j[:, 1:3] - j[:, :1]
@@ -214,7 +214,7 @@ def save_glb(joints, path, fps: int = sk.FPS) -> Path:
     One node per joint of :data:`NAMES`, translated by its rest offset; each node carries a line mesh of its
     bones (so the skeleton is visible in any glTF viewer) and an animation channel of its rotation, the root
     one of its translation too, sampled at ``fps`` with linear interpolation."""
-    import pygltflib as g
+    import pygltflib as g  # optional: glTF export only
 
     path = Path(path)
     if path.suffix.lower() != ".glb":

@@ -30,11 +30,12 @@ feet and walking speed trade against each other at every setting tried.
 """
 from __future__ import annotations
 
+import ast
 from dataclasses import dataclass
 
 import torch
 
-from .refine import foot_contact_loss
+from .losses import contact_labels, foot_contact_loss
 from .representation import features_to_joints
 
 ROOT_CHANNELS = slice(0, 4)    # yaw velocity, ground velocity (2), height
@@ -62,7 +63,6 @@ class FootGuidance:
     @classmethod
     def from_spec(cls, spec: str) -> "FootGuidance":
         """From a command-line string: "default", or "key=value,..." (e.g. "strength=0.5,t_max=400")."""
-        import ast
         if spec == "default":
             return cls()
         try:
@@ -78,8 +78,9 @@ class FootGuidance:
 def foot_sliding(features: torch.Tensor, joints: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """S per sample ``(B,)`` in (m/s)^2: *denormalised* features ``(B, N, 263)``, their joints
     ``(B, N, 22, 3)`` = T(features) and the real-frame mask ``(B, N)`` (real frames first). A planted foot
-    adds 0. It is the refinement's foot term squared (``refine.foot_contact_loss(..., squared=True)``)."""
-    return foot_contact_loss(features, joints, mask.sum(1), squared=True)
+    adds 0. It is the refinement's foot term squared (:func:`~humous_lite.losses.foot_contact_loss`)."""
+    # detached: otherwise the cheapest way down is to switch the contact labels off, not to stop sliding
+    return foot_contact_loss(joints, contact_labels(features).detach().clamp(0, 1), mask.sum(1), squared=True)
 
 
 def plant_feet(x0: torch.Tensor, normalizer, mask: torch.Tensor, config: FootGuidance = FootGuidance()) -> torch.Tensor:

@@ -20,7 +20,7 @@ from tqdm.auto import tqdm
 from .checks import as_captions, as_lengths
 from .data.hints import Hint, validate_hint
 from .diffusion import DDIMScheduler, guided
-from .refine import safe_sqrt
+from .losses import safe_sqrt
 from .representation import features_to_joints
 from .seeding import generators, randn_tensor
 
@@ -51,7 +51,7 @@ def guided_ddim_sample(model, captions, lengths, hint: Hint, steps: int = 10, gu
     OmniControl) with spatial guidance after every step. Returns features ``(B, N, 263)`` and joints.
 
     ``scale``: None gives each sample OmniControl's 20 / (its largest keyframe count of one joint).
-    ``seed``: per-sample noise as in :meth:`~humous_lite.zoo.TextToMotion.sample`."""
+    ``seed``: per-sample noise as in :meth:`~humous_lite.pipeline.TextToMotion.sample`."""
     captions, lengths = as_captions(captions), as_lengths(lengths)
     g = generators(seed, len(captions))
     n = int(lengths.max())

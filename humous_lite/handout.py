@@ -25,7 +25,7 @@ MARKER = ".humous-handout"
 
 def student_copy(path):
     """The notebook at ``path`` with its outputs and solutions cleared (nbgrader's ClearSolutions)."""
-    import nbformat
+    import nbformat  # optional: the notebooks extra
     from nbconvert.preprocessors import ClearOutputPreprocessor
     from nbgrader.preprocessors import ClearSolutions
     nb = nbformat.read(str(path), as_version=4)
@@ -44,7 +44,7 @@ def _check_target(out: Path) -> None:
 
 def write_handouts(out, only: str | None = None) -> dict[str, list[Path]]:
     """Write the student and instructor copies of the notebooks (``only``: e.g. "02,03") into ``out``."""
-    import nbformat
+    import nbformat  # optional: the notebooks extra
     out = Path(out)
     if str(out).strip() in ("", "."):
         raise ValueError(f"out: expected a folder for the handout, got {str(out)!r}")
@@ -65,7 +65,7 @@ def write_handouts(out, only: str | None = None) -> dict[str, list[Path]]:
 
 
 def _without_outputs(path):
-    import nbformat
+    import nbformat  # optional: the notebooks extra
     from nbconvert.preprocessors import ClearOutputPreprocessor
     nb, _ = ClearOutputPreprocessor().preprocess(nbformat.read(str(path), as_version=4), {})
     return nb

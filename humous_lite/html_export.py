@@ -75,7 +75,7 @@ def vendor_widgets(target: Path, cache: Path = CACHE) -> Path:
 
 def to_html(notebook: Path) -> str:
     """One executed notebook as an HTML page that loads its widget JavaScript from ``widgets/``."""
-    import nbformat
+    import nbformat  # optional: the notebooks extra
     from nbconvert import HTMLExporter
     exporter = HTMLExporter(template_name="lab")
     exporter.require_js_url = "widgets/require.js"

@@ -21,9 +21,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .data.humanml3d import load_entries
+from .data.spec import resolve_data
+from .data.synthetic import generate_motion
 from .representation import facing_direction
 from .skeleton import FPS
-
 
 
 def _heading(j):
@@ -102,9 +104,6 @@ def probe_cases(data: str, split: str = "test", limit: int = 8, max_frames: int 
     gives their labels and program). Each case: family, the whole-clip caption, labels, length (cut to
     ``max_frames`` and to a multiple of ``multiple``) and the ground-truth joints ``(length, 22, 3)``.
     """
-    from .data.humanml3d import load_entries
-    from .data.synthetic import generate_motion
-    from .train import resolve_data
     parts = data.split(":")
     if len(parts) != 3 or parts[0] != "synthetic":
         raise ValueError(f"data: expected a 'synthetic:<count>:<seed>' spec (probes need the generator's labels), got {data!r}")

@@ -46,9 +46,9 @@ from tqdm.auto import tqdm
 from .checks import as_captions, as_int, as_lengths, finite_number, float_tensor
 from .data.hints import Hint, validate_hint
 from .diffusion import DDIMInverseScheduler, DDIMScheduler, ddim_invert, ddim_sample, guided
-from .representation import FEATURE_BLOCKS, features_to_joints
+from .losses import contact_labels, foot_contact_loss, safe_sqrt
+from .representation import features_to_joints
 from .schedules import warmup_times_cosine
-from .skeleton import CONTACT_JOINTS, FPS
 from .seeding import generators, randn_tensor
 
 LN2 = math.log(2.0)
@@ -103,12 +103,6 @@ def ddim_chain(denoise, z: torch.Tensor, scheduler: DDIMScheduler, checkpointing
 
 
 # -------------------------------------------------------------------------------------------- reward
-def safe_sqrt(d2: torch.Tensor) -> torch.Tensor:
-    """sqrt of squared distances whose gradient stays finite at 0 (sqrt's derivative there is infinite):
-    the root is taken only where the distance is positive."""
-    return torch.where(d2 > 0, torch.sqrt(d2.clamp_min(1e-30)), torch.zeros_like(d2))
-
-
 def reward(joints: torch.Tensor, hint: Hint, kind: str = "l2") -> torch.Tensor:
     """Per-sample distance ``(B,)`` between joints ``(B, N, 22, 3)`` and the hint, over its constrained entries.
 
@@ -130,27 +124,6 @@ def reward(joints: torch.Tensor, hint: Hint, kind: str = "l2") -> torch.Tensor:
     else:
         raise ValueError(f"reward: expected 'l2', 'l1' or 'mse', got {kind!r}")
     return per.flatten(1).sum(1) / count
-
-
-def foot_contact_loss(features: torch.Tensor, joints: torch.Tensor, lengths, squared: bool = False) -> torch.Tensor:
-    """MDM's foot-contact term (Tevet et al. 2023, L_foot), per sample ``(B,)``, in m/s.
-
-    For the foot joints 7, 10, 8, 11 and each frame pair (t, t+1): the joint's horizontal speed weighted by
-    the motion's own contact label of frame t (feature channels 259..262, clamped to [0, 1]), averaged
-    over the real frame pairs; the labels are constants of each iteration. ``features`` are *denormalised*; ``joints (B, N, 22, 3)`` are T(features).
-    MDM squares the displacement; we use the speed itself so that the term is in m/s, on the scale of the
-    reward's metres, and so that a slow slide is not almost free. ``squared=True``: MDM's squared speed,
-    (m/s)^2, whose gradient fades as the slide does (what ``foot_guidance``'s Polyak steps need).
-    """
-    # detached: otherwise the cheapest way down is to switch the contact labels off, not to stop sliding
-    contact = features[..., :-1, FEATURE_BLOCKS["foot_contacts"]].detach().clamp(0, 1)   # (B, N-1, 4)
-    feet = joints[..., list(CONTACT_JOINTS), :][..., [0, 2]]
-    step = feet[:, 1:] - feet[:, :-1]
-    d2 = (step ** 2).sum(-1)                                                # (B, N-1, 4) m^2 per frame^2
-    speed = d2 * FPS ** 2 if squared else safe_sqrt(d2) * FPS                 # (m/s)^2 or m/s; planted: 0
-    n = joints.shape[1]
-    valid = (torch.arange(n - 1)[None] < (torch.as_tensor(lengths)[:, None] - 1)).to(joints.dtype)
-    return (contact * speed * valid[..., None]).sum((1, 2)) / (4 * valid.sum(1)).clamp_min(1)
 
 
 # ------------------------------------------------------------------------------------- regularisers
@@ -289,7 +262,7 @@ def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, sp
     "inversion_empty": sample x = G(c_s, c_t, x_T) with the spatial model, then DDIM-invert x with the
     text set to "" (the paper's choice); "inversion_text": invert with the real text; "random": x_T
     itself (the noise the unrefined sample came from). ``x_T``: that noise; None draws it per sample from
-    ``config.seed`` as :meth:`~humous_lite.zoo.TextToMotion.sample` does, so that the motion inverted is
+    ``config.seed`` as :meth:`~humous_lite.pipeline.TextToMotion.sample` does, so that the motion inverted is
     the one ``sample`` gives with the same seed.
 
     Where the inversion starts (``inversion_first_step``) is our choice, the paper does not say. The last
@@ -402,7 +375,8 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
             feats = model.normalizer.denormalize(x0)
             joints = features_to_joints(feats)
             r = reward(joints, goal_a, config.reward)
-            skate = foot_contact_loss(feats, joints, len_a) if config.skate_weight > 0 else torch.zeros_like(r)
+            # the labels detached: otherwise the cheapest way down is to switch them off, not to stop sliding
+            skate = foot_contact_loss(joints, contact_labels(feats).detach().clamp(0, 1), len_a) if config.skate_weight > 0 else torch.zeros_like(r)
             if config.regularizer == "probability" and config.gamma > 0:
                 reg = probability_regularizer(z_a, len_a, config.block, config.num_permutations, gen)
             elif config.regularizer == "decorrelation" and config.gamma > 0:

@@ -27,7 +27,7 @@ def run_notebooks(profile: str, out: Path, only: str | None = None, timeout: int
     """Execute the notebooks with papermill, each with its ``params/<name>.<profile>.yaml``, going on past
     a failure; one record per notebook: path, seconds, and the failing cell's error (None when it ran)."""
     import papermill as pm  # the notebooks extra; the library itself does not need it
-    import yaml
+    import yaml  # optional: the notebooks extra
 
     nb_dir = NOTEBOOKS
     out.mkdir(parents=True, exist_ok=True)

@@ -28,18 +28,20 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from .checkpoint_io import load_checkpoint as _load_checked
-from .checkpoint_io import save_checkpoint
+from . import zoo
+from .checkpoints import load_checkpoint as _load_checked
+from .checkpoints import save_checkpoint
 from .data.hints import Hint, hint_statistics, protocol_hints, training_hints
-from .data.spec import resolve_data  # noqa: F401  (also imported from here by notebooks and benchmarks)
 from .data.humanml3d import HumanML3D, collate
+from .data.spec import resolve_data  # noqa: F401  (also imported from here by notebooks and benchmarks)
 from .diffusion import GaussianDiffusion
+from .losses import contact_labels, foot_contact_loss
 from .models.controlnet import SpatialMDM
 from .models.mdm import MDM, MDMConfig
-from .representation import FEATURE_BLOCKS, Normalizer, features_to_joints, features_to_joints_np
-from .skeleton import CONTACT_JOINTS, FPS
+from .representation import Normalizer, features_to_joints, features_to_joints_np
 from .representation_abs import REPRESENTATIONS, abs_normalizer, joints_batch_to_abs, to_joints
 from .schedules import warmup_then_cosine
+from .skeleton import FPS
 from .text import get_text_encoder
 
 
@@ -97,7 +99,7 @@ def config_differences(a: dict, b: dict) -> list[str]:
 
 
 def load_checkpoint(path, expect_config: MDMConfig | None = None, sha256: str | None = None) -> dict:
-    """A checkpoint written by :func:`save_checkpoint` (weights only, sha256 checked; see ``checkpoint_io``),
+    """A checkpoint written by :func:`save_checkpoint` (weights only, sha256 checked; see ``checkpoints``),
     refused with the list of differences when its model config is not ``expect_config``."""
     ckpt = _load_checked(path, sha256)
     if expect_config is not None:
@@ -191,15 +193,13 @@ def geometric_losses(x0_hat: torch.Tensor, x0: torch.Tensor, mask: torch.Tensor,
     pos = ((j_hat - j) ** 2).sum(-1).mean(-1)                                   # (B, N)
     v_hat, v = (j_hat[:, 1:] - j_hat[:, :-1]) * FPS, (j[:, 1:] - j[:, :-1]) * FPS
     vel = ((v_hat - v) ** 2).sum(-1).mean(-1)                                    # (B, N-1)
-    contact = (feats[:, :-1, FEATURE_BLOCKS["foot_contacts"]] > 0.5).to(j.dtype)   # (B, N-1, 4)
-    foot = ((v_hat[:, :, list(CONTACT_JOINTS)] ** 2).sum(-1) * contact).mean(-1)  # (B, N-1)
-    return {"pos": (pos * m).sum() / m.sum().clamp_min(1), "vel": (vel * m2).sum() / m2.sum().clamp_min(1),
-            "foot": (foot * m2).sum() / m2.sum().clamp_min(1)}
+    contact = (contact_labels(feats) > 0.5).to(j.dtype)                          # (B, N, 4)
+    foot = foot_contact_loss(j_hat, contact, m.sum(1), squared=True, horizontal=False, reduction="batch")
+    return {"pos": (pos * m).sum() / m.sum().clamp_min(1), "vel": (vel * m2).sum() / m2.sum().clamp_min(1), "foot": foot}
 
 
 def load_base(spec: str):
     """The frozen text-to-motion model named by ``TrainConfig.base`` (zoo name or file), as a TextToMotion."""
-    from . import zoo
     if Path(spec).suffix == ".pt" or Path(spec).is_file():
         return zoo.load(path=spec)
     return zoo.load(spec)

@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 
 from humous_lite import zoo
 from humous_lite.atomic import atomic_path, sweep
-from humous_lite.checkpoint_io import CheckpointError, load_checkpoint, save_checkpoint, sidecar
+from humous_lite.checkpoints import CheckpointError, load_checkpoint, save_checkpoint, sidecar
 from humous_lite.cli import main
 from humous_lite.data import stub_path
 from humous_lite.data.hints import Hint, joint_index, make_hints, validate_hint
@@ -370,7 +370,7 @@ def test_a_save_killed_between_two_renames_is_finished_by_the_next_load(tmp_path
     """A checkpoint and its checksum are one group: SIGKILL after the first rename, the next load completes it."""
     path = tmp_path / "a.pt"
     save_checkpoint(path, {"w": torch.zeros(3)})
-    script = ("import os, signal, torch\nfrom humous_lite import atomic\nfrom humous_lite.checkpoint_io import save_checkpoint\n"
+    script = ("import os, signal, torch\nfrom humous_lite import atomic\nfrom humous_lite.checkpoints import save_checkpoint\n"
               "real, calls = os.replace, []\n"
               "def replace(a, b):\n    real(a, b); calls.append(b)\n"
               "    if len(calls) == 2: os.kill(os.getpid(), signal.SIGKILL)  # the journal and one file renamed\n"

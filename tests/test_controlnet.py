@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from humous_lite import zoo
+from humous_lite import zoo, recipes
 from humous_lite.data import stub_path
 from humous_lite.data.hints import Hint, make_hints
 from humous_lite.data.humanml3d import HumanML3D, collate
@@ -144,7 +144,7 @@ def test_cycle_loss_is_zero_on_ground_truth_and_measures_metres():
 
 @pytest.mark.parametrize("name", ["spatial_nocycle", "spatial_cycle"])
 def test_spatial_smoke_recipes_train_and_sample(name, tmp_path):
-    payload = zoo.train(name, "smoke", out=tmp_path / "s.pt", progress=False)
+    payload = recipes.train_recipe(name, "smoke", out=tmp_path / "s.pt", progress=False)
     hist = payload["history"]
     assert payload["kind"] == "spatial" and len(hist) == 4
     assert ("cycle_loss" in hist[-1]) == (name == "spatial_cycle")
@@ -163,7 +163,7 @@ def test_spatial_training_with_cubic_timesteps_and_protocol_hints():
     """``t_sampling="cubic"`` and ``hint_sampling="protocol"`` run in the loop and are recorded; a bad rule
     is refused before any work."""
     from humous_lite.train import TrainConfig, train
-    cfg, mcfg = zoo._recipe("spatial_cycle", "smoke")
+    cfg, mcfg = recipes.recipe("spatial_cycle", "smoke")
     cfg = TrainConfig(**{**cfg.to_dict(), "steps": 6, "log_every": 3, "t_sampling": "cubic", "hint_sampling": "protocol"})
     payload = train(cfg, mcfg, progress=False)
     assert payload["train_config"]["t_sampling"] == "cubic" and payload["train_config"]["hint_sampling"] == "protocol"
@@ -178,7 +178,7 @@ def test_train_base_trains_the_mdm_too_and_frozen_stays_bit_identical():
     """``train_base=True`` moves the MDM's weights with the branch's; the default leaves them exactly as
     loaded; asking for it without a base is refused by name."""
     from humous_lite.train import TrainConfig, train
-    cfg, mcfg = zoo._recipe("spatial_cycle", "smoke")
+    cfg, mcfg = recipes.recipe("spatial_cycle", "smoke")
     before = zoo.load("mdm_t2m").model.state_dict()
     moved = {}
     for flag in (False, True):

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import torch
 
-from humous_lite import zoo
+from humous_lite import zoo, recipes
 from humous_lite.data.humanml3d import HumanML3D, collate
 from humous_lite.metrics import diversity, frechet_distance, multimodal_distance, r_precision
 from humous_lite.train import resolve_data
@@ -54,7 +54,7 @@ def test_fid_near_zero_for_real_and_growing_with_noise(embedded):
 
 
 def test_evaluator_smoke_training_lowers_the_loss():
-    _, payload = zoo.train_evaluator("smoke", progress=False)
+    _, payload = recipes.train_evaluator("smoke", progress=False)
     first, last = payload["history"][0]["loss"], payload["history"][-1]["loss"]
     assert last < first, (first, last)
 

@@ -1,8 +1,7 @@
 """The package's import graph, built from the sources with ``ast`` (imports inside functions included): no circles.
 
-One circle is still known and listed: ``train`` loads a base model by its zoo name through ``zoo``, whose
-recipes need ``train``'s config. A new circle fails this test; removing the known one makes the listed
-exception fail too, so that it is taken off the list.
+The layering it keeps: ``pipeline`` (sampling) < ``checkpoints`` (files to models) < ``zoo`` (the shipped
+registry) < ``train`` < ``recipes`` (the shipped recipes, which train).
 """
 import ast
 from pathlib import Path
@@ -10,7 +9,6 @@ from pathlib import Path
 import networkx as nx
 
 PACKAGE = Path(__file__).resolve().parents[1] / "humous_lite"
-KNOWN = [{"humous_lite.train", "humous_lite.zoo"}]
 
 
 def _module(path: Path) -> str:
@@ -43,12 +41,12 @@ def import_graph() -> nx.DiGraph:
 
 def test_no_import_circles():
     cycles = [set(c) for c in nx.simple_cycles(import_graph())]
-    unknown = [c for c in cycles if c not in KNOWN]
-    assert not unknown, f"import circles: {unknown}"
-    assert all(k in cycles for k in KNOWN), "a listed circle is gone: take it off KNOWN"
+    assert not cycles, f"import circles: {cycles}"
 
 
 def test_the_graph_sees_function_level_imports():
     g = import_graph()
-    assert g.has_edge("humous_lite.train", "humous_lite.zoo")          # `from . import zoo` inside load_base
+    assert g.has_edge("humous_lite.cli", "humous_lite.recipes")        # `from . import recipes, zoo` inside _zoo_train
+    assert g.has_edge("humous_lite.recipes", "humous_lite.train")
+    assert not g.has_edge("humous_lite.zoo", "humous_lite.train")
     assert g.has_edge("humous_lite.scene.plan", "humous_lite.scene.occupancy")

@@ -4,7 +4,7 @@ import pytest
 import torch
 from scipy.ndimage import convolve1d
 
-from humous_lite import zoo
+from humous_lite import zoo, recipes
 from humous_lite.data import stub_path
 from humous_lite.models.controlnet import SpatialMDM
 from humous_lite.models.mdm import MDM, MDMConfig, OutputFilter
@@ -84,14 +84,14 @@ def test_fine_tuning_the_filter_moves_only_the_filter(tmp_path):
 
 
 def test_the_shipped_recipe_fine_tunes_the_shipped_base(tmp_path):
-    """``zoo.train("mdm_t2m", "smoke")`` starts from the shipped transformer (``mdm_t2m_base``): after 30
+    """``recipes.train_recipe("mdm_t2m", "smoke")`` starts from the shipped transformer (``mdm_t2m_base``): after 30
     steps its weights are near those (a fresh initialisation is nowhere near), the filter has opened, and
     the result loads and samples like any text-to-motion model."""
-    payload = zoo.train("mdm_t2m", "smoke", out=tmp_path / "ft.pt", progress=False)
+    payload = recipes.train_recipe("mdm_t2m", "smoke", out=tmp_path / "ft.pt", progress=False)
     base = zoo.load("mdm_t2m_base").model.state_dict()
     w = lambda sd: torch.cat([sd[k].flatten().float() for k in base if sd[k].is_floating_point()])
     start, end = w(base), w(payload["model"])
-    fresh = w(MDM(zoo.RECIPES["mdm_t2m"]["smoke"][1]).state_dict())
+    fresh = w(MDM(recipes.RECIPES["mdm_t2m"]["smoke"][1]).state_dict())
     assert 0 < (end - start).norm() < 0.05 * start.norm() < (fresh - start).norm()
     assert payload["ema"]["output_filter.gate.2.bias"].abs().max() > 0
     model = zoo.load(path=tmp_path / "ft.pt")

@@ -181,25 +181,31 @@ def test_per_sample_stop_freezes_converged_samples(t2m):
 
 
 def test_foot_contact_loss_sees_sliding_feet_only():
-    from humous_lite.refine import foot_contact_loss
+    from humous_lite.losses import foot_contact_loss
     n = 21
     joints = torch.zeros(1, n, 22, 3)
-    feats = torch.zeros(1, n, 263)
-    feats[..., 259:263] = 1.0                       # every foot joint in contact
-    assert float(foot_contact_loss(feats, joints, [n])) == 0.0          # standing still: nothing
+    contact = torch.ones(1, n, 4)                   # every foot joint in contact
+    assert float(foot_contact_loss(joints, contact, [n])) == 0.0          # standing still: nothing
     joints[:, :, [7, 10, 8, 11], 0] = torch.linspace(0, 1.0, n)[None, :, None]  # all feet slide 1 m in 1 s
-    assert float(foot_contact_loss(feats, joints, [n])) == pytest.approx(1.0, rel=1e-4)   # 1 m/s
-    feats[..., 259:263] = 0.0                       # the same slide while the feet swing: not penalised
-    assert float(foot_contact_loss(feats, joints, [n])) == 0.0
-    # padding frames do not count, and the labels carry no gradient (switching them off is no way out)
-    feats[..., 259:263] = 1.0
-    feats.requires_grad_(True)
+    assert float(foot_contact_loss(joints, contact, [n])) == pytest.approx(1.0, rel=1e-4)   # 1 m/s
+    assert float(foot_contact_loss(joints, contact, [n], squared=True)) == pytest.approx(1.0, rel=1e-4)
+    assert float(foot_contact_loss(joints, 0 * contact, [n])) == 0.0     # the same slide while the feet swing
+    lift = torch.zeros(1, n, 22, 3)
+    lift[:, :, [7, 10, 8, 11], 1] = torch.linspace(0, 1.0, n)[None, :, None]   # straight up: no slide
+    assert float(foot_contact_loss(lift, contact, [n])) == 0.0
+    assert float(foot_contact_loss(lift, contact, [n], horizontal=False)) == pytest.approx(1.0, rel=1e-4)
+    # padding frames do not count
     joints2 = joints.clone().requires_grad_(True)
-    loss = foot_contact_loss(feats, joints2, [11])
+    loss = foot_contact_loss(joints2, contact, [11])
     loss.backward()
     assert float(loss) == pytest.approx(1.0, rel=1e-4)
-    assert feats.grad is None or float(feats.grad.abs().sum()) == 0.0
     assert float(joints2.grad[:, 11:].abs().sum()) == 0.0
+    # "batch" pools every real pair of the batch (longer clips weigh more); "sample" averages per clip
+    two = torch.cat([joints, 2 * joints]); per = foot_contact_loss(two, contact.expand(2, -1, -1), [21, 6])
+    pooled = foot_contact_loss(two, contact.expand(2, -1, -1), [21, 6], reduction="batch")
+    assert per.tolist() == pytest.approx([1.0, 2.0], rel=1e-4)
+    assert float(pooled) == pytest.approx((20 * 1.0 + 5 * 2.0) / 25, rel=1e-4)
+
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from humous_lite import zoo
+from humous_lite import zoo, recipes
 from humous_lite.data.hints import make_hints
 from humous_lite.representation import FEATURE_DIM, Normalizer, features_to_joints
 from humous_lite.representation_abs import (
@@ -71,8 +71,8 @@ def test_normalizer_dimension_is_checked():
 
 def abs_t2m_smoke() -> tuple[TrainConfig, object]:
     """mdm_t2m's smoke budget and model (with the output filter), on the absolute representation."""
-    cfg, _ = zoo._recipe("mdm_t2m_base", "smoke")
-    return TrainConfig(**{**cfg.to_dict(), "representation": "absolute"}), zoo._T2M_FILTERED
+    cfg, _ = recipes.recipe("mdm_t2m_base", "smoke")
+    return TrainConfig(**{**cfg.to_dict(), "representation": "absolute"}), recipes._T2M_FILTERED
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +81,7 @@ def abs_pair(tmp_path_factory):
     d = tmp_path_factory.mktemp("abs")
     cfg, mcfg = abs_t2m_smoke()
     train(TrainConfig(**{**cfg.to_dict(), "steps": 6, "log_every": 3}), mcfg, out=d / "t2m.pt", progress=False)
-    cfg, mcfg = zoo._recipe("spatial_nocycle", "smoke")   # the same branch recipe, on the absolute model
+    cfg, mcfg = recipes.recipe("spatial_nocycle", "smoke")   # the same branch recipe, on the absolute model
     spatial = TrainConfig(**{**cfg.to_dict(), "representation": "absolute", "steps": 4, "log_every": 2,
                              "base": str(d / "t2m.pt")})
     train(spatial, mcfg, out=d / "sp.pt", progress=False)

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from humous_lite import zoo
+from humous_lite import zoo, recipes
 from humous_lite.data import stub_path
 from humous_lite.models.mdm import MDM, MDMConfig
 from humous_lite.train import CheckpointMismatch, TrainConfig, load_checkpoint, save_checkpoint, train
@@ -109,7 +109,7 @@ def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
 
 
 def test_smoke_recipe_loss_falls(tmp_path):
-    payload = zoo.train("mdm_t2m_base", "smoke", out=tmp_path / "smoke.pt", progress=False)
+    payload = recipes.train_recipe("mdm_t2m_base", "smoke", out=tmp_path / "smoke.pt", progress=False)
     losses = [h["loss"] for h in payload["history"]]
     assert len(losses) >= 4 and losses[-1] < 0.85 * losses[0], losses
     model = zoo.load(path=tmp_path / "smoke.pt")
@@ -135,7 +135,7 @@ def test_shipped_checkpoints_match_manifest():
         if entry.get("base"):  # a spatial branch is only valid on the base it was trained on
             assert entry["base_sha256"] == entries[entry["base"]]["sha256"], f"{name}: retrain it on the current {entry['base']}"
             assert model.spatial
-    assert set(zoo.RECIPES) <= set(entries), f"recipes without a shipped checkpoint: {set(zoo.RECIPES) - set(entries)}"
+    assert set(recipes.RECIPES) <= set(entries), f"recipes without a shipped checkpoint: {set(recipes.RECIPES) - set(entries)}"
     assert total < 25e6
 
 

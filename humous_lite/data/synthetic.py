@@ -23,8 +23,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm.auto import tqdm
 
+from ..representation import canonicalize
+from ..skeleton import mirror_permutation, retarget
 from .builder import FPS, MotionBuilder
 from .captions import SUBJECTS, Caption, foot_phrase, hand_phrase, pick, side_word
+from .humanml3d import check_target, write_humanml3d
 
 MIN_SECONDS, MAX_SECONDS = 2.0, 10.0
 ACTIONS = ("walk", "run", "turn", "spin", "jump", "sit", "crouch", "kick", "reach", "wave", "raise_arms", "dance")
@@ -298,7 +301,6 @@ def generate_motion(seed: int, index: int, program: str | None = None, chain_pro
     max_frames = int(MAX_SECONDS * FPS)
     if len(joints) > max_frames:
         joints = joints[:max_frames]
-    from ..representation import canonicalize
     joints, _ = canonicalize(joints)
 
     labels = frozenset().union(*[a.labels for a in actions])
@@ -363,8 +365,6 @@ def mirror_motion(m: SyntheticMotion) -> SyntheticMotion:
     the captions and labels; the copy is named ``M<name>`` and goes into the same split. As in HumanML3D
     the mirrored joints are retargeted to the target skeleton, whose left and right bones differ by up
     to 7 mm."""
-    from ..representation import canonicalize
-    from ..skeleton import mirror_permutation, retarget
     joints = canonicalize(retarget(m.joints[:, mirror_permutation()] * np.array([-1.0, 1.0, 1.0])))[0]
     swap_label = lambda label: "_".join(_SWAP.get(part, part) for part in label.split("_"))
     captions = [Caption(_swap_sides(c.text), frozenset(map(swap_label, c.labels)), c.start, c.end) for c in m.captions]
@@ -377,7 +377,6 @@ def build_dataset(root, num_motions: int, seed: int = 0, split_fractions=(0.8, 0
 
     ``mirror=True`` adds HumanML3D's mirrored copy of every motion (``M``-prefixed, same split).
     """
-    from .humanml3d import check_target, write_humanml3d
 
     check_target(root, overwrite)  # before minutes of generation, not after
     motions = generate_dataset(num_motions, seed=seed, progress=progress)

@@ -50,6 +50,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .. import zoo
 from ..metrics import frechet_distance, multimodal_distance, r_precision_per_sample  # noqa: F401 (re-exported)
 from .generation import GENERATING_CODE, PACKAGE, code_version, generate_all  # noqa: F401
 from .protocol import (ALL_METHODS, CLAIMS, COLUMNS, DENSITIES, EXTRA, JOINT_SETTINGS, LEARNING,  # noqa: F401
@@ -75,7 +76,6 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
     ``data``: the split spec (default: the one the shipped evaluator and models were trained on).
     ``device``: only ``"cpu"`` for now (the samplers create their tensors on the CPU). Returns the
     results dict that is also written to ``results.json``."""
-    from .. import zoo
     if isinstance(profile, str):
         if profile not in PROFILES:
             raise ValueError(f"profile: expected one of {sorted(PROFILES)}, got {profile!r}")

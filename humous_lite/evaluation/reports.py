@@ -3,6 +3,7 @@ generated block with RESULTS.md."""
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
 from pathlib import Path
@@ -52,7 +53,6 @@ def markdown_tables(results: dict) -> str:
 
 
 def _csv(rows: list[list]) -> str:
-    import io
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerows(rows)
     return buf.getvalue()
@@ -76,16 +76,16 @@ def write_outputs(results: dict, out: Path):
 
 
 def _color(method: str):
-    import matplotlib
+    import matplotlib  # optional: only when a figure is drawn
     order = list(ALL_METHODS) + ["real"]
     return matplotlib.colormaps["tab20"](order.index(method) % 20)
 
 
 def plot(results: dict, out: Path):
     """``error_vs_density.png`` (average error per density and method) and ``skating_vs_error.png``."""
-    import matplotlib
+    import matplotlib  # optional: only when a figure is drawn
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # optional: only when a figure is drawn
     by = results["by_density"]
     fig, ax = plt.subplots(figsize=(6.4, 4), dpi=100)
     for m in [m for m in ALL_METHODS if m in by]:

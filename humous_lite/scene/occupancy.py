@@ -23,9 +23,9 @@ from .rooms import scene_meshes
 
 def _shapely():
     try:
-        import shapely
-        import shapely.affinity
-        from shapely import ops
+        import shapely  # optional: the scene extra
+        import shapely.affinity  # optional: the scene extra
+        from shapely import ops  # optional: the scene extra
     except ImportError as e:  # pragma: no cover - declared in the "scene" extra
         raise ImportError("floor occupancy needs shapely (and rtree, networkx for trimesh's paths): "
                           "pip install 'humous-lite[scene]'") from e

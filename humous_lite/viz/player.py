@@ -12,12 +12,13 @@ instead of moving the target.
 """
 from __future__ import annotations
 
+import io
 import os
 
 import numpy as np
 
 from ..skeleton import FPS, KINEMATIC_CHAINS, PARENTS
-from .static import CHAIN_COLORS
+from .static import CHAIN_COLORS, plot_frame_strip, plot_trajectory
 
 HINT_COLOR = "#e377c2"
 
@@ -94,8 +95,8 @@ def build_player(motions, titles=None, hints=None, trajectories=True, fps: int =
             survives printing and static exports where the WebGL canvas does not). Default: on, unless the
             environment variable ``HUMOUS_PRINT_STRIP`` is "0".
     """
-    import ipywidgets as W
-    import pythreejs as p3
+    import ipywidgets as W  # optional: widgets, in a notebook only
+    import pythreejs as p3  # optional: widgets, in a notebook only
 
     motions, dict_titles = _as_list(motions)
     titles = titles or dict_titles
@@ -182,13 +183,11 @@ def build_player(motions, titles=None, hints=None, trajectories=True, fps: int =
 
 def _strip_image(motions, titles, hints):
     """A PNG image widget of every motion's frame strip, stacked (for print)."""
-    import io
 
-    import ipywidgets as W
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    import ipywidgets as W  # optional: widgets, in a notebook only
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # optional: only when a figure is drawn
+    from matplotlib.figure import Figure  # optional: only when a figure is drawn
 
-    from .static import plot_frame_strip
     fig = Figure(figsize=(9, 1.7 * len(motions)), dpi=60)   # not pyplot: the notebook shows only the widget
     FigureCanvasAgg(fig)
     for k, (m, ax) in enumerate(zip(motions, fig.subplots(len(motions), 1, squeeze=False)[:, 0])):
@@ -206,7 +205,6 @@ def show_motion(motions, backend: str = "auto", **kwargs):
     ``"auto"`` uses the player unless the environment variable ``HUMOUS_VIZ=mpl`` asks for figures
     (handy for static documentation). Returns the widget or the figure, for the notebook to display.
     """
-    import os
 
     if backend == "auto":
         backend = os.environ.get("HUMOUS_VIZ", "three")
@@ -214,9 +212,8 @@ def show_motion(motions, backend: str = "auto", **kwargs):
         raise ValueError(f"backend: expected 'auto', 'three' or 'mpl', got {backend!r}")
     if backend == "three":
         return build_player(motions, **kwargs)[0]
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # optional: only when a figure is drawn
 
-    from .static import plot_frame_strip, plot_trajectory
     items, dict_titles = _as_list(motions)
     titles = kwargs.get("titles") or dict_titles or [f"motion {k}" for k in range(len(items))]
     fig, axes = plt.subplots(len(items), 2, figsize=(13, 3.2 * len(items)), squeeze=False,

@@ -9,11 +9,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..scene.rooms import scene_meshes
+from .player import build_player
 
 
 def mesh_objects(scene, skip=("floor",), opacity: float = 1.0) -> list:
     """One pythreejs mesh per named geometry of the trimesh ``scene``, in its face colour."""
-    import pythreejs as p3
+    import pythreejs as p3  # optional: widgets, in a notebook only
     out = []
     for name, mesh in scene_meshes(scene).items():
         if name in skip:
@@ -31,7 +32,7 @@ def mesh_objects(scene, skip=("floor",), opacity: float = 1.0) -> list:
 
 def occupancy_object(occupancy, colour: str = "#d62728", opacity: float = 0.35, height: float = 0.01):
     """The blocked cells as flat translucent squares just above the floor (one buffer)."""
-    import pythreejs as p3
+    import pythreejs as p3  # optional: widgets, in a notebook only
     cells = np.argwhere(occupancy.blocked)
     c = occupancy.cell
     x0 = occupancy.origin[0] + cells[:, 0] * c
@@ -44,14 +45,14 @@ def occupancy_object(occupancy, colour: str = "#d62728", opacity: float = 0.35, 
 
 
 def path_object(xz: np.ndarray, colour: str = "#1f77b4", height: float = 0.03):
-    import pythreejs as p3
+    import pythreejs as p3  # optional: widgets, in a notebook only
     pts = np.column_stack([xz[:, 0], np.full(len(xz), height), xz[:, 1]]).astype(np.float32)
     geom = p3.BufferGeometry(attributes={"position": p3.BufferAttribute(pts, normalized=False)})
     return p3.Line(geom, p3.LineBasicMaterial(color=colour, linewidth=3))
 
 
 def point_objects(points: np.ndarray, colour: str = "#ff7f0e", radius: float = 0.06) -> list:
-    import pythreejs as p3
+    import pythreejs as p3  # optional: widgets, in a notebook only
     geom = p3.SphereBufferGeometry(radius=radius, widthSegments=10, heightSegments=8)
     mat = p3.MeshLambertMaterial(color=colour)
     return [p3.Mesh(geom, mat, position=tuple(float(v) for v in p)) for p in np.asarray(points, dtype=float)]
@@ -62,10 +63,9 @@ def scene_view(scene, occupancy=None, path=None, points=None, motion=None, hints
     """The scene in 3D: furniture, optionally the occupancy, a path ``(M, 2)`` on the floor, marker
     ``points (K, 3)``, and a ``motion (N, 22, 3)`` in scene coordinates playing in it (with its hint
     ``(positions, mask)`` drawn as spheres)."""
-    import ipywidgets as W
-    import pythreejs as p3
+    import ipywidgets as W  # optional: widgets, in a notebook only
+    import pythreejs as p3  # optional: widgets, in a notebook only
 
-    from .player import build_player
     objects = mesh_objects(scene)
     if occupancy is not None:
         objects.append(occupancy_object(occupancy))

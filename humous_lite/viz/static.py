@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..representation import facing_direction
+from ..rotations import yaw_matrix
 from ..skeleton import KINEMATIC_CHAINS
 
 CHAIN_COLORS = ("#d62728", "#1f77b4", "#555555", "#ff7f0e", "#2ca02c")  # right leg, left leg, spine, right arm, left arm
@@ -22,15 +24,13 @@ def plot_frame_strip(joints, frames=None, n=6, ax=None, spacing=None, title=None
     joints: ``(N, 22, 3)``; frames: explicit frame indices; hints: optional ``(N, 22, 3)`` positions with a
     ``(N, 22)`` mask given as a tuple ``(positions, mask)``, drawn as crosses on the shown frames.
     """
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # optional: only when a figure is drawn
 
     j = _check(joints)
     frames = np.linspace(0, len(j) - 1, n).round().astype(int) if frames is None else np.asarray(frames)
     if ax is None:
         _, ax = plt.subplots(figsize=(2.0 * len(frames), 3.2))
     spacing = 0.9 if spacing is None else spacing
-    from ..representation import facing_direction
-    from ..rotations import yaw_matrix
 
     for k, f in enumerate(frames):
         # each frame in its own heading frame, so the strip always shows the body's side profile
@@ -60,7 +60,7 @@ def plot_frame_strip(joints, frames=None, n=6, ax=None, spacing=None, title=None
 
 def plot_trajectory(joints, ax=None, joints_to_plot=(0, 10, 11), title=None, hints=None, label=None):
     """Top-down (x-z) paths of some joints; the start is marked with a circle and the facing with an arrow."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # optional: only when a figure is drawn
 
     j = _check(joints)
     if ax is None:

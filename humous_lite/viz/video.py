@@ -1,6 +1,6 @@
 """A motion as a video file: a stick figure in 3D, one image per frame, written as GIF (always) or MP4 (with ffmpeg).
 
-For handouts, slides and issue reports, where a notebook's interactive player cannot go. The camera looks
+For handouts, slides and bug reports, where a notebook's interactive player cannot go. The camera looks
 at the motion's bounding box from a fixed angle; the floor is drawn at y = 0 and hint targets, when given,
 as magenta crosses on the frames they constrain.
 """
@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
+from ..checks import as_int
 from ..skeleton import FPS, KINEMATIC_CHAINS
 from .static import CHAIN_COLORS, _check
 
@@ -20,12 +22,10 @@ def save_animation(joints, path, fps: int = FPS, hints=None, elev: float = 15.0,
     """Write global joints ``(N, 22, 3)`` (metres, y up) as ``path`` (``.gif``, or ``.mp4`` when ffmpeg is installed).
 
     ``hints``: optional ``(positions (N, 22, 3), mask (N, 22))``. Written to a temporary file, then renamed."""
-    from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter  # optional: only when a figure is drawn
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # optional: only when a figure is drawn
+    from matplotlib.figure import Figure  # optional: only when a figure is drawn
 
-    from ..atomic import atomic_path
-    from ..checks import as_int
 
     j = _check(joints)
     if not np.isfinite(j).all():

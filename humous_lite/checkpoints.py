@@ -1,4 +1,5 @@
-"""Checkpoint files: no code runs on load, and a changed byte is caught before anything is read.
+"""Checkpoint files: save, verify, load, build the model, and ship; no code runs on load, and a changed byte
+is caught before anything is read.
 
 * Loading uses ``torch.load(weights_only=True)``: the unpickler builds tensors, plain containers and
   numbers only, so a crafted file cannot call ``os.system``. Files written before this rule hold numpy
@@ -10,12 +11,18 @@
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from .atomic import atomic_paths, recover
+from .diffusion import GaussianDiffusion
+from .models.controlnet import SpatialMDM
+from .models.mdm import MDM, MDMConfig
+from .pipeline import TextToMotion
+from .representation import Normalizer
 from .text import file_sha256
 
 # what one pickled ndarray refers to: its reconstructor, its class and its dtype (nothing that runs code)
@@ -82,3 +89,47 @@ def load_checkpoint(path, sha256: str | None = None) -> dict:
                               f"({str(e).splitlines()[-1] if str(e) else type(e).__name__})") from None
     return to_plain(payload)
 
+
+def model_from_checkpoint(ckpt: dict) -> TextToMotion:
+    """The model (EMA weights, in eval mode) of a loaded payload: an exported one (``weights``, float16)
+    or a full training checkpoint (``ema``)."""
+    weights = ckpt["weights"] if "weights" in ckpt else ckpt["ema"]
+    model = MDM(MDMConfig(**ckpt["model_config"]))
+    if ckpt.get("kind") == "spatial":
+        model = SpatialMDM(model, ckpt["hint_mean"], ckpt["hint_std"], ckpt["injection"])
+    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in weights.items()})
+    model.eval()
+    diff = ckpt["diffusion"]
+    return TextToMotion(model, Normalizer(ckpt["mean"], ckpt["std"], dim=model.config.feature_dim),
+                        GaussianDiffusion(diff["schedule"], diff["num_train_timesteps"]), ckpt["text_encoder"],
+                        {k: ckpt[k] for k in ("train_config", "step", "history", "data", "text_vocab")},
+                        ckpt.get("text_encoder_state"))
+
+
+def load_model(path, sha256: str | None = None) -> TextToMotion:
+    """:func:`load_checkpoint` then :func:`model_from_checkpoint`."""
+    return model_from_checkpoint(load_checkpoint(path, sha256=sha256))
+
+
+def inference_part(payload: dict) -> dict:
+    """What a shipped file keeps of a training payload: float16 EMA weights, configs, statistics, history
+    (no optimiser state: inference only)."""
+    return {
+        "weights": {k: v.half() if v.is_floating_point() else v for k, v in payload["ema"].items()},
+        **{k: payload[k] for k in ("kind", "injection", "hint_mean", "hint_std", "base_step") if k in payload},
+        **{k: payload[k] for k in ("model_config", "train_config", "mean", "std", "text_encoder", "text_encoder_state",
+                                   "text_vocab", "diffusion", "data", "step", "history")},
+    }
+
+
+def ship(path, manifest_path, name: str, payload: dict, entry) -> Path:
+    """``path`` and its entry ``name`` in the JSON manifest (``entry(manifest)`` plus file, sha256 and bytes)
+    as one atomic step: both are staged in full, then committed together (:mod:`~humous_lite.atomic`)."""
+    path, manifest_path = Path(path), Path(manifest_path)
+    recover(path.parent)  # an export killed mid-commit is finished before its manifest is read
+    manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
+    with atomic_paths(path, manifest_path) as (tmp, tmp_manifest):
+        torch.save(to_plain(payload), tmp)
+        manifest[name] = {"file": path.name, "sha256": file_sha256(tmp), "bytes": tmp.stat().st_size, **entry(manifest)}
+        tmp_manifest.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    return path

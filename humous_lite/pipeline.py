@@ -1,0 +1,165 @@
+"""The inference API: a loaded model with its normaliser, schedule and text encoder, and ``sample``.
+
+    model = zoo.load("mdm_t2m")                    # a TextToMotion
+    x0, joints = model.sample(["a person walks forward"], [80], steps=10, seed=0)
+
+``sample`` runs classifier-free guided DDIM (or DDPM) in the normalised feature space and returns the
+features and the joints they decode to (with T, :func:`~humous_lite.representation.features_to_joints`).
+Each caption draws its starting and step noise from ``(seed, its index)`` over its own frames
+(:mod:`~humous_lite.seeding`), so a caption sampled alone gives the motion it gets inside a batch.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import torch
+
+from .checks import as_captions, as_int, as_lengths, finite_number, float_tensor
+from .data.hints import Hint, validate_hint
+from .diffusion import DDIMScheduler, DDPMScheduler, GaussianDiffusion, ddim_sample, ddpm_sample, dual_guided, guided
+from .foot_guidance import FootGuidance, with_foot_guidance
+from .models.controlnet import SpatialMDM
+from .models.mdm import MDM
+from .representation import Normalizer
+from .representation_abs import to_joints
+from .seeding import generators, randn_tensor
+from .text import BagOfWordsEncoder, get_text_encoder
+
+
+@dataclass
+class TextToMotion:
+    """A loaded text-to-motion model with everything needed to sample from it."""
+
+    model: MDM | SpatialMDM
+    normalizer: Normalizer
+    diffusion: GaussianDiffusion
+    text_encoder: str
+    meta: dict
+    text_state: dict | None = None
+
+    def encoder(self):
+        """The text encoder this model was trained with."""
+        if self.text_encoder.startswith("bow"):
+            enc = BagOfWordsEncoder(self.meta["text_vocab"], self.model.config.text_dim)
+            enc.load_state_dict(self.text_state)
+            return enc.eval()
+        if self.text_encoder.startswith("all-MiniLM"):
+            return get_text_encoder("minilm")
+        return get_text_encoder("clip")
+
+    @property
+    def representation(self) -> str:
+        """What the model predicts: "humanml3d" (263 features) or "absolute" (22 x 3 positions, ``representation_abs``)."""
+        return self.meta["train_config"].get("representation", "humanml3d")
+
+    @property
+    def spatial(self) -> bool:
+        """True for a model with a spatial branch (it takes a hint)."""
+        return isinstance(self.model, SpatialMDM)
+
+    def denoiser(self, text: torch.Tensor, mask: torch.Tensor | None = None, hint: Hint | None = None):
+        """``denoise(x_t, t, uncond) -> x0_hat`` for the diffusion loops, with this text batch (and hint).
+
+        A spatial model's denoiser also takes ``hint_off``: the frozen MDM under the branch, with no branch
+        at all (:func:`~humous_lite.diffusion.dual_guided`'s D(., 0)). That is not the same as an empty
+        hint, which still runs the branch: its cross-attention then reads the condition token alone."""
+        if not self.spatial:
+            def f(x, t, uncond=False):
+                return self.model(x, t, text, mask, uncond=uncond)
+            return f
+        if hint is None:
+            raise ValueError("hint: this model has a spatial branch and needs a hint (positions, mask)")
+
+        def g(x, t, uncond=False, hint_off=False):
+            if hint_off:  # "no hint" is the frozen MDM itself: the branch enters only through its injections
+                return self.model.base(x, t, text, mask, uncond=uncond)
+            return self.model(x, t, text, mask, hint=hint, uncond=uncond)
+        return g
+
+    def _warn_no_hint(self):
+        """A spatial model sampled without a hint runs with an empty one (text only): say so, once per model."""
+        if not getattr(self, "_warned_no_hint", False):
+            warnings.warn("hint: this model has a spatial branch but no hint was given; sampling with an empty hint "
+                          "(no constrained joint), i.e. text only", stacklevel=3)
+            self._warned_no_hint = True
+
+    @staticmethod
+    def _check_sampling(steps, guidance, eta, hint_guidance=1.0):
+        as_int(steps, "steps", minimum=1)
+        finite_number(guidance, "guidance")
+        finite_number(hint_guidance, "hint_guidance")
+        if finite_number(eta, "eta") < 0:
+            raise ValueError(f"eta: expected a number >= 0 (0: deterministic DDIM), got {eta}")
+
+    @torch.no_grad()
+    def sample(self, captions: list[str], lengths, steps: int = 50, guidance: float = 2.5, seed: int | list[int] = 0,
+               sampler: str = "ddim", eta: float = 0.0, progress: bool = False, x_T: torch.Tensor | None = None,
+               hint: Hint | None = None, foot_guidance=None, hint_guidance: float = 1.0):
+        """Generate motions for ``captions`` with ``lengths`` (frames): returns normalised features
+        ``(B, max_len, D)`` (D = 263, or 66 for an absolute model) and global joints ``(B, max_len, 22, 3)``
+        (frames past a length are padding).
+
+        ``foot_guidance``: a :class:`~humous_lite.foot_guidance.FootGuidance` plants the feet while
+        sampling (the estimate of each step is corrected; the model is unchanged); None: plain sampling.
+
+        ``hint_guidance`` (spatial models only): the hint's own guidance scale s_h beside the text's
+        ``guidance`` s_t (:func:`~humous_lite.diffusion.dual_guided`); 1 keeps the hint in the
+        unconditional pass, as OmniControl does, so that only the text direction is amplified.
+
+        ``hint`` (spatial models only): positions ``(B, N >= max_len, 22, 3)`` and mask, checked with
+        :func:`~humous_lite.data.hints.validate_hint`; frames past ``max_len`` must be unconstrained. A spatial
+        model given no hint samples with an empty one (text only) and warns once.
+
+        ``seed``: an integer >= 0 (caption i draws its noise from (seed, i), see :mod:`~humous_lite.seeding`:
+        a caption's motion does not depend on the rest of the batch) or a list of one seed per caption.
+
+        ``captions`` must be a list (a single string is refused), ``lengths`` integers, ``steps`` >= 1,
+        ``guidance`` and ``eta`` finite, ``x_T`` finite floats of shape ``(B, max_len, 263)``."""
+        captions, lengths = as_captions(captions), as_lengths(lengths)
+        self._check_sampling(steps, guidance, eta, hint_guidance)
+        g = generators(seed, len(captions))
+        if hint_guidance != 1.0 and not self.spatial:
+            raise ValueError(f"hint_guidance: expected 1.0 for a text-only model (it has no hint to guide with), got {hint_guidance}")
+        if len(lengths) != len(captions):
+            raise ValueError(f"lengths: expected one length per caption ({len(captions)}), got {lengths.tolist()}")
+        if (lengths < 1).any() or (lengths > self.model.config.max_frames).any():
+            raise ValueError(f"lengths: expected frames in 1..{self.model.config.max_frames}, got {lengths.tolist()}")
+        n = int(lengths.max())
+        mask = torch.arange(n)[None] < lengths[:, None]
+        if hint is not None:
+            if not self.spatial:
+                raise ValueError("hint: this is a text-only model (no spatial branch); load a spatial_* checkpoint")
+            hint = validate_hint(hint, lengths)
+            hint = hint[:, :n] if hint.positions.shape[1] >= n else hint
+            if hint.positions.shape[:2] != (len(captions), n):
+                raise ValueError(f"hint.positions: expected ({len(captions)}, >= {n}, 22, 3), got {tuple(hint.positions.shape)}")
+        elif self.spatial:
+            self._warn_no_hint()
+            hint = Hint(torch.zeros(len(captions), n, 22, 3), torch.zeros(len(captions), n, 22, dtype=torch.bool))
+        text = self.encoder().encode(list(captions))
+        shape = (len(captions), n, self.model.config.feature_dim)
+        if x_T is None:
+            x_T = randn_tensor(shape, g, lengths)
+        x_T = float_tensor(x_T, "x_T", f"{shape} (the starting noise)")
+        if tuple(x_T.shape) != shape:
+            raise ValueError(f"x_T: expected shape {shape} (captions, longest length, features), got {tuple(x_T.shape)}")
+        den = dual_guided(self.denoiser(text, mask, hint), guidance, hint_guidance) if self.spatial \
+            else guided(self.denoiser(text, mask, hint), guidance)
+        if foot_guidance is not None:
+            if not isinstance(foot_guidance, FootGuidance):
+                raise ValueError(f"foot_guidance: expected a FootGuidance or None, got {type(foot_guidance).__name__}")
+            den = with_foot_guidance(den, self.normalizer, mask, foot_guidance)
+        if sampler == "ddim":
+            sch = DDIMScheduler(self.diffusion)
+            sch.set_timesteps(steps)
+            x0 = ddim_sample(den, x_T, sch, eta=eta, generator=g, progress=progress, lengths=lengths)
+        elif sampler == "ddpm":
+            sch = DDPMScheduler(self.diffusion)
+            sch.set_timesteps(steps)
+            x0 = ddpm_sample(den, x_T, sch, generator=g, progress=progress, lengths=lengths)
+        else:
+            raise ValueError(f"sampler: expected 'ddim' or 'ddpm', got {sampler!r}")
+        x0 = x0 * mask[..., None]
+        joints = to_joints(self.representation)(self.normalizer.denormalize(x0))
+        return x0, joints

@@ -1,0 +1,102 @@
+"""The recorded recipe of every shipped checkpoint, and retraining from it.
+
+    payload = recipes.train_recipe("mdm_t2m", "smoke")        # seconds, on the committed data stub
+    payload = recipes.train_recipe("mdm_t2m", "full")         # the shipped recipe (see docs/checkpoints.md)
+    zoo.export("mdm_t2m", payload)                           # ship it: weights and manifest in one step
+
+Rebuild the shipped checkpoints with ``humous zoo-train NAME --profile full --export`` in this order:
+``mdm_t2m_base`` (the text-to-motion transformer), ``mdm_t2m`` (the same plus its output filter,
+fine-tuned from ``mdm_t2m_base``), then the spatial branches ``spatial_nocycle``, ``spatial_cycle`` and
+``spatial_additive`` (trained on top of the frozen ``mdm_t2m``), and the metrics' ``evaluator``.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+from .data import stub_path
+from .evaluator import EvaluatorTrainConfig
+from .evaluator import train_evaluator as _train_evaluator
+from .models.mdm import MDMConfig
+from .train import TrainConfig
+from .train import train as _train_loop
+
+_T2M = MDMConfig(frame_condition=True, text_norm=True)
+_T2M_FILTERED = replace(_T2M, output_filter=5)
+RECIPES: dict[str, dict[str, tuple[TrainConfig, MDMConfig]]] = {
+    # stage 1 of the text-to-motion model: 2,000 synthetic motions, MiniLM text, cosine schedule; the
+    # condition on every frame, the text layer-normalised, lr 1e-3 (with 3e-4 and the token-only condition:
+    # 0.506 of the probes, no jumps; see models/mdm.py)
+    "mdm_t2m_base": {
+        "full": (TrainConfig(data="synthetic:2000:1", steps=4000, batch_size=64, lr=1e-3, warmup=100,
+                             ema_decay=0.995, seed=0), _T2M),
+        # for tests and workshops: seconds on the committed data stub
+        "smoke": (TrainConfig(data="stub", steps=30, batch_size=16, lr=3e-4, warmup=5, ema_decay=0.9,
+                              log_every=5, seed=0), _T2M),
+    },
+    # stage 2, the shipped text-to-motion model: stage 1 plus the noise-gated output filter, fine-tuned
+    # together from stage 1's weights (the x0 estimate stops copying the noise; see models/mdm.py, OutputFilter)
+    "mdm_t2m": {
+        "full": (TrainConfig(data="synthetic:2000:1", steps=1000, batch_size=64, lr=3e-4, warmup=50,
+                             ema_decay=0.995, seed=0, init="mdm_t2m_base"), _T2M_FILTERED),
+        "smoke": (TrainConfig(data="stub", steps=30, batch_size=16, lr=3e-4, warmup=5, ema_decay=0.9,
+                              log_every=5, seed=0, init="mdm_t2m_base"), _T2M_FILTERED),
+    },
+}
+
+
+def _spatial_recipes(injection: str, cycle_weight: float, t_thre: int = 200) -> dict:
+    """The spatial branches on the frozen shipped ``mdm_t2m``: one budget for every variant (a fair comparison).
+
+    The new (zero-initialised) layers learn at 10x the rate of the branch's copied layers (see
+    ``TrainConfig.new_layer_lr_scale``).
+    """
+    common = dict(base="mdm_t2m", injection=injection, cycle_weight=cycle_weight, t_thre=t_thre, seed=0,
+                  new_layer_lr_scale=10.0)
+    return {
+        "full": (TrainConfig(data="synthetic:2000:1", steps=SPATIAL_STEPS, batch_size=32, lr=2e-4, warmup=100,
+                             ema_decay=0.995, log_every=25, **common), MDMConfig()),
+        "smoke": (TrainConfig(data="stub", steps=20, batch_size=8, lr=2e-4, warmup=5, ema_decay=0.9,
+                              log_every=5, **common), MDMConfig()),
+    }
+
+
+SPATIAL_STEPS = 2400
+RECIPES["spatial_nocycle"] = _spatial_recipes("cross_attention", 0.0)   # Sec. 3.2 without the cycle loss
+# Sec. 3.2 + 3.3, the paper's model. t_thre = 1000 (every noise level), not ControlNet++'s 200: with 200,
+# 300 steps of the branch gave no gain over the text-only model (the one-step hint error stayed at the
+# base model's), with 1000 it fell at every level (see cycle_loss).
+RECIPES["spatial_cycle"] = _spatial_recipes("cross_attention", 1.0, t_thre=1000)
+RECIPES["spatial_additive"] = _spatial_recipes("additive", 0.0)         # OmniControl-style injection
+
+
+def recipe(name: str, profile: str) -> tuple[TrainConfig, MDMConfig]:
+    if name not in RECIPES:
+        raise KeyError(f"name: expected one of {sorted(RECIPES)}, got {name!r}")
+    if profile not in RECIPES[name]:
+        raise KeyError(f"profile: expected one of {sorted(RECIPES[name])}, got {profile!r}")
+    cfg, mcfg = RECIPES[name][profile]
+    if cfg.data == "stub":
+        cfg = TrainConfig(**{**cfg.to_dict(), "data": str(stub_path())})
+    return cfg, mcfg
+
+
+def train_recipe(name: str, profile: str = "smoke", out=None, progress: bool = True, **kwargs) -> dict:
+    """Retrain checkpoint ``name`` with its recorded recipe (``profile`` "smoke" or "full")."""
+    cfg, mcfg = recipe(name, profile)
+    return _train_loop(cfg, mcfg, out=out, progress=progress, **kwargs)
+
+
+def _evaluator_recipes():
+    return {"full": EvaluatorTrainConfig(data="synthetic:2000:1", steps=1500, batch_size=64, lr=5e-4, warmup=100, seed=0),
+            "smoke": EvaluatorTrainConfig(data="stub", steps=20, batch_size=16, lr=5e-4, warmup=5, seed=0)}
+
+
+def train_evaluator(profile: str = "smoke", progress: bool = True):
+    """Retrain the metrics' evaluator (``humous_lite.evaluator``) with its recorded recipe; ``(model, payload)``."""
+    recipes = _evaluator_recipes()
+    if profile not in recipes:
+        raise KeyError(f"profile: expected one of {sorted(recipes)}, got {profile!r}")
+    cfg = recipes[profile]
+    if cfg.data == "stub":
+        cfg = EvaluatorTrainConfig(**{**cfg.to_dict(), "data": str(stub_path())})
+    return _train_evaluator(cfg, progress=progress)
