@@ -12,11 +12,12 @@ import torch
 from .data.hints import Hint
 from .diffusion import DDIMScheduler, ddim_sample, guided
 from .metrics import control_errors
-from .representation import features_to_joints
+from .representation import FEATURE_BLOCKS, features_to_joints
 
 ONE_STEP_T = (999, 800, 600, 400, 200)
 MOVING_SPEED = 0.01  # m per frame: slower roots are "standing"
 MOVING_FRAMES = 10   # a motion "moves" when its root is faster than MOVING_SPEED on this many frames
+ROOT_XZ = FEATURE_BLOCKS["root_xz_velocity"]
 
 
 def hint_error(model, x0_hat: torch.Tensor, hint: Hint, mask: torch.Tensor) -> float:
@@ -30,14 +31,14 @@ def speed_share(model, x0_hat: torch.Tensor, raw_gt: torch.Tensor, lengths: torc
     """Median over the moving test motions of (mean local root speed of ``x0_hat``) / (the test motion's).
 
     ``x0_hat`` normalised and ``raw_gt`` raw features ``(B, N, 263)``; the local root speed is the norm of
-    channels 1-2. ``None`` when no motion moves (see MOVING_SPEED, MOVING_FRAMES)."""
+    the root_xz_velocity channels. ``None`` when no motion moves (see MOVING_SPEED, MOVING_FRAMES)."""
     est = model.normalizer.denormalize(x0_hat)
     shares = []
     for i, n in enumerate(lengths.tolist()):
-        v_gt = raw_gt[i, :n, 1:3].norm(dim=-1)
+        v_gt = raw_gt[i, :n, ROOT_XZ].norm(dim=-1)
         if int((v_gt > MOVING_SPEED).sum()) < MOVING_FRAMES:
             continue
-        shares.append(float(est[i, :n, 1:3].norm(dim=-1).mean() / v_gt.mean()))
+        shares.append(float(est[i, :n, ROOT_XZ].norm(dim=-1).mean() / v_gt.mean()))
     return round(float(np.median(shares)), 4) if shares else None
 
 
@@ -80,7 +81,7 @@ def measure(model, captions, lengths, x0, raw_gt, hint: Hint, steps: int, guidan
         x = ddim_sample(recorded, x_T, sched, progress=False) * mask[..., None]
         raw = model.normalizer.denormalize(x)
         out["final"]["err"] = round(hint_error(model, x, hint, mask), 4)
-        for name, channels in (("with_true_root_velocity", slice(1, 3)), ("with_true_yaw_rate", slice(0, 1))):
+        for name, channels in (("with_true_root_velocity", ROOT_XZ), ("with_true_yaw_rate", FEATURE_BLOCKS["root_yaw_velocity"])):
             swapped = raw.clone()
             swapped[..., channels] = raw_gt[..., channels]
             out["final"][name] = round(hint_error(model, model.normalizer.normalize(swapped), hint, mask), 4)

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .losses import contact_labels, foot_contact_loss
+from .losses import foot_contact_loss, planted_labels
 from .representation import features_to_joints
 
 ROOT_CHANNELS = slice(0, 4)    # yaw velocity, ground velocity (2), height
@@ -79,8 +79,7 @@ def foot_sliding(features: torch.Tensor, joints: torch.Tensor, mask: torch.Tenso
     """S per sample ``(B,)`` in (m/s)^2: *denormalised* features ``(B, N, 263)``, their joints
     ``(B, N, 22, 3)`` = T(features) and the real-frame mask ``(B, N)`` (real frames first). A planted foot
     adds 0. It is the refinement's foot term squared (:func:`~humous_lite.losses.foot_contact_loss`)."""
-    # detached: otherwise the cheapest way down is to switch the contact labels off, not to stop sliding
-    return foot_contact_loss(joints, contact_labels(features).detach().clamp(0, 1), mask.sum(1), squared=True)
+    return foot_contact_loss(joints, planted_labels(features), mask.sum(1), squared=True)
 
 
 def plant_feet(x0: torch.Tensor, normalizer, mask: torch.Tensor, config: FootGuidance = FootGuidance()) -> torch.Tensor:

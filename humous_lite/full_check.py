@@ -24,6 +24,7 @@ from .runner import NOTEBOOKS, REPO, run_notebooks
 GUARDED: dict[str, tuple[str, ...]] = {
     "02": ("mdm_t2m", "spatial_cycle"),
     "03": ("mdm_t2m", "spatial_cycle", "spatial_nocycle"),
+    "04": ("spatial_cycle",),
     "05": ("mdm_t2m", "spatial_cycle"),
 }
 #: every checkpoint that some guarded notebook loads

@@ -1,6 +1,7 @@
 """Differentiable terms on joints that training, refinement and guidance share.
 
 * :func:`safe_sqrt`: distances from squared distances, with a finite gradient at 0.
+* :func:`planted_labels`: a motion's own contact labels as constant weights (clamped, detached).
 * :func:`foot_contact_loss`: MDM's foot-contact term (Tevet et al. 2023, L_foot). For the foot joints
   7, 10, 8, 11 (``skeleton.CONTACT_JOINTS``) and each real frame pair (t, t+1), the foot's speed weighted
   by a contact label of frame t: a planted foot should not move. ``joints (B, N, 22, 3)`` in metres,
@@ -12,8 +13,8 @@ Who uses which form, and why:
 caller             squared     horizontal   contact labels
 =================  ==========  ===========  =====================================================
 ``train``          yes (MDM)   no (MDM)     the ground truth's, thresholded at 0.5
-``refine``         no          yes          the estimate's own, clamped to [0, 1] and detached
-``foot_guidance``  yes         yes          the estimate's own, clamped to [0, 1] and detached
+``refine``         no          yes          the estimate's own (:func:`planted_labels`)
+``foot_guidance``  yes         yes          the estimate's own (:func:`planted_labels`)
 =================  ==========  ===========  =====================================================
 
 The refinement uses the speed itself (m/s), on the scale of the reward's metres, so that a slow slide is
@@ -37,6 +38,12 @@ def safe_sqrt(d2: torch.Tensor) -> torch.Tensor:
 def contact_labels(features: torch.Tensor) -> torch.Tensor:
     """The foot-contact channels 259..262 of *denormalised* features ``(B, N, 263) -> (B, N, 4)``."""
     return features[..., FEATURE_BLOCKS["foot_contacts"]]
+
+
+def planted_labels(features: torch.Tensor) -> torch.Tensor:
+    """A motion's own contact labels as the weights of its foot term: clamped to [0, 1] and detached, so that
+    an optimiser cannot lower the term by switching the labels off instead of stopping the slide."""
+    return contact_labels(features).detach().clamp(0, 1)
 
 
 def foot_contact_loss(joints: torch.Tensor, contact: torch.Tensor, lengths, squared: bool = False,

@@ -70,6 +70,7 @@ RECIPES["spatial_additive"] = _spatial_recipes("additive", 0.0)         # OmniCo
 
 
 def recipe(name: str, profile: str) -> tuple[TrainConfig, MDMConfig]:
+    """The training and model configs of checkpoint ``name`` in ``profile`` ("smoke": on the data stub)."""
     if name not in RECIPES:
         raise KeyError(f"name: expected one of {sorted(RECIPES)}, got {name!r}")
     if profile not in RECIPES[name]:

@@ -46,7 +46,7 @@ from tqdm.auto import tqdm
 from .checks import as_captions, as_int, as_lengths, finite_number, float_tensor
 from .data.hints import Hint, validate_hint
 from .diffusion import DDIMInverseScheduler, DDIMScheduler, ddim_invert, ddim_sample, guided
-from .losses import contact_labels, foot_contact_loss, safe_sqrt
+from .losses import foot_contact_loss, planted_labels, safe_sqrt
 from .representation import features_to_joints
 from .schedules import warmup_times_cosine
 from .seeding import generators, randn_tensor
@@ -375,8 +375,7 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
             feats = model.normalizer.denormalize(x0)
             joints = features_to_joints(feats)
             r = reward(joints, goal_a, config.reward)
-            # the labels detached: otherwise the cheapest way down is to switch them off, not to stop sliding
-            skate = foot_contact_loss(joints, contact_labels(feats).detach().clamp(0, 1), len_a) if config.skate_weight > 0 else torch.zeros_like(r)
+            skate = foot_contact_loss(joints, planted_labels(feats), len_a) if config.skate_weight > 0 else torch.zeros_like(r)
             if config.regularizer == "probability" and config.gamma > 0:
                 reg = probability_regularizer(z_a, len_a, config.block, config.num_permutations, gen)
             elif config.regularizer == "decorrelation" and config.gamma > 0:

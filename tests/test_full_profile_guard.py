@@ -1,9 +1,9 @@
-"""The guard on the full profile: a shipped checkpoint that changes must still pass notebooks 02, 03 and 05's
+"""The guard on the full profile: a shipped checkpoint that changes must still pass notebooks 02, 03, 04 and 05's
 full-profile checks (CI otherwise runs only the smoke profile).
 
 When the tree matches the record of the last full-profile passes this costs nothing. When a checkpoint
 or a guarded notebook's code changed, the notebooks it affects run here in the full profile (all of them:
-about 12 minutes on 2 cores) and the test fails if any of their checks fails; refresh the record with
+about 15 minutes on 2 cores) and the test fails if any of their checks fails; refresh the record with
 ``make verify-full`` once they pass.
 """
 import json

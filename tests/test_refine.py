@@ -230,3 +230,19 @@ def test_inversion_from_the_chain_state_gives_unit_noise(spatial):
     assert float(textbook.std()) > 2.0   # the ill-conditioned first step inflates the noise
     empty = initial_noise(spatial, caps, [n, n], h, RefineConfig(init="inversion_empty"))
     assert not torch.allclose(empty, z) and 0.9 < float(empty.std()) < 1.1
+
+
+def test_planted_labels_carry_no_gradient():
+    """The foot term's weights are constants: switching a label off is no way to lower it (refine, foot guidance)."""
+    from humous_lite.losses import foot_contact_loss, planted_labels
+    feats = torch.zeros(1, 11, 263)
+    feats[..., 259:263] = 1.0
+    feats.requires_grad_(True)
+    joints = torch.zeros(1, 11, 22, 3)
+    joints[:, :, [7, 10, 8, 11], 0] = torch.linspace(0, 0.5, 11)[None, :, None]
+    joints.requires_grad_(True)
+    foot_contact_loss(joints, planted_labels(feats), [11]).backward()
+    assert feats.grad is None or float(feats.grad.abs().sum()) == 0.0
+    assert float(joints.grad.abs().sum()) > 0
+    assert planted_labels(torch.full((1, 2, 263), 1.7))[0, :, 0].tolist() == [1.0, 1.0]   # clamped to [0, 1]
+    assert planted_labels(torch.full((1, 2, 263), -0.3))[0, :, 0].tolist() == [0.0, 0.0]
