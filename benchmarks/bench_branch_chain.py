@@ -28,7 +28,8 @@ import time
 
 import torch
 
-from humous_lite.benchmarking import emit, load_model, test_batch
+from humous_lite import zoo
+from humous_lite.benchmarking import emit, test_batch
 from humous_lite.data.hints import make_hints
 from humous_lite.diagnostics import measure
 
@@ -45,7 +46,7 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     joint = args.joint if args.joint == "all" else int(args.joint)
-    models = {m: load_model(m) for m in args.models}
+    models = {m: zoo.load_spec(m) for m in args.models}
     b = test_batch(next(iter(models.values())).meta["train_config"]["data"], args.n)  # the first model's data
     hint = make_hints(b.joints, b.lengths, joint=joint, density=args.density,
                       generator=torch.Generator().manual_seed(args.seed))

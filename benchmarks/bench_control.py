@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from humous_lite import zoo
-from humous_lite.benchmarking import bootstrap_relative_gain, emit, load_model, test_batch
+from humous_lite.benchmarking import bootstrap_relative_gain, emit, test_batch
 from humous_lite.data.hints import DENSITIES, make_hints
 from humous_lite.data.humanml3d import HumanML3D, collate
 from humous_lite.foot_guidance import FootGuidance
@@ -95,7 +95,7 @@ def main():
     if args.spatial_guidance and args.foot_guidance:
         ap.error("--spatial-guidance and --foot-guidance: choose one (the guided sampler has no foot guidance)")
     fg = FootGuidance.from_spec(args.foot_guidance) if args.foot_guidance else None
-    models = {m: load_model(m) for m in args.models}
+    models = {m: zoo.load_spec(m) for m in args.models}
     batch = test_batch(next(iter(models.values())).meta["train_config"]["data"], args.samples)  # the first model's data
     captions, lengths, gt = batch.captions, batch.lengths, batch.joints
     per_setting, per_sample, skate = {}, {m: [] for m in models}, {m: [] for m in models}

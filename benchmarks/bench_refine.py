@@ -24,7 +24,8 @@ import time
 import numpy as np
 import torch
 
-from humous_lite.benchmarking import bootstrap_ci, emit, load_model
+from humous_lite import zoo
+from humous_lite.benchmarking import bootstrap_ci, emit
 from humous_lite.data.hints import Hint, make_hints
 from humous_lite.doctor import matmul_gflops
 from humous_lite.metrics import control_errors, foot_skating_ratio
@@ -93,7 +94,7 @@ def ci95(x) -> list[float]:
 
 def quality(args):
     torch.set_num_threads(args.threads) if args.threads else None
-    model = load_model(args.model)
+    model = zoo.load_spec(args.model)
     cases = probe_cases(model.meta["train_config"]["data"], args.samples, args.max_frames)
     lengths = torch.tensor([c[3] for c in cases])
     n = int(lengths.max())
@@ -127,7 +128,7 @@ def quality(args):
 
 def speed_worker(batch: int, checkpointing: bool, iters: int, model_name: str):
     torch.manual_seed(0)
-    model = load_model(model_name)
+    model = zoo.load_spec(model_name)
     n = 196
     lengths = torch.full((batch,), n)
     pos, mask = torch.zeros(batch, n, 22, 3), torch.zeros(batch, n, 22, dtype=torch.bool)

@@ -10,7 +10,8 @@ import time
 import numpy as np
 import torch
 
-from humous_lite.benchmarking import emit, load_model
+from humous_lite import zoo
+from humous_lite.benchmarking import emit
 from humous_lite.refine import RefineConfig
 from humous_lite.scene import astar, chain, default_action_points, floor_occupancy, furnished_room, plan_chain
 
@@ -54,7 +55,7 @@ def main():
     args = ap.parse_args()
     result = {"threads": torch.get_num_threads(), "astar": astar_timings()}
     if not args.astar_only:
-        model = load_model(args.model)
+        model = zoo.load_spec(args.model)
         occ = floor_occupancy(furnished_room(), cell=0.05)
         start, points = default_action_points()
         t = time.perf_counter()

@@ -51,11 +51,6 @@ def test_batch(spec: str, n: int) -> TestBatch:
 test_batch.__test__ = False  # pytest would collect it where a test imports it by name
 
 
-def load_model(name_or_path: str):
-    """A checkpoint file (``.pt``) or a shipped zoo name."""
-    return zoo.load(path=name_or_path) if name_or_path.endswith(".pt") else zoo.load(name_or_path)
-
-
 def add_model_argument(parser: argparse.ArgumentParser, default_name: str) -> None:
     """``--checkpoint PATH``; without it the benchmark runs the shipped ``default_name``."""
     parser.add_argument("--checkpoint", default=None, help=f"a checkpoint file (default: the shipped {default_name})")

@@ -200,9 +200,7 @@ def geometric_losses(x0_hat: torch.Tensor, x0: torch.Tensor, mask: torch.Tensor,
 
 def load_base(spec: str):
     """The frozen text-to-motion model named by ``TrainConfig.base`` (zoo name or file), as a TextToMotion."""
-    if Path(spec).suffix == ".pt" or Path(spec).is_file():
-        return zoo.load(path=spec)
-    return zoo.load(spec)
+    return zoo.load_spec(spec)
 
 
 def joints_of(dataset: HumanML3D) -> list[np.ndarray]:

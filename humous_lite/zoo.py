@@ -81,6 +81,13 @@ def load(name: str = "mdm_t2m", path: str | os.PathLike | None = None, sha256: s
     return load_model(path, sha256=sha256)
 
 
+def load_spec(spec: str) -> TextToMotion:
+    """A shipped name or a checkpoint file (a ``.pt`` name or an existing file), as recipes and benchmarks name models."""
+    if Path(spec).suffix == ".pt" or Path(spec).is_file():
+        return load(path=spec)
+    return load(spec)
+
+
 def export_evaluator(payload: dict, where: str | None = None) -> Path:
     """Ship an evaluator payload as ``checkpoints/evaluator.pt`` and record it in the manifest (one atomic step)."""
     def entry(manifest: dict) -> dict:
