@@ -21,7 +21,7 @@ A text-only model gets no hint (its errors say how far the text alone lands). Th
 thread for two models at 32 motions and DDIM-10 (CFG 1; CFG 2.5 doubles the passes).
 
     python benchmarks/bench_branch_chain.py [--models mdm_t2m spatial_cycle] [--n 32] [--steps 10]
-        [--guidance 1.0] [--joint 0] [--density 100]
+        [--cfg-scale 1.0] [--joint 0] [--density 100]
 """
 import argparse
 import time
@@ -40,7 +40,7 @@ def main():
                     help="zoo names or checkpoint files (.pt)")
     ap.add_argument("--n", type=int, default=32, help="test motions")
     ap.add_argument("--steps", type=int, default=10, help="DDIM steps of the chain")
-    ap.add_argument("--guidance", type=float, default=1.0, help="classifier-free guidance scale")
+    ap.add_argument("--cfg-scale", type=float, default=1.0, help="classifier-free guidance scale")
     ap.add_argument("--joint", default="0", help="a joint index or 'all'")
     ap.add_argument("--density", type=int, default=100, help="1, 2, 5 keyframes or 25, 100 percent of the frames")
     ap.add_argument("--seed", type=int, default=0)
@@ -51,10 +51,10 @@ def main():
     hint = make_hints(b.joints, b.lengths, joint=joint, density=args.density,
                       generator=torch.Generator().manual_seed(args.seed))
     t0 = time.time()
-    res = {name: measure(m, b.captions, b.lengths, b.x0, b.raw, hint, args.steps, args.guidance, args.seed)
+    res = {name: measure(m, b.captions, b.lengths, b.x0, b.raw, hint, args.steps, args.cfg_scale, args.seed)
            for name, m in models.items()}
     emit({"motions": len(b.captions), "joint": args.joint, "density": args.density,
-          "sampler": f"DDIM-{args.steps}", "guidance": args.guidance, "models": res,
+          "sampler": f"DDIM-{args.steps}", "cfg_scale": args.cfg_scale, "models": res,
           "seconds": round(time.time() - t0, 1)})
 
 

@@ -11,7 +11,7 @@ bootstrap 95 % interval, and the per-step training-time overhead of the cycle lo
     python benchmarks/bench_control.py [--models mdm_t2m spatial_nocycle spatial_cycle] [--samples 32] [--steps 20]
 
 ``--spatial-guidance`` samples every model with OmniControl's spatial guidance
-(:func:`humous_lite.guidance.guided_ddim_sample`), the text-only model included (the hint then reaches it
+(:func:`humous_lite.omnicontrol.guided_ddim_sample`), the text-only model included (the hint then reaches it
 through the guidance only), which says how much of a guided model's accuracy is the branch's.
 """
 import argparse
@@ -26,7 +26,7 @@ from humous_lite.benchmarking import bootstrap_relative_gain, emit, test_batch
 from humous_lite.data.hints import DENSITIES, make_hints
 from humous_lite.data.humanml3d import HumanML3D, collate
 from humous_lite.foot_guidance import FootGuidance
-from humous_lite.guidance import guided_ddim_sample
+from humous_lite.omnicontrol import guided_ddim_sample
 from humous_lite.metrics import control_errors, foot_skating_ratio
 from humous_lite.representation import features_to_joints
 from humous_lite.skeleton import CONTROLLABLE_JOINTS, JOINT_NAMES
@@ -78,10 +78,10 @@ def main():
                     help="zoo names or checkpoint files; text-only models are evaluated without a hint")
     ap.add_argument("--samples", type=int, default=32)
     ap.add_argument("--steps", type=int, default=20)
-    ap.add_argument("--guidance", type=float, default=2.5)
-    ap.add_argument("--spatial-text-guidance", type=float, default=None,
-                    help="the spatial models' text scale (default: --guidance, the text-only model's)")
-    ap.add_argument("--hint-guidance", type=float, default=1.0,
+    ap.add_argument("--cfg-scale", type=float, default=2.5)
+    ap.add_argument("--spatial-cfg-scale", type=float, default=None,
+                    help="the spatial models' text scale (default: --cfg-scale, the text-only model's)")
+    ap.add_argument("--hint-cfg-scale", type=float, default=1.0,
                     help="the spatial models' hint scale beside the text scale (humous_lite.diffusion.dual_guided)")
     ap.add_argument("--settings", nargs="+", default=SETTINGS)
     ap.add_argument("--densities", nargs="+", type=int, default=list(DENSITIES))
@@ -109,12 +109,12 @@ def main():
             for name, model in models.items():
                 if args.spatial_guidance:
                     _, joints = guided_ddim_sample(model, captions, lengths, hint, steps=args.steps,
-                                                   guidance=args.guidance, seed=args.seed)
+                                                   cfg_scale=args.cfg_scale, seed=args.seed)
                 else:
-                    cfg = args.guidance if not model.spatial or args.spatial_text_guidance is None else args.spatial_text_guidance
-                    _, joints = model.sample(captions, lengths, steps=args.steps, guidance=cfg, seed=args.seed,
+                    cfg = args.cfg_scale if not model.spatial or args.spatial_cfg_scale is None else args.spatial_cfg_scale
+                    _, joints = model.sample(captions, lengths, steps=args.steps, cfg_scale=cfg, seed=args.seed,
                                              hint=hint if model.spatial else None, foot_guidance=fg,
-                                             hint_guidance=args.hint_guidance if model.spatial else 1.0)
+                                             hint_cfg_scale=args.hint_cfg_scale if model.spatial else 1.0)
                 e = control_errors(joints.numpy(), hint.positions.numpy(), hint.mask.numpy())
                 sk = foot_skating_ratio(joints.numpy(), lengths.tolist())
                 row[name] = {k: round(v, 4) for k, v in e.items() if k != "per_sample"} | {"foot_skating": round(sk, 4)}
@@ -127,7 +127,7 @@ def main():
         summary[name] = {k: round(float(np.mean([r[k] for r in rows])), 4) for k in rows[0]}
         summary[name]["per_joint_avg_err"] = {
             s: round(float(np.mean([per_setting[f"{s}@{d}"][name]["avg_err"] for d in args.densities])), 4) for s in args.settings}
-    out = {"samples_per_setting": len(captions), "sampler": f"DDIM-{args.steps}", "guidance": args.guidance, "spatial_text_guidance": args.spatial_text_guidance, "hint_guidance": args.hint_guidance,
+    out = {"samples_per_setting": len(captions), "sampler": f"DDIM-{args.steps}", "cfg_scale": args.cfg_scale, "spatial_cfg_scale": args.spatial_cfg_scale, "hint_cfg_scale": args.hint_cfg_scale,
            "foot_guidance": None if fg is None else dataclasses.asdict(fg), "spatial_guidance": args.spatial_guidance,
            "settings": args.settings, "densities": args.densities, "summary": summary}
     names = list(models)

@@ -196,7 +196,7 @@ def speed(args):
             cmd = [sys.executable, __file__, "--worker", str(batch), str(int(ckpt)), str(args.iters), args.model]
             res = subprocess.run(cmd, capture_output=True, text=True, check=True)
             out.append(json.loads(res.stdout.strip().splitlines()[-1]))
-    emit({"model": args.model, "frames": 196, "ddim_steps": 10, "guidance": 2.5, "cases": out})
+    emit({"model": args.model, "frames": 196, "ddim_steps": 10, "cfg_scale": 2.5, "cases": out})
 
 
 def main():

@@ -12,7 +12,7 @@ which removes frame-to-frame shaking but keeps a jump's 7-10 frame flight): a pa
 is not noise. Foot skating is given for the samples, the filtered samples (what is left is sliding, not
 shaking) and the real motions.
 
-    python benchmarks/bench_t2m_quality.py [--checkpoint PATH] [--steps 50] [--guidance 2.5] [--limit 160]
+    python benchmarks/bench_t2m_quality.py [--checkpoint PATH] [--steps 50] [--cfg-scale 2.5] [--limit 160]
                                            [--seed 0] [--foot-guidance default | key=value,...]
 """
 import argparse
@@ -41,7 +41,7 @@ def main():
     ap = argparse.ArgumentParser()
     add_model_argument(ap, "mdm_t2m")
     ap.add_argument("--steps", type=int, default=50)
-    ap.add_argument("--guidance", type=float, default=2.5)
+    ap.add_argument("--cfg-scale", type=float, default=2.5)
     ap.add_argument("--limit", type=int, default=160)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
@@ -59,7 +59,7 @@ def main():
     for i in range(0, len(cases), args.batch):
         chunk = cases[i:i + args.batch]
         lengths = [c["length"] for c in chunk]
-        _, joints = model.sample([c["caption"] for c in chunk], lengths, steps=args.steps, guidance=args.guidance,
+        _, joints = model.sample([c["caption"] for c in chunk], lengths, steps=args.steps, cfg_scale=args.cfg_scale,
                                  seed=args.seed + i, foot_guidance=fg)
         for c, j in zip(chunk, joints.numpy()):
             fam, labels, n_frames, gt = c["family"], c["labels"], c["length"], c["joints"]
@@ -77,7 +77,7 @@ def main():
     total = sum(r["n"] for r in results.values())
     rate = lambda key: round(sum(r[key] for r in results.values()) / max(total, 1), 3)
     out = {
-        "checkpoint": model_label(args), "sampler": f"DDIM-{args.steps}", "guidance": args.guidance,
+        "checkpoint": model_label(args), "sampler": f"DDIM-{args.steps}", "cfg_scale": args.cfg_scale,
         "foot_guidance": None if fg is None else dataclasses.asdict(fg),
         "samples": total, "pass_rate": rate("pass"), "ground_truth_pass_rate": rate("gt_pass"),
         "smoothing_sigma_frames": SMOOTH_SIGMA,

@@ -6,7 +6,7 @@ Table 1 (Sec. 4), in lite form on the same data and model sizes:
   refined with F: inversion from "", the probability regulariser, and this package's foot-contact term
   (``ours_paper_loss`` drops the foot term: the paper's loss exactly).
 - ``omnicontrol_lite``: OmniControl. The additive (zero-linear) branch without cycle loss
-  (``spatial_additive``) with OmniControl's spatial guidance inside DDIM (:mod:`humous_lite.guidance`).
+  (``spatial_additive``) with OmniControl's spatial guidance inside DDIM (:mod:`humous_lite.omnicontrol`).
 - ``dno_lite``: motion DNO as the paper adapted it. The text-only MDM (``mdm_t2m``), its noise refined
   from its own sample (random start, the noise that sample came from), with motion DNO's settings: L1
   reward, decorrelation regulariser with weight 1000, no foot term, no spatial branch. It keeps the real
@@ -28,7 +28,7 @@ import torch
 from . import zoo
 from .checks import as_captions, as_lengths
 from .data.hints import Hint
-from .guidance import guided_ddim_sample
+from .omnicontrol import guided_ddim_sample
 from .refine import RefineConfig, initial_noise, refine
 from .seeding import generators, randn_tensor
 
@@ -76,10 +76,10 @@ def generate(method: str, captions, lengths, hint: Hint, config: RefineConfig = 
     n = int(lengths.max())
     x_T = randn_tensor((len(captions), n, model.model.config.feature_dim), generators(seed, len(captions)), lengths)
     if how == "sample":
-        return model.sample(list(captions), lengths, steps=config.ddim_steps, guidance=config.guidance, x_T=x_T,
+        return model.sample(list(captions), lengths, steps=config.ddim_steps, cfg_scale=config.cfg_scale, x_T=x_T,
                             hint=hint if spatial else None)[1]
     if how == "guidance":
-        return guided_ddim_sample(model, captions, lengths, hint, steps=config.ddim_steps, guidance=config.guidance,
+        return guided_ddim_sample(model, captions, lengths, hint, steps=config.ddim_steps, cfg_scale=config.cfg_scale,
                                   x_T=x_T, progress=progress)[1]
     cfg = replace(config, **overrides)
     z_init = initial_noise(model, captions, lengths, hint, cfg, spatial, x_T=x_T)  # "random": x_T itself

@@ -42,7 +42,7 @@ def speed_share(model, x0_hat: torch.Tensor, raw_gt: torch.Tensor, lengths: torc
     return round(float(np.median(shares)), 4) if shares else None
 
 
-def measure(model, captions, lengths, x0, raw_gt, hint: Hint, steps: int, guidance: float, seed: int) -> dict:
+def measure(model, captions, lengths, x0, raw_gt, hint: Hint, steps: int, cfg_scale: float, seed: int) -> dict:
     """The one-step, chain and final measures of ``model`` on the test motions ``x0`` / ``raw_gt``.
 
     ``one_step``: error of the x0 estimate from ``x0`` noised to each t of ONE_STEP_T (noise of ``seed``),
@@ -56,7 +56,7 @@ def measure(model, captions, lengths, x0, raw_gt, hint: Hint, steps: int, guidan
     empty = Hint(torch.zeros_like(hint.positions), torch.zeros_like(hint.mask))
 
     def denoiser(h):
-        return guided(model.denoiser(text, mask, h if model.spatial else None), guidance)
+        return guided(model.denoiser(text, mask, h if model.spatial else None), cfg_scale)
 
     den = denoiser(hint)
     out = {"one_step": {}, "one_step_empty_hint": {}, "chain": [], "final": {}}

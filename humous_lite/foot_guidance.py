@@ -6,9 +6,10 @@ unknown, in which the feet travel with the body, and every later step keeps that
 not undo it (docs/experiments.md, "Foot-contact guidance", has the figures).
 
 What. Inside every denoising step with t <= ``t_max`` the x0 estimate is corrected before the sampler
-uses it, as OmniControl's spatial guidance corrects toward a hint (``humous_lite.guidance``), but with
-MDM's foot-contact term (Tevet et al. 2023, L_foot) as the objective and the model's *own* contact
-labels as the weights, since there is no ground truth at sampling time:
+uses it, as OmniControl's spatial guidance corrects toward a hint (both are instances of
+:func:`humous_lite.guidance.with_guidance`), but with MDM's foot-contact term (Tevet et al. 2023, L_foot)
+as the objective and the model's *own* contact labels as the weights, since there is no ground truth at
+sampling time:
 
     S(x) = mean over real frame pairs (t, t+1) and the foot joints 7, 10, 8, 11 of
            c_t * ||p_{t+1} - p_t||^2 * 20^2              (m/s)^2, p = T(denormalise(x)), horizontal only
@@ -24,7 +25,7 @@ left, whatever the scale of the gradient. Each of the three choices is measured 
 - the low-pass, because without it the correction makes the feet shake instead of plant;
 - the root held, because with it free the cheapest way to stop a sliding foot is to stop the body.
 
-``t2m.sample(captions, lengths, guidance=3.0, foot_guidance=FootGuidance())`` is the setting that meets
+``t2m.sample(captions, lengths, cfg_scale=3.0, foot_guidance=FootGuidance())`` is the setting that meets
 both text-to-motion targets (probes >= 0.80, locomotion skating < 0.08) in ``bench_t2m_quality.py``; planted
 feet and walking speed trade against each other at every setting tried.
 """
@@ -35,6 +36,7 @@ from dataclasses import dataclass
 
 import torch
 
+from .guidance import gradient_steps, with_guidance
 from .losses import foot_contact_loss, planted_labels
 from .representation import features_to_joints
 
@@ -82,34 +84,49 @@ def foot_sliding(features: torch.Tensor, joints: torch.Tensor, mask: torch.Tenso
     return foot_contact_loss(joints, planted_labels(features), mask.sum(1), squared=True)
 
 
+def _objective(normalizer, mask):
+    def s(x):
+        feats = normalizer.denormalize(x)
+        return foot_sliding(feats, features_to_joints(feats), mask)
+    return s
+
+
+def _direction(mask: torch.Tensor, config: FootGuidance):
+    """The gradient low-passed along time (scipy's Gaussian, edges held: unfiltered, the fix makes the feet
+    shake), zero on padding and, unless ``move_root``, on the root channels."""
+    from scipy.ndimage import gaussian_filter1d  # scipy is imported only when foot guidance is used
+    def d(g):
+        gs = g
+        if config.sigma > 0:
+            gs = torch.as_tensor(gaussian_filter1d(g.cpu().numpy(), config.sigma, axis=1, mode="nearest"),
+                                 dtype=g.dtype, device=g.device)
+        gs = gs * mask[..., None].to(g.dtype)
+        if not config.move_root:
+            gs[..., ROOT_CHANNELS] = 0.0
+        return gs
+    return d
+
+
+def _polyak(strength: float):
+    """Polyak's step for the linearised objective: remove ``strength`` of S along d (0 where d is no descent)."""
+    def eta(s, g, d):
+        slope = (g * d).flatten(1).sum(1)
+        e = torch.where(slope > 0, strength * s / slope.clamp_min(1e-12), torch.zeros_like(slope))
+        return e[:, None, None]
+    return eta
+
+
 def plant_feet(x0: torch.Tensor, normalizer, mask: torch.Tensor, config: FootGuidance = FootGuidance()) -> torch.Tensor:
     """The corrected estimate: ``x0 (B, N, 263)`` normalised features, ``mask (B, N)`` real frames."""
-    from scipy.ndimage import gaussian_filter1d
-    keep = mask[..., None].to(x0.dtype)
-    x = x0.detach()
-    with torch.enable_grad():
-        for _ in range(config.iterations):
-            x = x.detach().requires_grad_(True)
-            feats = normalizer.denormalize(x)
-            s = foot_sliding(feats, features_to_joints(feats), mask)
-            g, = torch.autograd.grad(s.sum(), x)
-            gs = g
-            if config.sigma > 0:  # the low-pass (scipy's Gaussian, edges held) keeps the fix from shaking
-                gs = torch.as_tensor(gaussian_filter1d(g.cpu().numpy(), config.sigma, axis=1, mode="nearest"),
-                                     dtype=g.dtype, device=g.device)
-            gs = gs * keep
-            if not config.move_root:
-                gs[..., ROOT_CHANNELS] = 0.0
-            slope = (g * gs).flatten(1).sum(1)
-            eta = torch.where(slope > 0, config.strength * s.detach() / slope.clamp_min(1e-12), torch.zeros_like(slope))
-            x = x.detach() - eta[:, None, None] * gs
-    return x.detach()
+    return gradient_steps(x0, _objective(normalizer, mask), config.iterations, _polyak(config.strength),
+                          _direction(mask, config))
 
 
 def with_foot_guidance(denoise, normalizer, mask: torch.Tensor, config: FootGuidance = FootGuidance()):
     """Wrap ``denoise(x_t, t (B,)) -> x0_hat`` (after classifier-free guidance) so that its estimate is
-    corrected by :func:`plant_feet` at the steps with t <= ``config.t_max``; works with any sampler loop."""
-    def f(x, t):
-        x0 = denoise(x, t)
-        return plant_feet(x0, normalizer, mask, config) if int(t.max()) <= config.t_max else x0
-    return f
+    corrected by :func:`plant_feet` at the steps with t <= ``config.t_max``: :func:`~humous_lite.guidance.with_guidance`
+    with S, the low-passed direction and Polyak's step."""
+    step = _polyak(config.strength)
+    return with_guidance(denoise, _objective(normalizer, mask), lambda t, s, g, d: step(s, g, d),
+                         iterations=config.iterations, direction=_direction(mask, config),
+                         active=lambda t: int(t.max()) <= config.t_max)

@@ -1,82 +1,66 @@
-"""OmniControl's spatial guidance (Xie et al. 2024), for the OmniControl-lite baseline of Table 1.
+"""Guidance while sampling: gradient steps on an objective, applied to what one sampler call returns.
 
-Inside every denoising step, the sample is pulled toward the hint by gradient steps on
+Two of the package's samplers steer a pretrained model at test time without changing it, and both are
+the same hook, :func:`with_guidance`, with a different objective, direction and step:
 
-    G(mu) = sum over constrained (frame, joint) entries of ||T(denormalise(mu)) - hint||_2   (not squared)
+====================  ==================================  =========================================
+                      OmniControl's spatial guidance      foot-contact guidance
+                      (:mod:`humous_lite.omnicontrol`)    (:mod:`humous_lite.foot_guidance`)
+====================  ==================================  =========================================
+wraps                 one DDIM step, x_t -> mu = x_{t-1}  the denoiser, x_t -> x0_hat
+objective             G: distance of the joints to hint   S: speed of the feet labelled planted
+direction             the gradient, frame 0 zeroed        the gradient low-passed, root zeroed
+step size             s * sigma_t^2 (fixed per step)      Polyak's step, strength * S / <grad S, d>
+====================  ==================================  =========================================
 
-    mu <- mu - s * sigma^2 * grad G(mu),   the gradient of frame 0 zeroed (every motion starts at the origin)
+Classifier-free guidance (:func:`humous_lite.diffusion.guided`, public name ``cfg_scale``) is a
+different thing, a mix of two model calls, and takes no gradient.
 
-with sigma^2 the step's posterior variance floored at 0.01, s = 20 / (the largest number of keyframes of
-any joint of that sample: a scale per sample, as OmniControl computes it), K_g = 10 iterations per step and 500 once the sample is nearly clean (t < 10). OmniControl runs
-this inside DDPM's 1000 steps; the lite baseline runs it inside DDIM (eta = 0), where the "posterior
-variance" of the jump from t to t_prev is DDPM's formula for that jump, (1 - abar_prev) / (1 - abar_t) *
-(1 - abar_t / abar_prev), which is 0 on the last step (to abar = 1) and so takes the floor there.
+The hook, for ``iterations(t)`` rounds on the wrapped call's output y (B, ...):
+
+    g = grad_y sum_b objective(y)_b,   d = direction(g),   y <- y - step_size(t, objective(y), g, d) * d
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import torch
-from tqdm.auto import tqdm
 
-from .checks import as_captions, as_lengths
-from .data.hints import Hint, validate_hint
-from .diffusion import DDIMScheduler, guided
-from .losses import safe_sqrt
-from .representation import features_to_joints
-from .seeding import generators, randn_tensor
+Tensor = torch.Tensor
 
 
-def guidance_objective(mu: torch.Tensor, hint: Hint, normalizer) -> torch.Tensor:
-    """G(mu) per sample ``(B,)``: the sum of per-entry Euclidean distances (m) at the hint's entries."""
-    joints = features_to_joints(normalizer.denormalize(mu))
-    d = safe_sqrt(((joints - hint.positions) ** 2).sum(-1))
-    return (d * hint.mask.to(d.dtype)).flatten(1).sum(1)
+def gradient_steps(y: Tensor, objective: Callable[[Tensor], Tensor], iterations: int,
+                   step_size: Callable[[Tensor, Tensor, Tensor], Tensor | float],
+                   direction: Callable[[Tensor], Tensor] | None = None) -> Tensor:
+    """``iterations`` descent steps on ``objective(y) -> (B,)`` from ``y``; returns a detached tensor.
+
+    ``step_size(value (B,), grad, direction) -> `` a number or a tensor that broadcasts against y.
+    ``direction(grad)`` turns the gradient into the direction of the step (None: the gradient itself)."""
+    y = y.detach()
+    with torch.enable_grad():
+        for _ in range(iterations):
+            y = y.requires_grad_(True)
+            value = objective(y)
+            g, = torch.autograd.grad(value.sum(), y)
+            d = g if direction is None else direction(g)
+            y = (y.detach() - step_size(value.detach(), g, d) * d).detach()
+    return y
 
 
-def guidance_step(mu: torch.Tensor, hint: Hint, normalizer, step_size, iterations: int) -> torch.Tensor:
-    """``iterations`` gradient steps of size ``step_size`` (a number, or ``(B, 1, 1)`` per sample) on G,
-    frame 0 left alone."""
-    for _ in range(iterations):
-        x = mu.detach().requires_grad_(True)
-        g, = torch.autograd.grad(guidance_objective(x, hint, normalizer).sum(), x)
-        g[:, 0] = 0.0
-        mu = (x - step_size * g).detach()
-    return mu
+def with_guidance(fn: Callable[[Tensor, Tensor], Tensor], objective: Callable[[Tensor], Tensor],
+                  step_size: Callable[[Tensor, Tensor, Tensor, Tensor], Tensor | float],
+                  iterations: int | Callable[[Tensor], int] = 1,
+                  direction: Callable[[Tensor], Tensor] | None = None,
+                  active: Callable[[Tensor], bool] | None = None):
+    """Wrap ``fn(x_t, t (B,)) -> y`` (a denoiser or one sampler step) so that its output is corrected by
+    :func:`gradient_steps` on ``objective``; works with any sampler loop.
 
-
-@torch.no_grad()
-def guided_ddim_sample(model, captions, lengths, hint: Hint, steps: int = 10, guidance: float = 2.5,
-                       iterations: tuple[int, int] = (10, 500), scale: float | None = None, floor: float = 0.01,
-                       x_T: torch.Tensor | None = None, seed: int | list[int] = 0, progress: bool = False):
-    """DDIM sampling of ``model`` (a spatial model: the hint also goes through its branch, as in
-    OmniControl) with spatial guidance after every step. Returns features ``(B, N, 263)`` and joints.
-
-    ``scale``: None gives each sample OmniControl's 20 / (its largest keyframe count of one joint).
-    ``seed``: per-sample noise as in :meth:`~humous_lite.pipeline.TextToMotion.sample`."""
-    captions, lengths = as_captions(captions), as_lengths(lengths)
-    g = generators(seed, len(captions))
-    n = int(lengths.max())
-    validate_hint(hint, lengths)
-    hint = hint[:, :n]
-    mask = torch.arange(n)[None] < lengths[:, None]
-    if scale is None:
-        per_joint = hint.mask.sum(1).amax(1).clamp_min(1)  # (B,): each sample's most constrained joint
-        scale = (20.0 / per_joint.float())[:, None, None]
-    text = model.encoder().encode(list(captions))
-    den = guided(model.denoiser(text, mask, hint if model.spatial else None), guidance)
-    sched = DDIMScheduler(model.diffusion)
-    sched.set_timesteps(steps)
-    ac = model.diffusion.alphas_cumprod
-    if x_T is None:
-        x_T = randn_tensor((len(captions), n, model.model.config.feature_dim), g, lengths)
-    x = x_T
-    frame_mask = mask[..., None].to(x.dtype)
-    for t in tqdm(sched.timesteps.tolist(), desc="guided DDIM", disable=not progress, leave=False):
-        tt = torch.full((len(x),), t, dtype=torch.long)
-        x = sched.step(den(x, tt), t, x).prev_sample * frame_mask
-        prev = sched.previous_timestep(t)
-        ab, ab_prev = ac[t].item(), (ac[prev].item() if prev >= 0 else 1.0)
-        var = max((1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev), floor)
-        with torch.enable_grad():
-            x = guidance_step(x, hint, model.normalizer, scale * var, iterations[1] if prev < 10 else iterations[0])
-        x = x * frame_mask
-    return x, features_to_joints(model.normalizer.denormalize(x))
+    ``step_size(t, value, grad, direction)`` and ``iterations`` (a count, or a function of t) may depend on
+    the timestep; ``active(t)`` says at which steps to guide (None: at every step)."""
+    def f(x, t):
+        y = fn(x, t)
+        if active is not None and not active(t):
+            return y
+        k = iterations(t) if callable(iterations) else iterations
+        return gradient_steps(y, objective, k, lambda v, g, d: step_size(t, v, g, d), direction)
+    return f

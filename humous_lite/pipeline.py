@@ -85,17 +85,17 @@ class TextToMotion:
             self._warned_no_hint = True
 
     @staticmethod
-    def _check_sampling(steps, guidance, eta, hint_guidance=1.0):
+    def _check_sampling(steps, cfg_scale, eta, hint_cfg_scale=1.0):
         as_int(steps, "steps", minimum=1)
-        finite_number(guidance, "guidance")
-        finite_number(hint_guidance, "hint_guidance")
+        finite_number(cfg_scale, "cfg_scale")
+        finite_number(hint_cfg_scale, "hint_cfg_scale")
         if finite_number(eta, "eta") < 0:
             raise ValueError(f"eta: expected a number >= 0 (0: deterministic DDIM), got {eta}")
 
     @torch.no_grad()
-    def sample(self, captions: list[str], lengths, steps: int = 50, guidance: float = 2.5, seed: int | list[int] = 0,
+    def sample(self, captions: list[str], lengths, steps: int = 50, cfg_scale: float = 2.5, seed: int | list[int] = 0,
                sampler: str = "ddim", eta: float = 0.0, progress: bool = False, x_T: torch.Tensor | None = None,
-               hint: Hint | None = None, foot_guidance=None, hint_guidance: float = 1.0):
+               hint: Hint | None = None, foot_guidance=None, hint_cfg_scale: float = 1.0):
         """Generate motions for ``captions`` with ``lengths`` (frames): returns normalised features
         ``(B, max_len, D)`` (D = 263, or 66 for an absolute model) and global joints ``(B, max_len, 22, 3)``
         (frames past a length are padding).
@@ -103,8 +103,9 @@ class TextToMotion:
         ``foot_guidance``: a :class:`~humous_lite.foot_guidance.FootGuidance` plants the feet while
         sampling (the estimate of each step is corrected; the model is unchanged); None: plain sampling.
 
-        ``hint_guidance`` (spatial models only): the hint's own guidance scale s_h beside the text's
-        ``guidance`` s_t (:func:`~humous_lite.diffusion.dual_guided`); 1 keeps the hint in the
+        ``cfg_scale``: the classifier-free guidance scale s (:func:`~humous_lite.diffusion.guided`).
+        ``hint_cfg_scale`` (spatial models only): the hint's own guidance scale s_h beside the text's
+        ``cfg_scale`` s_t (:func:`~humous_lite.diffusion.dual_guided`); 1 keeps the hint in the
         unconditional pass, as OmniControl does, so that only the text direction is amplified.
 
         ``hint`` (spatial models only): positions ``(B, N >= max_len, 22, 3)`` and mask, checked with
@@ -115,12 +116,12 @@ class TextToMotion:
         a caption's motion does not depend on the rest of the batch) or a list of one seed per caption.
 
         ``captions`` must be a list (a single string is refused), ``lengths`` integers, ``steps`` >= 1,
-        ``guidance`` and ``eta`` finite, ``x_T`` finite floats of shape ``(B, max_len, 263)``."""
+        ``cfg_scale`` and ``eta`` finite, ``x_T`` finite floats of shape ``(B, max_len, 263)``."""
         captions, lengths = as_captions(captions), as_lengths(lengths)
-        self._check_sampling(steps, guidance, eta, hint_guidance)
+        self._check_sampling(steps, cfg_scale, eta, hint_cfg_scale)
         g = generators(seed, len(captions))
-        if hint_guidance != 1.0 and not self.spatial:
-            raise ValueError(f"hint_guidance: expected 1.0 for a text-only model (it has no hint to guide with), got {hint_guidance}")
+        if hint_cfg_scale != 1.0 and not self.spatial:
+            raise ValueError(f"hint_cfg_scale: expected 1.0 for a text-only model (it has no hint to guide with), got {hint_cfg_scale}")
         if len(lengths) != len(captions):
             raise ValueError(f"lengths: expected one length per caption ({len(captions)}), got {lengths.tolist()}")
         if (lengths < 1).any() or (lengths > self.model.config.max_frames).any():
@@ -144,8 +145,8 @@ class TextToMotion:
         x_T = float_tensor(x_T, "x_T", f"{shape} (the starting noise)")
         if tuple(x_T.shape) != shape:
             raise ValueError(f"x_T: expected shape {shape} (captions, longest length, features), got {tuple(x_T.shape)}")
-        den = dual_guided(self.denoiser(text, mask, hint), guidance, hint_guidance) if self.spatial \
-            else guided(self.denoiser(text, mask, hint), guidance)
+        den = dual_guided(self.denoiser(text, mask, hint), cfg_scale, hint_cfg_scale) if self.spatial \
+            else guided(self.denoiser(text, mask, hint), cfg_scale)
         if foot_guidance is not None:
             if not isinstance(foot_guidance, FootGuidance):
                 raise ValueError(f"foot_guidance: expected a FootGuidance or None, got {type(foot_guidance).__name__}")

@@ -63,7 +63,7 @@ class RefineConfig:
     gamma: float = 0.01              # weight of the regulariser
     regularizer: str = "probability"  # "probability" (Tang et al.), "decorrelation" (motion DNO) or "none"
     init: str = "inversion_empty"    # "inversion_empty" (the paper's), "inversion_text" or "random"
-    guidance: float = 2.5            # classifier-free guidance inside G and the inversion
+    cfg_scale: float = 2.5           # classifier-free guidance scale inside G and the inversion
     reward: str = "l2"               # "l2" (metres, per entry), "l1" (motion DNO) or "mse"
     normalize_grad: bool = True      # each sample's gradient to unit norm before Adam (motion DNO)
     checkpointing: bool = False      # recompute each DDIM step in the backward pass (less memory)
@@ -241,18 +241,18 @@ def _check_config(config: RefineConfig):
     for name, least in (("warmup", 0), ("inversion_steps", 0), ("early_stop_every", 1), ("num_permutations", 1),
                         ("block", 1), ("seed", 0)):
         as_int(getattr(config, name), f"config.{name}", minimum=least)
-    for name in ("lr", "gamma", "guidance", "early_stop_tol", "stop_below", "skate_weight"):
+    for name in ("lr", "gamma", "cfg_scale", "early_stop_tol", "stop_below", "skate_weight"):
         finite_number(getattr(config, name), f"config.{name}")
 
 
-def _denoiser(model, text, mask, hint, guidance, spatial: bool):
+def _denoiser(model, text, mask, hint, cfg_scale, spatial: bool):
     """The guided x0 predictor of ``model``: with the hint through the branch, or text only."""
     if spatial or not model.spatial:
-        return guided(model.denoiser(text, mask, hint if spatial else None), guidance)
+        return guided(model.denoiser(text, mask, hint if spatial else None), cfg_scale)
 
     def base(x, t, uncond=False):  # a spatial model with its branch unused is its frozen MDM
         return model.model.base(x, t, text, mask, uncond=uncond)
-    return guided(base, guidance)
+    return guided(base, cfg_scale)
 
 
 def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, spatial: bool = True,
@@ -286,13 +286,13 @@ def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, sp
     sched = DDIMScheduler(model.diffusion)
     sched.set_timesteps(k)
     with torch.no_grad():
-        x0, states = ddim_sample(_denoiser(model, enc.encode(list(captions)), mask, hint, config.guidance, use_hint),
+        x0, states = ddim_sample(_denoiser(model, enc.encode(list(captions)), mask, hint, config.cfg_scale, use_hint),
                                  x_T, sched, progress=False, return_states=True)
         start = states[-2] if config.inversion_first_step == "skip" else x0 * mask[..., None]
         text = enc.encode([""] * len(captions)) if config.init == "inversion_empty" else enc.encode(list(captions))
         inv = DDIMInverseScheduler(model.diffusion)
         inv.set_timesteps(k)
-        return ddim_invert(_denoiser(model, text, mask, hint, config.guidance, use_hint), start, inv,
+        return ddim_invert(_denoiser(model, text, mask, hint, config.cfg_scale, use_hint), start, inv,
                            progress=progress, first_step=config.inversion_first_step)
 
 
@@ -345,7 +345,7 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
         raise ValueError(f"z_init: expected shape {shape}, got {tuple(z_init.shape)}")
     mask = torch.arange(n)[None] < lengths[:, None]
     text = model.encoder().encode(list(captions))
-    den = _denoiser(model, text, mask, hint, config.guidance, spatial)
+    den = _denoiser(model, text, mask, hint, config.cfg_scale, spatial)
     gen = torch.Generator().manual_seed(config.seed + 1)
     z = z_init.clone().requires_grad_(True)
     opt = torch.optim.Adam([z], lr=config.lr)
@@ -368,7 +368,7 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
             if sub is None:
                 a = active
                 sub = (den, goal, lengths, frame_mask) if len(a) == len(captions) else \
-                    (_denoiser(model, text[a], mask[a], hint[a], config.guidance, spatial), goal[a], lengths[a], frame_mask[a])
+                    (_denoiser(model, text[a], mask[a], hint[a], config.cfg_scale, spatial), goal[a], lengths[a], frame_mask[a])
             den_a, goal_a, len_a, fm_a = sub
             z_a = z if len(active) == len(captions) else z[active]
             x0 = ddim_chain(den_a, z_a, sched, config.checkpointing) * fm_a

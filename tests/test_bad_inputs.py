@@ -28,7 +28,7 @@ from humous_lite.data import stub_path
 from humous_lite.data.hints import Hint, joint_index, make_hints, validate_hint
 from humous_lite.data.humanml3d import (DatasetFormatError, DroppedClipsWarning, HumanML3D, check_target,
                                         parse_text_file)
-from humous_lite.guidance import guided_ddim_sample
+from humous_lite.omnicontrol import guided_ddim_sample
 from humous_lite.refine import RefineConfig, refine
 from humous_lite.representation import Normalizer, features_to_joints, joints_to_features
 from humous_lite.scene import ActionPoint, astar, floor_occupancy, furnished_room, plan_chain
@@ -112,8 +112,8 @@ CASES = [
     ("sample too many lengths", lambda f: f["t2m"]().sample(["a"], [40, 40], steps=1), r"lengths: expected one length per caption"),
     ("sample steps 0", lambda f: f["t2m"]().sample(["a"], [40], steps=0), r"steps: expected an integer >= 1"),
     ("sample steps 2.5", lambda f: f["t2m"]().sample(["a"], [40], steps=2.5), r"steps: expected an integer"),
-    ("sample guidance NaN", lambda f: f["t2m"]().sample(["a"], [40], steps=1, guidance=float("nan")), r"guidance: expected a finite number"),
-    ("sample guidance inf", lambda f: f["t2m"]().sample(["a"], [40], steps=1, guidance=float("inf")), r"guidance: expected a finite number"),
+    ("sample cfg_scale NaN", lambda f: f["t2m"]().sample(["a"], [40], steps=1, cfg_scale=float("nan")), r"cfg_scale: expected a finite number"),
+    ("sample cfg_scale inf", lambda f: f["t2m"]().sample(["a"], [40], steps=1, cfg_scale=float("inf")), r"cfg_scale: expected a finite number"),
     ("sample eta NaN", lambda f: f["t2m"]().sample(["a"], [40], steps=1, eta=float("nan")), r"eta: expected a finite number"),
     ("sample eta negative", lambda f: f["t2m"]().sample(["a"], [40], steps=1, eta=-1.0), r"eta: expected a number >= 0"),
     ("sample x_T NaN", lambda f: f["t2m"]().sample(["a"], [8], steps=1, x_T=torch.full((1, 8, 263), float("nan"))), r"x_T: contains NaN"),

@@ -17,7 +17,7 @@ def test_measures_of_the_test_motions_themselves_and_a_short_run():
     assert abs(speed_share(model, x0, raw, lengths) - 1.0) < 1e-6
     slow = model.normalizer.normalize(raw * torch.tensor([1.0, 0.5, 0.5] + [1.0] * 260))
     assert abs(speed_share(model, slow, raw, lengths) - 0.5) < 1e-5
-    out = measure(model, captions, lengths, x0, raw, hint, steps=2, guidance=1.0, seed=0)
+    out = measure(model, captions, lengths, x0, raw, hint, steps=2, cfg_scale=1.0, seed=0)
     assert [c["t"] for c in out["chain"]] == [999, 499]
     # the branch reads the hint: at t = 999 the estimate is nearer to it than with an empty hint
     assert out["one_step"]["999"] < out["one_step_empty_hint"]["999"]

@@ -192,26 +192,26 @@ def test_train_base_trains_the_mdm_too_and_frozen_stays_bit_identical():
         train(TrainConfig(data="stub", steps=1, train_base=True), progress=False)
 
 
-def test_hint_guidance_scales_only_the_hint_direction():
-    """hint_guidance 1 is plain sampling; with the text scale at 0 and the hint scale at 0 the spatial model
+def test_hint_cfg_scale_scales_only_the_hint_direction():
+    """hint_cfg_scale 1 is plain sampling; with the text scale at 0 and the hint scale at 0 the spatial model
     samples exactly like its frozen base unconditionally (the hint and the text are both guided away)."""
     spatial, t2m = zoo.load("spatial_cycle"), zoo.load("mdm_t2m")
     caps, lens = ["a person walks forward", "a person jumps"], [40, 32]
     gt = t2m.sample(caps, lens, steps=3, seed=1)[1]
     h = make_hints(gt, torch.tensor(lens), joint=0, density=5, generator=torch.Generator().manual_seed(0))
     plain = spatial.sample(caps, lens, steps=3, seed=1, hint=h)[0]
-    same = spatial.sample(caps, lens, steps=3, seed=1, hint=h, hint_guidance=1.0)[0]
+    same = spatial.sample(caps, lens, steps=3, seed=1, hint=h, hint_cfg_scale=1.0)[0]
     torch.testing.assert_close(plain, same, rtol=0, atol=0)
-    off = spatial.sample(caps, lens, steps=3, seed=1, hint=h, guidance=0.0, hint_guidance=0.0)[0]
-    base = t2m.sample(caps, lens, steps=3, seed=1, guidance=0.0)[0]
+    off = spatial.sample(caps, lens, steps=3, seed=1, hint=h, cfg_scale=0.0, hint_cfg_scale=0.0)[0]
+    base = t2m.sample(caps, lens, steps=3, seed=1, cfg_scale=0.0)[0]
     torch.testing.assert_close(off, base, rtol=1e-4, atol=1e-4)
-    amplified = spatial.sample(caps, lens, steps=3, seed=1, hint=h, hint_guidance=2.0)[0]
+    amplified = spatial.sample(caps, lens, steps=3, seed=1, hint=h, hint_cfg_scale=2.0)[0]
     assert (amplified - plain).abs().max() > 1e-3
-    with pytest.raises(ValueError, match="hint_guidance"):
-        t2m.sample(caps, lens, steps=3, hint_guidance=2.0)
+    with pytest.raises(ValueError, match="hint_cfg_scale"):
+        t2m.sample(caps, lens, steps=3, hint_cfg_scale=2.0)
 
 
-def test_sample_with_hint_guidance_is_the_two_scale_formula():
+def test_sample_with_hint_cfg_scale_is_the_two_scale_formula():
     """A single DDIM step from t = 999 returns the guided x0 estimate itself, so ``sample(steps=1)`` with
     both scales set can be checked against D(0, 0) + s_h (D(0, h) - D(0, 0)) + s_t (D(c, h) - D(0, h))
     computed by hand from the three passes (D(., 0): the frozen MDM under the branch)."""
@@ -220,7 +220,7 @@ def test_sample_with_hint_guidance_is_the_two_scale_formula():
     gt = t2m.sample(caps, lens, steps=3, seed=1)[1]
     h = make_hints(gt, torch.tensor(lens), joint=0, density=5, generator=torch.Generator().manual_seed(0))
     x_T = torch.randn(2, 40, 263, generator=torch.Generator().manual_seed(5))
-    got = spatial.sample(caps, lens, steps=1, guidance=2.0, hint_guidance=3.0, hint=h, x_T=x_T)[0]
+    got = spatial.sample(caps, lens, steps=1, cfg_scale=2.0, hint_cfg_scale=3.0, hint=h, x_T=x_T)[0]
     mask = torch.arange(40)[None] < torch.tensor(lens)[:, None]
     text, t = spatial.encoder().encode(caps), torch.full((2,), 999)
     with torch.no_grad():

@@ -1,47 +1,45 @@
-"""OmniControl's spatial guidance (the OmniControl-lite baseline of issue 7)."""
+"""The guidance hook (humous_lite.guidance): gradient steps on what one sampler call returns."""
 import torch
 
-from humous_lite import zoo
-from humous_lite.data.hints import Hint, make_hints
-from humous_lite.guidance import guidance_objective, guidance_step, guided_ddim_sample
-from humous_lite.metrics import control_errors
-from humous_lite.representation import features_to_joints
+from humous_lite.guidance import gradient_steps, with_guidance
 
 
-def _walk(n=40):
-    j = torch.zeros(2, n, 22, 3)
-    j[:, :, 0, 1] = 0.9
-    j[:, :, 0, 2] = torch.linspace(0, 1.5, n)
-    return j
+def _quadratic(target):
+    return lambda y: 0.5 * ((y - target) ** 2).flatten(1).sum(1)
 
 
-def test_objective_is_a_sum_of_distances_and_frame0_stays():
-    model = zoo.load("spatial_additive")
-    n = 12
-    mu = torch.randn(1, n, 263, generator=torch.Generator().manual_seed(0)) * 0.3
-    joints = features_to_joints(model.normalizer.denormalize(mu))
-    mask = torch.zeros(1, n, 22, dtype=torch.bool)
-    mask[0, [0, 5, 11], 0] = True
-    target = joints.detach().clone()
-    target[..., 0] += 0.3                                  # every target 30 cm off along x
-    g = guidance_objective(mu, Hint(target * mask[..., None], mask), model.normalizer)
-    assert torch.allclose(g, torch.tensor([0.9]), atol=1e-4)  # three entries x 0.3 m
-    stepped = guidance_step(mu, Hint(target * mask[..., None], mask), model.normalizer, 0.05, 3)
-    assert torch.equal(stepped[:, 0], mu[:, 0]) and not torch.equal(stepped[:, 1:], mu[:, 1:])
+def test_gradient_steps_on_a_quadratic_close_the_gap_geometrically():
+    target = torch.randn(2, 5, 3, generator=torch.Generator().manual_seed(0))
+    y0 = torch.zeros(2, 5, 3)
+    y = gradient_steps(y0, _quadratic(target), 3, lambda v, g, d: 0.5)
+    assert torch.allclose(y, target * (1 - 0.5 ** 3), atol=1e-6)
+    assert not y.requires_grad and torch.equal(y0, torch.zeros(2, 5, 3))  # the input is left alone
 
 
-def test_guided_sampling_pulls_the_motion_onto_the_hint():
-    """Pooled over three starting noises: one noise alone is a noisy measure (with the current
-    ``spatial_additive`` the ratio is 0.39, 0.05 and 0.12 for noises 0, 1 and 2; pooled 0.15)."""
-    model = zoo.load("spatial_additive")
-    n = 40
-    h = make_hints(_walk(n), [n, n], joint=0, density=5, generator=torch.Generator().manual_seed(0))
-    caps = ["a person walks forward"] * 2
-    e0 = e1 = 0.0
-    for seed in range(3):
-        x_T = torch.randn(2, n, 263, generator=torch.Generator().manual_seed(seed))
-        _, plain = model.sample(caps, [n, n], steps=10, x_T=x_T, hint=h)
-        _, pulled = guided_ddim_sample(model, caps, [n, n], h, steps=10, x_T=x_T)
-        e0 += control_errors(plain.numpy(), h.positions.numpy(), h.mask.numpy())["avg_err"]
-        e1 += control_errors(pulled.numpy(), h.positions.numpy(), h.mask.numpy())["avg_err"]
-    assert e1 < 0.2 * e0, (e0, e1)
+def test_direction_and_per_sample_steps_are_applied():
+    target = torch.ones(2, 4, 3)
+    def keep_frame0(g):
+        g[:, 0] = 0.0
+        return g
+    y = gradient_steps(torch.zeros(2, 4, 3), _quadratic(target), 1, lambda v, g, d: torch.tensor([1.0, 0.0])[:, None, None],
+                       keep_frame0)
+    assert torch.equal(y[0, 0], torch.zeros(3)) and torch.equal(y[0, 1:], torch.ones(3, 3))
+    assert torch.equal(y[1], torch.zeros(4, 3))                 # a zero step moves nothing
+
+
+def test_with_guidance_acts_only_when_active_and_counts_iterations_per_step():
+    target = torch.ones(1, 2, 3)
+    calls = []
+    def fn(x, t):
+        calls.append(int(t[0]))
+        return x
+    f = with_guidance(fn, _quadratic(target), lambda t, v, g, d: 0.5, iterations=lambda t: int(t[0]),
+                      active=lambda t: int(t[0]) > 0)
+    x = torch.zeros(1, 2, 3)
+    assert torch.equal(f(x, torch.tensor([0])), x)              # inactive: the wrapped output as it is
+    assert torch.allclose(f(x, torch.tensor([2])), target * 0.75)  # two iterations at t = 2
+    assert calls == [0, 2]
+    # Polyak's step needs the objective's value: it reaches the step rule
+    seen = []
+    with_guidance(fn, _quadratic(target), lambda t, v, g, d: seen.append(v.clone()) or 0.0)(x, torch.tensor([5]))
+    assert torch.allclose(seen[0], torch.tensor([3.0]))

@@ -5,7 +5,7 @@ import torch
 from humous_lite import zoo
 from humous_lite.baselines import generate
 from humous_lite.data.hints import Hint, make_hints
-from humous_lite.guidance import guided_ddim_sample
+from humous_lite.omnicontrol import guided_ddim_sample
 from humous_lite.refine import RefineConfig
 from humous_lite.seeding import as_seeds, randn_tensor, sample_seeds
 

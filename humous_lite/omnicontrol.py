@@ -1,0 +1,92 @@
+"""OmniControl's spatial guidance (Xie et al. 2024), for the OmniControl-lite baseline of Table 1.
+
+Inside every denoising step, the sample is pulled toward the hint by gradient steps on
+
+    G(mu) = sum over constrained (frame, joint) entries of ||T(denormalise(mu)) - hint||_2   (not squared)
+
+    mu <- mu - s * sigma^2 * grad G(mu),   the gradient of frame 0 zeroed (every motion starts at the origin)
+
+with sigma^2 the step's posterior variance floored at 0.01, s = 20 / (the largest number of keyframes of
+any joint of that sample: a scale per sample, as OmniControl computes it), K_g = 10 iterations per step and 500 once the sample is nearly clean (t < 10). OmniControl runs
+this inside DDPM's 1000 steps; the lite baseline runs it inside DDIM (eta = 0), where the "posterior
+variance" of the jump from t to t_prev is DDPM's formula for that jump, (1 - abar_prev) / (1 - abar_t) *
+(1 - abar_t / abar_prev), which is 0 on the last step (to abar = 1) and so takes the floor there.
+It is :func:`humous_lite.guidance.with_guidance` around one DDIM step.
+"""
+from __future__ import annotations
+
+import torch
+from tqdm.auto import tqdm
+
+from .checks import as_captions, as_lengths
+from .data.hints import Hint, validate_hint
+from .diffusion import DDIMScheduler, guided
+from .guidance import gradient_steps, with_guidance
+from .losses import safe_sqrt
+from .representation import features_to_joints
+from .seeding import generators, randn_tensor
+
+
+def guidance_objective(mu: torch.Tensor, hint: Hint, normalizer) -> torch.Tensor:
+    """G(mu) per sample ``(B,)``: the sum of per-entry Euclidean distances (m) at the hint's entries."""
+    joints = features_to_joints(normalizer.denormalize(mu))
+    d = safe_sqrt(((joints - hint.positions) ** 2).sum(-1))
+    return (d * hint.mask.to(d.dtype)).flatten(1).sum(1)
+
+
+def _keep_frame0(g: torch.Tensor) -> torch.Tensor:
+    """The step's direction: the gradient with frame 0 zeroed (every motion starts at the origin)."""
+    g[:, 0] = 0.0
+    return g
+
+
+def guidance_step(mu: torch.Tensor, hint: Hint, normalizer, step_size, iterations: int) -> torch.Tensor:
+    """``iterations`` gradient steps of size ``step_size`` (a number, or ``(B, 1, 1)`` per sample) on G,
+    frame 0 left alone."""
+    return gradient_steps(mu, lambda y: guidance_objective(y, hint, normalizer), iterations,
+                          lambda v, g, d: step_size, _keep_frame0)
+
+
+@torch.no_grad()
+def guided_ddim_sample(model, captions, lengths, hint: Hint, steps: int = 10, cfg_scale: float = 2.5,
+                       iterations: tuple[int, int] = (10, 500), scale: float | None = None, floor: float = 0.01,
+                       x_T: torch.Tensor | None = None, seed: int | list[int] = 0, progress: bool = False):
+    """DDIM sampling of ``model`` (a spatial model: the hint also goes through its branch, as in
+    OmniControl) with spatial guidance after every step. Returns features ``(B, N, 263)`` and joints.
+
+    ``scale``: None gives each sample OmniControl's 20 / (its largest keyframe count of one joint).
+    ``seed``: per-sample noise as in :meth:`~humous_lite.pipeline.TextToMotion.sample`."""
+    captions, lengths = as_captions(captions), as_lengths(lengths)
+    g = generators(seed, len(captions))
+    n = int(lengths.max())
+    validate_hint(hint, lengths)
+    hint = hint[:, :n]
+    mask = torch.arange(n)[None] < lengths[:, None]
+    if scale is None:
+        per_joint = hint.mask.sum(1).amax(1).clamp_min(1)  # (B,): each sample's most constrained joint
+        scale = (20.0 / per_joint.float())[:, None, None]
+    text = model.encoder().encode(list(captions))
+    den = guided(model.denoiser(text, mask, hint if model.spatial else None), cfg_scale)
+    sched = DDIMScheduler(model.diffusion)
+    sched.set_timesteps(steps)
+    ac = model.diffusion.alphas_cumprod
+    if x_T is None:
+        x_T = randn_tensor((len(captions), n, model.model.config.feature_dim), g, lengths)
+    frame_mask = mask[..., None].to(x_T.dtype)
+
+    def ddim_step(x, tt):  # x_t -> mu = x_{t-1}: the guidance acts on the step's output, as in OmniControl
+        return sched.step(den(x, tt), int(tt[0]), x).prev_sample * frame_mask
+
+    def variance(t):  # DDPM's posterior variance of the jump t -> t_prev, floored
+        prev = sched.previous_timestep(t)
+        ab, ab_prev = ac[t].item(), (ac[prev].item() if prev >= 0 else 1.0)
+        return max((1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev), floor)
+
+    step = with_guidance(ddim_step, lambda y: guidance_objective(y, hint, model.normalizer),
+                         step_size=lambda tt, v, g, d: scale * variance(int(tt[0])),
+                         iterations=lambda tt: iterations[1] if sched.previous_timestep(int(tt[0])) < 10 else iterations[0],
+                         direction=_keep_frame0)
+    x = x_T
+    for t in tqdm(sched.timesteps.tolist(), desc="guided DDIM", disable=not progress, leave=False):
+        x = step(x, torch.full((len(x),), t, dtype=torch.long)) * frame_mask
+    return x, features_to_joints(model.normalizer.denormalize(x))
