@@ -28,7 +28,7 @@ install: $(STAMP)
 notebooks: $(STAMP)
 	$(BIN)/humous notebooks --profile $(PROFILE) --out build/notebooks $(if $(ONLY),--only $(ONLY))
 
-# notebooks 02, 03, 04 and 05 in the full profile; records what passed in notebooks/params/full_verified.json,
+# notebooks 02, 03, 04, 05 and appendix A in the full profile; records what passed in notebooks/params/full_verified.json,
 # which tests/test_full_profile_guard.py compares with the shipped checkpoints
 verify-full: $(STAMP)
 	$(BIN)/humous verify-full

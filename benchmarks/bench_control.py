@@ -30,7 +30,7 @@ from humous_lite.omnicontrol import guided_ddim_sample
 from humous_lite.metrics import control_errors, foot_skating_ratio
 from humous_lite.representation import features_to_joints
 from humous_lite.skeleton import CONTROLLABLE_JOINTS, JOINT_NAMES
-from humous_lite.train import resolve_data
+from humous_lite.data.spec import resolve_data
 
 SETTINGS = [JOINT_NAMES[j] for j in CONTROLLABLE_JOINTS] + ["all"]
 

@@ -1,4 +1,4 @@
-"""Checkpoint files: save, verify, load, build the model, and ship; no code runs on load, and a changed byte
+"""Checkpoint files: save, verify, load and ship; no code runs on load, and a changed byte
 is caught before anything is read.
 
 * Loading uses ``torch.load(weights_only=True)``: the unpickler builds tensors, plain containers and
@@ -18,11 +18,6 @@ import numpy as np
 import torch
 
 from .atomic import atomic_paths, recover
-from .diffusion import GaussianDiffusion
-from .models.controlnet import SpatialMDM
-from .models.mdm import MDM, MDMConfig
-from .pipeline import TextToMotion
-from .representation import Normalizer
 from .text import file_sha256
 
 # what one pickled ndarray refers to: its reconstructor, its class and its dtype (nothing that runs code)
@@ -88,27 +83,6 @@ def load_checkpoint(path, sha256: str | None = None) -> dict:
         raise CheckpointError(f"path: {path} holds more than weights and plain values; refusing to load it "
                               f"({str(e).splitlines()[-1] if str(e) else type(e).__name__})") from None
     return to_plain(payload)
-
-
-def model_from_checkpoint(ckpt: dict) -> TextToMotion:
-    """The model (EMA weights, in eval mode) of a loaded payload: an exported one (``weights``, float16)
-    or a full training checkpoint (``ema``)."""
-    weights = ckpt["weights"] if "weights" in ckpt else ckpt["ema"]
-    model = MDM(MDMConfig(**ckpt["model_config"]))
-    if ckpt.get("kind") == "spatial":
-        model = SpatialMDM(model, ckpt["hint_mean"], ckpt["hint_std"], ckpt["injection"])
-    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in weights.items()})
-    model.eval()
-    diff = ckpt["diffusion"]
-    return TextToMotion(model, Normalizer(ckpt["mean"], ckpt["std"], dim=model.config.feature_dim),
-                        GaussianDiffusion(diff["schedule"], diff["num_train_timesteps"]), ckpt["text_encoder"],
-                        {k: ckpt[k] for k in ("train_config", "step", "history", "data", "text_vocab")},
-                        ckpt.get("text_encoder_state"))
-
-
-def load_model(path, sha256: str | None = None) -> TextToMotion:
-    """:func:`load_checkpoint` then :func:`model_from_checkpoint`."""
-    return model_from_checkpoint(load_checkpoint(path, sha256=sha256))
 
 
 def inference_part(payload: dict) -> dict:

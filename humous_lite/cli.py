@@ -72,7 +72,7 @@ def _notebooks(args):
     results = REPO / "results" / "full"
     print(f"evaluation results (Tables 1 and 2, plots): {results}"
           + ("" if (results / "tables.md").is_file() else "  (not there yet: run `humous reproduce --profile full`)"))
-    record_timings(done, measured, args.profile)
+    record_timings(done, measured, args.profile, complete=not args.only)
     if args.profile == "full":
         if record(done, before):
             print(f"the full-profile checks of the shipped checkpoints passed: recorded in {RECORD}")

@@ -65,15 +65,23 @@ def matmul_gflops(size: int = 1024, repeat: int = 5) -> float:
     return 2 * size ** 3 / best / 1e9
 
 
-def record_timings(done: list[dict], measured: dict, profile: str = "full") -> Path | None:
+def record_timings(done: list[dict], measured: dict, profile: str = "full", complete: bool = True) -> Path | None:
     """Store the seconds of a run of ``profile`` (records of ``runner.run_notebooks``) with the machine's
-    :func:`speed`; notebooks not run keep their earlier figure. Only runs without a failure count."""
+    :func:`speed`; notebooks not run keep their earlier figure. Only runs without a failure count.
+
+    A machine more than 25 % faster or slower than the recorded one (another machine, or a busy one: speed
+    alone cannot tell) replaces the record only with a ``complete`` run of every notebook; a partial run
+    there records nothing, so that one timed notebook never wipes the figures of the others."""
 
     from .atomic import write_text  # lazy: see the module docstring
     if not done or any(r["error"] for r in done):
         return None
     old = json.loads(TIMINGS.read_text()) if TIMINGS.is_file() else {}
     if old.get("sample_seconds") and abs(old["sample_seconds"] / measured["sample_seconds"] - 1) > 0.25:
+        if not complete:
+            print(f"timings not recorded: this machine samples in {measured['sample_seconds']:.2f} s against the recorded "
+                  f"{old['sample_seconds']:.2f} s (another machine or a busy one), and a partial run cannot replace the record")
+            return None
         old = {}              # another machine: do not mix its figures with these
     entry = {k: old.get(k, {"seconds": {}}) for k in ("full", "smoke")}
     entry[profile] = {"seconds": dict(sorted({**entry[profile]["seconds"],

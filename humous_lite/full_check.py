@@ -18,12 +18,13 @@ import json
 from pathlib import Path
 
 from .atomic import write_text
-from .runner import NOTEBOOKS, REPO, run_notebooks
+from .runner import NOTEBOOKS, REPO, notebook_key, notebook_paths, run_notebooks
 
 #: the notebooks whose full-profile checks depend on the shipped checkpoints, and the checkpoints each loads
 GUARDED: dict[str, tuple[str, ...]] = {
     "02": ("mdm_t2m", "spatial_cycle"),
     "03": ("mdm_t2m", "spatial_cycle", "spatial_nocycle"),
+    "a": ("mdm_t2m", "spatial_cycle"),
     "04": ("spatial_cycle",),
     "05": ("mdm_t2m", "spatial_cycle"),
 }
@@ -45,7 +46,7 @@ def fingerprint() -> dict:
     """What decides each guarded notebook's checks: its code digest and the sha256 of the checkpoints it loads
     (None for one the manifest lacks). ``{notebook file: {"digest": ..., "checkpoints": {name: sha256}}}``."""
     manifest = json.loads((REPO / "humous_lite" / "checkpoints" / "manifest.json").read_text())
-    paths = {p.name[:2]: p for p in NOTEBOOKS.glob("[0-9][0-9]_*.ipynb")}
+    paths = {notebook_key(p): p for p in notebook_paths(NOTEBOOKS)}
     return {paths[k].name: {"digest": _notebook_digest(paths[k]),
                             "checkpoints": {c: manifest.get(c, {}).get("sha256") for c in GUARDED[k]}}
             for k in GUARDED}
@@ -79,10 +80,10 @@ def record(done: list[dict], before: dict | None = None) -> bool:
     now = fingerprint()
     if before is not None and before != now:
         return False
-    ran = {r["notebook"].name[:2]: r for r in done}
+    ran = {notebook_key(r["notebook"]): r for r in done}
     recorded, kept = _recorded(), {}
     for name, fp in now.items():
-        r = ran.get(name[:2])
+        r = ran.get(notebook_key(name))
         if r is not None:
             if r["error"] is None:
                 kept[name] = {**fp, "seconds": round(r["seconds"], 1), "date": datetime.date.today().isoformat()}
@@ -96,7 +97,7 @@ def record(done: list[dict], before: dict | None = None) -> bool:
 def verify_full(out: Path, timeout: int = 1800, every: bool = False) -> int:
     """Run, in the full profile, the guarded notebooks whose recorded pass no longer holds (``every``: all of
     them) and record those that pass. Exit code 0 when every guarded notebook holds a pass."""
-    todo = sorted(GUARDED) if every else sorted({s[:2] for s in stale()})
+    todo = sorted(GUARDED) if every else sorted({notebook_key(s.split(":")[0]) for s in stale()})
     if not todo:
         print(f"every guarded notebook's full-profile pass holds ({RECORD})")
         return 0

@@ -9,17 +9,25 @@ REPO = Path(__file__).resolve().parents[1]
 NOTEBOOKS = REPO / "notebooks"
 
 
+def notebook_key(path) -> str:
+    """What ``--only`` calls a notebook: "03" for ``03_cycle_consistency.ipynb``, "a" for ``appendix_a_*.ipynb``."""
+    name = Path(path).name
+    return name.split("_")[1].lower() if name.startswith("appendix_") else name[:2]
+
+
 def notebook_paths(folder: Path, only: str | None = None) -> list[Path]:
-    """The numbered notebooks of ``folder`` in order; ``only``: a comma list of their numbers ("02,03")."""
-    paths = sorted(p for p in folder.glob("[0-9][0-9]_*.ipynb"))
+    """The numbered notebooks of ``folder`` in order, then the appendices (``appendix_<letter>_*.ipynb``);
+    ``only``: a comma list of their keys (:func:`notebook_key`: "02,03,a")."""
+    paths = sorted(folder.glob("[0-9][0-9]_*.ipynb")) + sorted(folder.glob("appendix_*_*.ipynb"))
     if not only:
         return paths
-    wanted = [w.strip() for w in only.split(",") if w.strip()]
-    known = {p.name[:2]: p for p in paths}
-    unknown = [w for w in wanted if w.zfill(2) not in known]
+    wanted = [w.strip().lower() for w in only.split(",") if w.strip()]
+    known = {notebook_key(p): p for p in paths}
+    wanted = [w.zfill(2) if w.isdigit() else w for w in wanted]
+    unknown = [w for w in wanted if w not in known]
     if unknown or not wanted:
-        raise ValueError(f"only: expected a comma list of notebook numbers from {', '.join(known)}, got {only!r}")
-    return [known[w.zfill(2)] for w in dict.fromkeys(wanted)]
+        raise ValueError(f"only: expected a comma list of notebook keys from {', '.join(known)}, got {only!r}")
+    return [known[w] for w in dict.fromkeys(wanted)]
 
 
 def run_notebooks(profile: str, out: Path, only: str | None = None, timeout: int = 1800,

@@ -33,13 +33,15 @@ from .checkpoints import load_checkpoint as _load_checked
 from .checkpoints import save_checkpoint
 from .data.hints import Hint, hint_statistics, protocol_hints, training_hints
 from .data.humanml3d import HumanML3D, collate
-from .data.spec import resolve_data  # noqa: F401  (also imported from here by notebooks and benchmarks)
+from .data.spec import resolve_data
 from .diffusion import GaussianDiffusion
 from .losses import contact_labels, foot_contact_loss
 from .models.controlnet import SpatialMDM
 from .models.mdm import MDM, MDMConfig
-from .representation import Normalizer, features_to_joints, features_to_joints_np
-from .representation_abs import REPRESENTATIONS, abs_normalizer, joints_batch_to_abs, to_joints
+from .representation import (Normalizer, features_to_joints,
+                             features_to_joints_np)
+from .representation_abs import (REPRESENTATIONS, abs_normalizer,
+                                 joints_batch_to_abs, to_joints)
 from .schedules import warmup_then_cosine
 from .skeleton import FPS
 from .text import get_text_encoder

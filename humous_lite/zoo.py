@@ -18,13 +18,38 @@ from pathlib import Path
 import torch
 
 from .atomic import recover
-from .checkpoints import inference_part, load_model, ship
+from .checkpoints import inference_part, load_checkpoint, ship
+from .diffusion import GaussianDiffusion
 from .evaluator import load_evaluator as _load_evaluator
+from .models.controlnet import SpatialMDM
+from .models.mdm import MDM, MDMConfig
 from .pipeline import TextToMotion
+from .representation import Normalizer
 from .text import file_sha256 as sha256
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 MANIFEST = CHECKPOINTS / "manifest.json"
+
+
+def model_from_checkpoint(ckpt: dict) -> TextToMotion:
+    """The model (EMA weights, in eval mode) of a loaded payload: an exported one (``weights``, float16)
+    or a full training checkpoint (``ema``)."""
+    weights = ckpt["weights"] if "weights" in ckpt else ckpt["ema"]
+    model = MDM(MDMConfig(**ckpt["model_config"]))
+    if ckpt.get("kind") == "spatial":
+        model = SpatialMDM(model, ckpt["hint_mean"], ckpt["hint_std"], ckpt["injection"])
+    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in weights.items()})
+    model.eval()
+    diff = ckpt["diffusion"]
+    return TextToMotion(model, Normalizer(ckpt["mean"], ckpt["std"], dim=model.config.feature_dim),
+                        GaussianDiffusion(diff["schedule"], diff["num_train_timesteps"]), ckpt["text_encoder"],
+                        {k: ckpt[k] for k in ("train_config", "step", "history", "data", "text_vocab")},
+                        ckpt.get("text_encoder_state"))
+
+
+def load_model(path, sha256: str | None = None) -> TextToMotion:
+    """:func:`~humous_lite.checkpoints.load_checkpoint` then :func:`model_from_checkpoint`."""
+    return model_from_checkpoint(load_checkpoint(path, sha256=sha256))
 
 
 def export(name: str, payload: dict, where: str | None = None) -> Path:

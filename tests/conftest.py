@@ -20,7 +20,8 @@ EXECUTED = ROOT / "build" / "test-notebooks"
 
 
 def notebook_paths():
-    return sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
+    from humous_lite.runner import notebook_paths as paths
+    return paths(NOTEBOOKS)
 
 
 def execute_smoke(nb: Path) -> Path:

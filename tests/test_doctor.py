@@ -51,8 +51,11 @@ def test_timings_are_recorded_and_scaled(monkeypatch, tmp_path):
     assert t["full"]["seconds"] == {"01_x.ipynb": 60.0, "02_y.ipynb": 30.0} and t["smoke"]["seconds"] == {"01_x.ipynb": 6.0}
     est = doctor.estimates({"sample_seconds": 4.0, "matmul_gflops": 1.0})   # twice the recorded 2.0 s: twice the time
     assert abs(est["full"]["01_x.ipynb"] - 120.0) < 1e-9 and abs(est["smoke"]["01_x.ipynb"] - 12.0) < 1e-9
-    doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 5.0, "error": None}], {"sample_seconds": 0.5, "matmul_gflops": 400.0})
-    assert json.loads((tmp_path / "timings.json").read_text())["full"]["seconds"] == {"02_y.ipynb": 5.0}   # another machine
+    fast = {"sample_seconds": 0.5, "matmul_gflops": 400.0}                 # another machine (or this one, busy before)
+    assert doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 5.0, "error": None}], fast, complete=False) is None
+    assert json.loads((tmp_path / "timings.json").read_text())["full"]["seconds"] == {"01_x.ipynb": 60.0, "02_y.ipynb": 30.0}
+    doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 5.0, "error": None}], fast)
+    assert json.loads((tmp_path / "timings.json").read_text())["full"]["seconds"] == {"02_y.ipynb": 5.0}   # a whole run replaces it
     text, _ = doctor.report({"sample_seconds": 5.0, "matmul_gflops": 40.0})
     assert "all of them" in text and "0.8 min" in text and "recommended profile: full" in text   # 5 s x 10
     text, _ = doctor.report({"sample_seconds": 300.0, "matmul_gflops": 1.0})

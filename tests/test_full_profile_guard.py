@@ -1,5 +1,5 @@
 """The guard on the full profile: a shipped checkpoint that changes must still pass notebooks 02, 03, 04 and 05's
-full-profile checks (CI otherwise runs only the smoke profile).
+full-profile checks, and appendix A's (CI otherwise runs only the smoke profile).
 
 When the tree matches the record of the last full-profile passes this costs nothing. When a checkpoint
 or a guarded notebook's code changed, the notebooks it affects run here in the full profile (all of them:
@@ -14,7 +14,7 @@ from humous_lite import full_check
 
 
 def _passes(tmp_path, keys):
-    names = {p.name[:2]: p.name for p in full_check.NOTEBOOKS.glob("[0-9][0-9]_*.ipynb")}
+    names = {full_check.notebook_key(p): p.name for p in full_check.notebook_paths(full_check.NOTEBOOKS)}
     return [{"notebook": tmp_path / names[k], "seconds": 1.0, "error": None} for k in keys]
 
 
@@ -70,7 +70,7 @@ def test_guarded_notebooks_pass_in_the_full_profile(tmp_path):
     if not changed:
         return  # the shipped checkpoints and checks are the ones the recorded full run passed
     print("full-profile record is stale:", ", ".join(changed), "- running the guarded notebooks")
-    only = ",".join(sorted({s[:2] for s in changed}))
+    only = ",".join(sorted({full_check.notebook_key(s.split(":")[0]) for s in changed}))
     done = full_check.run_notebooks("full", tmp_path, only, progress=False)
     failed = [f"{r['notebook'].name}: {r['error']}" for r in done if r["error"]]
     if failed:

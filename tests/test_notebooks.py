@@ -1,5 +1,7 @@
 """Notebooks: committed clean, parameterised, and every one runs alone with its smoke profile."""
 import json
+import re
+from pathlib import Path
 
 import nbformat
 import papermill as pm
@@ -74,3 +76,34 @@ def test_defaults_are_the_full_profile(nb):
     full = yaml.safe_load((NOTEBOOKS / "params" / f"{nb.stem}.full.yaml").read_text())
     differ = {k: (declared[k]["default"], v) for k, v in full.items() if ast.literal_eval(declared[k]["default"]) != v}
     assert not differ, f"{nb.name}: defaults differ from the full profile: {differ}"
+
+
+def sections_without_a_check(path: Path) -> list[str]:
+    """The numbered sections ("## 3 · ...") of a notebook that hold no code cell with an ``assert``."""
+    section, checked = None, {}
+    for cell in json.loads(path.read_text())["cells"]:
+        src = "".join(cell["source"])
+        if cell["cell_type"] == "markdown":
+            for line in src.splitlines():
+                m = re.match(r"^## (\d+) ·", line)
+                if m:
+                    section = m.group(1)
+                    checked.setdefault(section, False)
+                elif line.startswith("## "):
+                    section = None                      # Setup, an exercise, the Summary
+        elif section is not None and re.search(r"^\s*assert ", src, re.M):
+            checked[section] = True
+    return [s for s, ok in checked.items() if not ok]
+
+
+@pytest.mark.parametrize("nb", NBS, ids=lambda p: p.stem)
+def test_every_section_ends_in_a_check(nb):
+    assert sections_without_a_check(nb) == [], f"{nb.name}: sections without an assert: {sections_without_a_check(nb)}"
+
+
+def test_the_section_check_can_fail(tmp_path):
+    path = tmp_path / "x.ipynb"
+    cells = [{"cell_type": "markdown", "source": ["## 1 · One\n"]}, {"cell_type": "code", "source": ["assert 1\n"]},
+             {"cell_type": "markdown", "source": ["## 2 · Two\n"]}, {"cell_type": "code", "source": ["print(2)  # assert\n"]}]
+    path.write_text(json.dumps({"cells": cells}))
+    assert sections_without_a_check(path) == ["2"]

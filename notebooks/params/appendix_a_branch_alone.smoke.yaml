@@ -1,0 +1,4 @@
+PROFILE: smoke
+SEED: 0
+SAMPLE_STEPS: 5
+N_EVAL: 8
