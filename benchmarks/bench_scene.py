@@ -1,4 +1,4 @@
-"""Scene chaining (issue 6): A* speed, and the checks of a four-point chain through the furnished room (JSON).
+"""Scene chaining: A* speed, and the checks of a four-point chain through the furnished room (JSON).
 
     python benchmarks/bench_scene.py                 # A* timings and the full chain (several minutes on 2 cores)
     python benchmarks/bench_scene.py --astar-only

@@ -10,9 +10,13 @@ machines.
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import os
+import shlex
+import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -22,6 +26,8 @@ from .data.humanml3d import HumanML3D, collate
 from .data.spec import resolve_data
 from .doctor import matmul_gflops
 from .representation import features_to_joints
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 @dataclass
@@ -98,5 +104,8 @@ def machine() -> dict:
 
 
 def emit(result: dict) -> None:
-    """Print ``result`` as JSON with a ``"machine"`` entry (:func:`machine`, measured now)."""
-    print(json.dumps({**result, "machine": machine()}, indent=2))
+    """Print ``result`` as JSON with the command that made it, the date and a ``"machine"`` entry
+    (:func:`machine`, measured now): saved under ``docs/records/``, it is a block of ``docs/experiments.md``
+    (:mod:`~humous_lite.experiments_page`)."""
+    command = "python " + shlex.join([os.path.relpath(sys.argv[0], REPO) if os.path.isabs(sys.argv[0]) else sys.argv[0]] + sys.argv[1:])
+    print(json.dumps({"command": command, "date": datetime.date.today().isoformat(), **result, "machine": machine()}, indent=2))

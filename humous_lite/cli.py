@@ -9,6 +9,7 @@
     humous export-html [--executed build/notebooks]        executed notebooks as offline HTML handouts
     humous zoo-train mdm_t2m --profile full --export      retrain a shipped checkpoint from its recipe
     humous reproduce [--profile smoke|full|paper]          the paper's Tables 1 and 2 into results/<profile>/
+    humous experiments-page [--check]                      docs/experiments.md's figures from docs/records/*.json
 
 Each subcommand imports what it needs when it runs (lazy imports), so that ``humous --help`` and a
 mistyped argument answer at once, without loading torch.
@@ -104,9 +105,23 @@ def _export_html(args):
 
 
 def _headers(args):
-    from .doctor import update_headers  # lazy: see the module docstring
+    from .doctor import update_headers, update_readme_times  # lazy: see the module docstring
     for path in update_headers():
         print("updated", path.name)
+    if update_readme_times():
+        print("updated the README's notebook times")
+
+
+def _experiments_page(args):
+    from . import experiments_page as page  # lazy: see the module docstring
+    if args.check:
+        names = page.stale()
+        if names:
+            raise SystemExit(f"{page.PAGE} is stale in: {', '.join(names)}; run `humous experiments-page`")
+        print(f"{page.PAGE}: every record block matches its JSON")
+        return
+    names = page.update()
+    print(f"rewrote {', '.join(names)} in {page.PAGE}" if names else f"{page.PAGE} is current")
 
 
 def _handout(args):
@@ -179,8 +194,11 @@ def main(argv=None):
     p.add_argument("--out", default=str(REPO / "build" / "html"))
     p.add_argument("--only", default=None, help="notebook numbers, e.g. 00,05 (default: all)")
     p.set_defaults(func=_export_html)
-    p = sub.add_parser("headers", help="write the recorded times (notebooks/params/timings.json) into each notebook's header")
+    p = sub.add_parser("headers", help="write the recorded times (notebooks/params/timings.json) into each notebook's header and the README's table")
     p.set_defaults(func=_headers)
+    p = sub.add_parser("experiments-page", help="rewrite docs/experiments.md's measured blocks from the benchmark JSON in docs/records/")
+    p.add_argument("--check", action="store_true", help="only report the blocks that are stale (exit 1)")
+    p.set_defaults(func=_experiments_page)
     p = sub.add_parser("handout", help="student copies (solutions cleared with nbgrader) and instructor copies of the notebooks")
     p.add_argument("--out", required=True, help="a new or empty folder")
     p.add_argument("--only", default=None, help="notebook numbers, e.g. 02,03 (default: all)")

@@ -136,6 +136,33 @@ def update_headers(paths=None) -> list[Path]:
     return changed
 
 
+def readme_times(text: str) -> str:
+    """``text`` (the README) with the time column of its notebook table, ``| `stem` | time | ... |``, written
+    from :data:`TIMINGS` ("3.8 min / 33 s": full / smoke profile; "-" until measured)."""
+    t = json.loads(TIMINGS.read_text()) if TIMINGS.is_file() else {}
+    full, smoke = t.get("full", {}).get("seconds", {}), t.get("smoke", {}).get("seconds", {})
+
+    def cell(stem: str) -> str:
+        f, s = full.get(f"{stem}.ipynb"), smoke.get(f"{stem}.ipynb")
+        return " / ".join("-" if v is None else _duration(v).replace("minutes", "min") for v in (f, s))
+    text = re.sub(r"^\| `(?P<stem>(?:\d\d|appendix)_\w+)` \| [^|]* \|",
+                  lambda m: f"| `{m['stem']}` | {cell(m['stem'])} |", text, flags=re.M)
+    date = t.get("full", {}).get("date")
+    return text if date is None else re.sub(r"stored figures from the last recorded run(?: \(measured [\d-]+\))?",
+                                            f"stored figures from the last recorded run (measured {date})", text)
+
+
+def update_readme_times(readme: Path | None = None) -> bool:
+    """Rewrite the README's notebook times (:func:`readme_times`) in place; returns whether it changed."""
+    from .atomic import write_text  # lazy: see the module docstring
+    readme = REPO / "README.md" if readme is None else readme
+    old = readme.read_text()
+    new = readme_times(old)
+    if new != old:
+        write_text(readme, new)
+    return new != old
+
+
 def _checks(measured: dict) -> list[tuple[str, str, str]]:
     """(status, what, advice) for each check."""
     out = []

@@ -85,3 +85,16 @@ def test_headers_carry_the_recorded_times(monkeypatch, tmp_path):
 
 def test_sampling_probe_is_quick():
     assert 0 < doctor.sample_seconds(repeat=1) < 60
+
+
+def test_the_readme_time_column_is_written_from_the_record(monkeypatch, tmp_path):
+    monkeypatch.setattr(doctor, "TIMINGS", tmp_path / "timings.json")
+    readme = tmp_path / "README.md"
+    readme.write_text("| notebook | time | what |\n|---|---|---|\n| `01_x` | old | a |\n| `appendix_a_y` | old | b |\n"
+                      "Times are stored figures from the last recorded run on a CPU.\n")
+    doctor.record_timings([{"notebook": Path("01_x.ipynb"), "seconds": 150.0, "error": None}], SPEED, "full")
+    doctor.record_timings([{"notebook": Path("01_x.ipynb"), "seconds": 21.0, "error": None}], SPEED, "smoke")
+    assert doctor.update_readme_times(readme) and not doctor.update_readme_times(readme)
+    text = readme.read_text()
+    assert "| `01_x` | 2.5 min / 21 s | a |" in text and "| `appendix_a_y` | - / - | b |" in text
+    assert "last recorded run (measured " in text

@@ -1,0 +1,105 @@
+"""``docs/experiments.md``'s measured blocks, generated from the benchmarks' own JSON.
+
+A benchmark prints one JSON object (:func:`humous_lite.benchmarking.emit`) that carries its command, the
+date and the machine. Saved under ``docs/records/`` (``python benchmarks/bench_mdm.py >
+docs/records/bench_mdm.json``), it is the source of a block of the page between two markers::
+
+    <!-- record: bench_mdm.json -->
+    ... written by `humous experiments-page` ...
+    <!-- end record -->
+
+so that a figure on the page is the figure the benchmark printed, with the command that reproduces it.
+``humous experiments-page`` rewrites every block; ``--check`` only says which are stale (the test suite
+runs it). Prose around the blocks is the author's and is never touched.
+"""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+from .atomic import write_text
+
+REPO = Path(__file__).resolve().parents[1]
+PAGE = REPO / "docs" / "experiments.md"
+RECORDS = REPO / "docs" / "records"
+BLOCK = re.compile(r"(<!-- record: (?P<name>[\w.-]+\.json) -->\n)(?P<body>.*?)(<!-- end record -->)", re.S)
+
+
+def _table(header: list[str], rows: list[list]) -> str:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(out)
+
+
+def _mdm(r: dict) -> str:
+    rows = [[k.replace("_", " "), v.get("samples_per_s", ""), v.get("seconds", ""), f"{v['fraction_of_matmul']:.3f}"]
+            for k, v in r.items() if isinstance(v, dict) and "fraction_of_matmul" in v]
+    return (f"MDM, {r['parameters'] / 1e6:.2f} M parameters, {r['threads']} thread(s):\n\n"
+            + _table(["measure", "training samples/s", "seconds", "share of the matmul rate"], rows))
+
+
+def _control(r: dict) -> str:
+    joints = r["settings"]
+    rows = [[m, f"{s['avg_err']:.3f}", f"{s['traj_err_50cm']:.3f}", f"{s['foot_skating']:.3f}"]
+            + [f"{s['per_joint_avg_err'][j]:.3f}" for j in joints] for m, s in r["summary"].items()]
+    gains = [f"`{k[:-len('_avg_err_reduction')]}`: {v['gain']:+.1%} (95 % interval {v['ci95'][0]:+.1%} to {v['ci95'][1]:+.1%})"
+             for k, v in r.items() if k.endswith("_avg_err_reduction")]
+    text = (f"{r['samples_per_setting']} motions per setting, {r['sampler']}, CFG {r['cfg_scale']}, densities "
+            f"{', '.join(map(str, r['densities']))}; average error in metres:\n\n"
+            + _table(["model", "avg. error", "traj. error (50 cm)", "foot skating"] + [f"{j}" for j in joints], rows))
+    return text + ("\n\nLower average error than the reference, paired over the same cases: " + "; ".join(gains) + "."
+                   if gains else "")
+
+
+def _scene(r: dict) -> str:
+    rows = [[name.replace("_", " "), f"{v['blocked_fraction']:.0%}", f"{v['seconds_median'] * 1000:.0f}",
+             f"{v['seconds_max'] * 1000:.0f}", f"{v['cost_cells']:.1f}"] for name, v in r["astar"].items()]
+    text = _table(["grid", "blocked", "A* median (ms)", "A* slowest (ms)", "path cost (cells)"], rows)
+    c = r.get("chain")
+    if c:
+        text += (f"\n\nThe chain: {c['segments']} segments ({', '.join(map(str, c['segment_frames']))} frames), "
+                 f"{c['refine_steps']} refinement iterations per segment, {c['transition_steps']} per transition; checks: "
+                 + ", ".join(f"{k.replace('_', ' ')} {'yes' if v else '**no**'}" for k, v in c["checks"].items()) + ".")
+    return text
+
+
+#: benchmark script -> how its JSON becomes markdown
+RENDERERS = {"bench_mdm.py": _mdm, "bench_control.py": _control, "bench_scene.py": _scene}
+
+
+def render(record: dict) -> str:
+    """The markdown of one record: its renderer's table, then the command, date and machine."""
+    script = Path(record["command"].split()[1]).name
+    if script not in RENDERERS:
+        raise ValueError(f"record: no renderer for {script!r}; expected a record of one of {sorted(RENDERERS)}")
+    m = record["machine"]
+    where = (f"{m['cpus_usable']} of {m['cpu_count']} cores, torch {m['torch']}, {m['torch_threads']} thread(s), "
+             f"float32 matmul {m['matmul_gflops_per_s']} GFLOP/s")
+    return (RENDERERS[script](record) + f"\n\nCommand: `{record['command']}` (measured {record['date']}; {where}).\n")
+
+
+def rendered(page: str, records: Path = RECORDS) -> str:
+    """``page`` with every record block rewritten from its JSON in ``records``."""
+    def block(m: re.Match) -> str:
+        path = records / m["name"]
+        if not path.is_file():
+            raise FileNotFoundError(f"{PAGE.name}: block {m['name']!r} has no record at {path}")
+        return m.group(1) + render(json.loads(path.read_text())) + m.group(4)
+    return BLOCK.sub(block, page)
+
+
+def stale(page_path: Path = PAGE, records: Path = RECORDS) -> list[str]:
+    """The names of the blocks whose text differs from what their record renders (empty: the page is current)."""
+    page = page_path.read_text()
+    new = rendered(page, records)
+    old_blocks = {m["name"]: m["body"] for m in BLOCK.finditer(page)}
+    return [m["name"] for m in BLOCK.finditer(new) if old_blocks.get(m["name"]) != m["body"]]
+
+
+def update(page_path: Path = PAGE, records: Path = RECORDS) -> list[str]:
+    """Rewrite the stale blocks in place (one atomic write); returns their names."""
+    names = stale(page_path, records)
+    if names:
+        write_text(page_path, rendered(page_path.read_text(), records))
+    return names
