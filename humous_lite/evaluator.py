@@ -35,7 +35,7 @@ from .data.humanml3d import HumanML3D
 from .data.spec import resolve_data
 from .models.mdm import sinusoidal_table
 from .representation import FEATURE_DIM, Normalizer, joints_to_features
-from .schedules import warmup_times_cosine
+from .schedules import warmup_cosine
 from .text import SentenceEncoder
 
 
@@ -163,7 +163,7 @@ def train_evaluator(config: EvaluatorTrainConfig = EvaluatorTrainConfig(), model
         motion = torch.stack([it["motion"][:n] for it in items])
         lengths = torch.tensor([it["length"] for it in items])
         text = enc.encode([it["caption"] for it in items])
-        lr = warmup_times_cosine(step, config.steps, config.warmup, config.lr)
+        lr = warmup_cosine(step, config.steps, config.warmup, config.lr, cosine_from="start")
         for g in opt.param_groups:
             g["lr"] = lr
         t_emb = nn.functional.normalize(model.text(text), dim=-1)

@@ -25,7 +25,7 @@ from .data.humanml3d import load_entries
 from .data.spec import resolve_data
 from .data.synthetic import generate_motion
 from .representation import facing_direction
-from .skeleton import FPS
+from .skeleton import FPS, TOE_JOINTS
 
 
 def _heading(j):
@@ -58,11 +58,11 @@ def probe(family: str, joints: np.ndarray, labels=frozenset()) -> bool:
     if family == "walk":
         return bool(0.25 <= _cruise(j) <= 2.3 and _path_speed(j)[1] >= 0.5 and np.median(j[:, 0, 1]) > 0.75)
     if family == "run":
-        flight = (j[:, [10, 11], 1].min(axis=1) > 0.02).sum() >= 3
+        flight = (j[:, list(TOE_JOINTS), 1].min(axis=1) > 0.02).sum() >= 3
         return bool(_cruise(j) > 0.9 and flight)
     if family == "jump":
         rise = j[:, 0, 1].max() - np.median(j[:, 0, 1])
-        return bool(rise > 0.08 and (j[:, [10, 11], 1].min(axis=1) > 0.08).any())
+        return bool(rise > 0.08 and (j[:, list(TOE_JOINTS), 1].min(axis=1) > 0.08).any())
     if family == "sit":
         return bool((j[:, 0, 1] < 0.65).sum() >= 10)
     if family == "crouch":
@@ -70,7 +70,8 @@ def probe(family: str, joints: np.ndarray, labels=frozenset()) -> bool:
     if family in ("wave", "raise_arms"):
         return bool(_wrists_up(j, labels))
     if family == "kick":
-        toes = [10] if "left_foot" in labels else [11] if "right_foot" in labels else [10, 11]
+        left, right = TOE_JOINTS
+        toes = [left] if "left_foot" in labels else [right] if "right_foot" in labels else [left, right]
         return bool(j[:, toes, 1].max() > 0.2)
     if family == "turn":
         h = _heading(j)

@@ -48,7 +48,7 @@ from .data.hints import Hint, validate_hint
 from .diffusion import DDIMInverseScheduler, DDIMScheduler, ddim_invert, ddim_sample, guided
 from .losses import foot_contact_loss, planted_labels, safe_sqrt
 from .representation import features_to_joints
-from .schedules import warmup_times_cosine
+from .schedules import warmup_cosine
 from .seeding import generators, randn_tensor
 
 LN2 = math.log(2.0)
@@ -298,7 +298,7 @@ def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, sp
 
 def lr_at(step: int, config: RefineConfig) -> float:
     """motion DNO's schedule: linear warm-up over ``warmup`` iterations times a cosine decay over all of them."""
-    return warmup_times_cosine(step, config.steps, config.warmup, config.lr)
+    return warmup_cosine(step, config.steps, config.warmup, config.lr, cosine_from="start")
 
 
 @dataclass

@@ -29,7 +29,7 @@ import torch
 from tqdm.auto import tqdm
 
 from . import zoo
-from .checkpoints import load_checkpoint as _load_checked
+from .checkpoints import load_checkpoint
 from .checkpoints import save_checkpoint
 from .data.hints import Hint, hint_statistics, protocol_hints, training_hints
 from .data.humanml3d import HumanML3D, collate
@@ -42,7 +42,7 @@ from .representation import (Normalizer, features_to_joints,
                              features_to_joints_np)
 from .representation_abs import (REPRESENTATIONS, abs_normalizer,
                                  joints_batch_to_abs, to_joints)
-from .schedules import warmup_then_cosine
+from .schedules import warmup_cosine
 from .skeleton import FPS
 from .text import get_text_encoder
 
@@ -100,10 +100,10 @@ def config_differences(a: dict, b: dict) -> list[str]:
     return [f"{k}: checkpoint {a.get(k, '<missing>')!r} != expected {b.get(k, '<missing>')!r}" for k in keys if a.get(k) != b.get(k)]
 
 
-def load_checkpoint(path, expect_config: MDMConfig | None = None, sha256: str | None = None) -> dict:
-    """A checkpoint written by :func:`save_checkpoint` (weights only, sha256 checked; see ``checkpoints``),
+def load_resumable(path, expect_config: MDMConfig | None = None, sha256: str | None = None) -> dict:
+    """A training checkpoint (:func:`~humous_lite.checkpoints.load_checkpoint`: weights only, sha256 checked),
     refused with the list of differences when its model config is not ``expect_config``."""
-    ckpt = _load_checked(path, sha256)
+    ckpt = load_checkpoint(path, sha256)
     if expect_config is not None:
         diff = config_differences(ckpt["model_config"], expect_config.to_dict())
         if diff:
@@ -112,8 +112,8 @@ def load_checkpoint(path, expect_config: MDMConfig | None = None, sha256: str | 
 
 
 def lr_at(step: int, cfg: TrainConfig) -> float:
-    """Linear warm-up, then cosine decay to 10 % of the peak (``schedules.warmup_then_cosine``)."""
-    return warmup_then_cosine(step, cfg.steps, cfg.warmup, cfg.lr, floor=0.1)
+    """Linear warm-up, then cosine decay to 10 % of the peak (``schedules.warmup_cosine``)."""
+    return warmup_cosine(step, cfg.steps, cfg.warmup, cfg.lr, floor=0.1)
 
 
 T_SAMPLINGS = ("uniform", "cubic")
@@ -293,7 +293,7 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         p.requires_grad_(False)
     state = TrainState(model, ema, optimizer)
     if resume is not None:
-        ckpt = load_checkpoint(resume, model_config)
+        ckpt = load_resumable(resume, model_config)
         theirs = {**TrainConfig().to_dict(), **ckpt["train_config"]}  # fields added since: their defaults
         if theirs != config.to_dict():
             raise CheckpointMismatch("resume: the training recipe differs:\n  " + "\n  ".join(

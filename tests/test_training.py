@@ -6,7 +6,7 @@ import torch
 from humous_lite import zoo, recipes
 from humous_lite.data import stub_path
 from humous_lite.models.mdm import MDM, MDMConfig
-from humous_lite.train import CheckpointMismatch, TrainConfig, load_checkpoint, save_checkpoint, train
+from humous_lite.train import CheckpointMismatch, TrainConfig, load_resumable, save_checkpoint, train
 
 SMALL = MDMConfig(d_model=32, num_layers=2, num_heads=2, ff_size=64)
 
@@ -89,7 +89,7 @@ def test_resume_is_exact(tmp_path):
 def test_mismatching_config_lists_differences(tmp_path):
     train(_cfg(steps=2), SMALL, out=tmp_path / "c.pt", progress=False)
     with pytest.raises(CheckpointMismatch) as err:
-        load_checkpoint(tmp_path / "c.pt", MDMConfig(d_model=64, num_layers=2, num_heads=2, ff_size=64, text_dim=128))
+        load_resumable(tmp_path / "c.pt", MDMConfig(d_model=64, num_layers=2, num_heads=2, ff_size=64, text_dim=128))
     assert "d_model: checkpoint 32 != expected 64" in str(err.value)
 
 
@@ -104,7 +104,7 @@ def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         save_checkpoint(path, {"a": 2})
     monkeypatch.undo()
-    assert load_checkpoint(path) == {"a": 1}
+    assert load_resumable(path) == {"a": 1}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.pt", "c.pt.sha256"]
 
 

@@ -1,0 +1,71 @@
+"""One place per idea: each constant, schedule, loss, hook and writer is defined in one module of the
+package, and the skeleton's joint and channel numbers are not written out again elsewhere."""
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "humous_lite"
+
+IDEAS = ("FPS", "CONTACT_JOINTS", "TOE_JOINTS", "CONTROLLABLE_JOINTS", "JOINT_NAMES", "FEATURE_BLOCKS", "CONTACT_THRESHOLD",
+         "CHAIN_COLORS", "METHODS", "TABLE1", "warmup_cosine", "foot_contact_loss", "planted_labels", "with_guidance",
+         "gradient_steps", "guided", "resolve_data", "atomic_path", "atomic_paths", "write_text", "TextToMotion",
+         "model_from_checkpoint", "load_checkpoint", "save_checkpoint", "bootstrap_ci", "test_batch")
+
+
+def _definitions(tree: ast.Module) -> set[str]:
+    """Module-level names a module defines itself (a re-export ``X = module.X`` does not count)."""
+    out = set()
+    for node in tree.body:
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            out.add(node.name)
+        elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            value = node.value
+            for t in targets:
+                if isinstance(t, ast.Name) and not (isinstance(value, ast.Attribute) and value.attr == t.id):
+                    out.add(t.id)
+    return out
+
+
+def where_defined(root: Path = PACKAGE) -> dict[str, list[str]]:
+    found = {}
+    for path in sorted(root.rglob("*.py")):
+        for name in _definitions(ast.parse(path.read_text())):
+            found.setdefault(name, []).append(str(path.relative_to(root)))
+    return found
+
+
+def test_each_idea_is_defined_once():
+    found = where_defined()
+    twice = {k: found.get(k, []) for k in IDEAS if len(found.get(k, [])) != 1}
+    assert not twice, f"defined in more or fewer than one module: {twice}"
+
+
+def _int_sequences(tree):
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.List, ast.Tuple)) and node.elts and all(
+                isinstance(e, ast.Constant) and type(e.value) is int for e in node.elts):
+            yield node.lineno, tuple(e.value for e in node.elts)
+        if isinstance(node, ast.Slice) and all(isinstance(b, ast.Constant) for b in (node.lower, node.upper)):
+            yield node.lineno, ("slice", node.lower.value, node.upper.value)
+
+
+def test_joint_and_channel_numbers_come_from_skeleton_and_representation():
+    spelled = {(7, 10, 8, 11): "skeleton.CONTACT_JOINTS", (10, 11): "skeleton.TOE_JOINTS",
+               (0, 10, 11, 15, 20, 21): "skeleton.CONTROLLABLE_JOINTS",
+               ("slice", 259, 263): "representation.FEATURE_BLOCKS['foot_contacts']"}
+    hits = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path.name in ("skeleton.py", "representation.py"):
+            continue
+        for line, seq in _int_sequences(ast.parse(path.read_text())):
+            if seq in spelled:
+                hits.append(f"{path.relative_to(PACKAGE)}:{line} spells {seq}: import {spelled[seq]}")
+    assert not hits, hits
+
+
+def test_the_scan_sees_a_second_definition_and_a_spelled_constant(tmp_path):
+    (tmp_path / "a.py").write_text("FPS = 20\nfrom b import x\nALIAS = b.FPS\n")
+    (tmp_path / "b.py").write_text("FPS: int = 20\ndef warmup_cosine():\n    return [7, 10, 8, 11]\n")
+    found = where_defined(tmp_path)
+    assert found["FPS"] == ["a.py", "b.py"] and "ALIAS" in found and found["warmup_cosine"] == ["b.py"]
+    assert (3, (7, 10, 8, 11)) in list(_int_sequences(ast.parse((tmp_path / "b.py").read_text())))
