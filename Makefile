@@ -52,7 +52,7 @@ lab: $(STAMP)
 # the 2,000-motion dataset the notebooks and recipes use ("synthetic:2000:1"), built once into data/
 # (otherwise the first notebook that needs it builds it, inside a timed cell)
 data: $(STAMP)
-	$(BIN)/python -c "from humous_lite.train import resolve_data; print(resolve_data('synthetic:2000:1'))"
+	$(BIN)/python -c "from humous_lite.data.spec import resolve_data; print(resolve_data('synthetic:2000:1'))"
 
 stub: $(STAMP)
 	$(BIN)/humous stub

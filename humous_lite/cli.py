@@ -2,7 +2,7 @@
 
     humous data --out data/synthetic --num 2000 --seed 1   build a synthetic HumanML3D folder
     humous stub                                            regenerate data_stubs/humanml3d from its recipe
-    humous notebooks [--profile smoke|full] [--only 02,03] execute the notebook sequence with papermill
+    humous notebooks [--profile smoke|full] [--only 02,a]  execute the notebook sequence with papermill
     humous verify-full                                     the full-profile checks that depend on the checkpoints
     humous handout --out DIR                               student (solutions cleared) and instructor copies
     humous doctor                                          pre-flight check of a laptop, time per notebook
@@ -181,7 +181,7 @@ def main(argv=None):
     p.add_argument("--profile", choices=("smoke", "full"), default="full")
     p.add_argument("--out", default=str(REPO / "build" / "notebooks"))
     p.add_argument("--timeout", type=int, default=1800, help="per-cell timeout in seconds")
-    p.add_argument("--only", default=None, help="a comma list of notebook numbers, e.g. 02,03")
+    p.add_argument("--only", default=None, help="a comma list of notebook keys, e.g. 02,03,a")
     p.add_argument("--no-progress", action="store_true", help="no per-cell progress bar")
     p.set_defaults(func=_notebooks)
     p = sub.add_parser("doctor", help="pre-flight check of this machine for the notebooks, with a time estimate per notebook")
@@ -192,7 +192,7 @@ def main(argv=None):
     p = sub.add_parser("export-html", help="executed notebooks as HTML handouts whose players play offline")
     p.add_argument("--executed", default=str(REPO / "build" / "notebooks"), help="folder of executed notebooks (make writes build/notebooks)")
     p.add_argument("--out", default=str(REPO / "build" / "html"))
-    p.add_argument("--only", default=None, help="notebook numbers, e.g. 00,05 (default: all)")
+    p.add_argument("--only", default=None, help="notebook keys, e.g. 00,05 or a for appendix A (default: all)")
     p.set_defaults(func=_export_html)
     p = sub.add_parser("headers", help="write the recorded times (notebooks/params/timings.json) into each notebook's header and the README's table")
     p.set_defaults(func=_headers)
@@ -201,7 +201,7 @@ def main(argv=None):
     p.set_defaults(func=_experiments_page)
     p = sub.add_parser("handout", help="student copies (solutions cleared with nbgrader) and instructor copies of the notebooks")
     p.add_argument("--out", required=True, help="a new or empty folder")
-    p.add_argument("--only", default=None, help="notebook numbers, e.g. 02,03 (default: all)")
+    p.add_argument("--only", default=None, help="notebook keys, e.g. 02,03 or a for appendix A (default: all)")
     p.set_defaults(func=_handout)
     p = sub.add_parser("verify-full", help="run the notebooks whose full-profile checks the shipped checkpoints "
                                            "decide, and record what passed (tests/test_full_profile_guard.py)")

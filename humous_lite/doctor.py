@@ -65,7 +65,7 @@ def matmul_gflops(size: int = 1024, repeat: int = 5) -> float:
     return 2 * size ** 3 / best / 1e9
 
 
-def record_timings(done: list[dict], measured: dict, profile: str = "full", complete: bool = True) -> Path | None:
+def record_timings(done: list[dict], measured: dict, profile: str = "full", *, complete: bool) -> Path | None:
     """Store the seconds of a run of ``profile`` (records of ``runner.run_notebooks``) with the machine's
     :func:`speed`; notebooks not run keep their earlier figure. Only runs without a failure count.
 

@@ -35,7 +35,8 @@ def _table(header: list[str], rows: list[list]) -> str:
 def _mdm(r: dict) -> str:
     rows = [[k.replace("_", " "), v.get("samples_per_s", ""), v.get("seconds", ""), f"{v['fraction_of_matmul']:.3f}"]
             for k, v in r.items() if isinstance(v, dict) and "fraction_of_matmul" in v]
-    return (f"MDM, {r['parameters'] / 1e6:.2f} M parameters, {r['threads']} thread(s):\n\n"
+    return (f"MDM, {r['parameters'] / 1e6:.2f} M parameters, {r['threads']} thread(s); shares of the {r['matmul_gflops_per_s']} GFLOP/s "
+            "matmul rate the benchmark measured before its runs:\n\n"
             + _table(["measure", "training samples/s", "seconds", "share of the matmul rate"], rows))
 
 

@@ -43,10 +43,10 @@ def test_timings_are_recorded_and_scaled(monkeypatch, tmp_path):
     assert doctor.estimates(SPEED) is None
     here = {"sample_seconds": 2.0, "matmul_gflops": 100.0}
     run = [{"notebook": Path("01_x.ipynb"), "seconds": 60.0, "error": None}]
-    assert doctor.record_timings(run + [{"notebook": Path("02_y.ipynb"), "seconds": 1.0, "error": "boom"}], here) is None
-    doctor.record_timings(run, here)
-    doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 30.0, "error": None}], {**here, "sample_seconds": 2.2})
-    doctor.record_timings([{"notebook": Path("01_x.ipynb"), "seconds": 6.0, "error": None}], here, "smoke")
+    assert doctor.record_timings(run + [{"notebook": Path("02_y.ipynb"), "seconds": 1.0, "error": "boom"}], here, complete=True) is None
+    doctor.record_timings(run, here, complete=True)
+    doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 30.0, "error": None}], {**here, "sample_seconds": 2.2}, complete=True)
+    doctor.record_timings([{"notebook": Path("01_x.ipynb"), "seconds": 6.0, "error": None}], here, "smoke", complete=True)
     t = json.loads((tmp_path / "timings.json").read_text())
     assert t["full"]["seconds"] == {"01_x.ipynb": 60.0, "02_y.ipynb": 30.0} and t["smoke"]["seconds"] == {"01_x.ipynb": 6.0}
     est = doctor.estimates({"sample_seconds": 4.0, "matmul_gflops": 1.0})   # twice the recorded 2.0 s: twice the time
@@ -54,7 +54,7 @@ def test_timings_are_recorded_and_scaled(monkeypatch, tmp_path):
     fast = {"sample_seconds": 0.5, "matmul_gflops": 400.0}                 # another machine (or this one, busy before)
     assert doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 5.0, "error": None}], fast, complete=False) is None
     assert json.loads((tmp_path / "timings.json").read_text())["full"]["seconds"] == {"01_x.ipynb": 60.0, "02_y.ipynb": 30.0}
-    doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 5.0, "error": None}], fast)
+    doctor.record_timings([{"notebook": Path("02_y.ipynb"), "seconds": 5.0, "error": None}], fast, complete=True)
     assert json.loads((tmp_path / "timings.json").read_text())["full"]["seconds"] == {"02_y.ipynb": 5.0}   # a whole run replaces it
     text, _ = doctor.report({"sample_seconds": 5.0, "matmul_gflops": 40.0})
     assert "all of them" in text and "0.8 min" in text and "recommended profile: full" in text   # 5 s x 10
@@ -75,8 +75,8 @@ def test_headers_carry_the_recorded_times(monkeypatch, tmp_path):
     nb = tmp_path / src.name
     shutil.copy(src, nb)
     assert doctor.update_headers([nb]) == []       # nothing recorded yet
-    doctor.record_timings([{"notebook": Path(src.name), "seconds": 150.0, "error": None}], SPEED, "full")
-    doctor.record_timings([{"notebook": Path(src.name), "seconds": 21.0, "error": None}], SPEED, "smoke")
+    doctor.record_timings([{"notebook": Path(src.name), "seconds": 150.0, "error": None}], SPEED, "full", complete=True)
+    doctor.record_timings([{"notebook": Path(src.name), "seconds": 21.0, "error": None}], SPEED, "smoke", complete=True)
     assert doctor.update_headers([nb]) == [nb]
     head = "".join(json.loads(nb.read_text())["cells"][0]["source"])
     assert head.count("**Time:**") == 1 and "full profile 2.5 minutes, smoke profile 21 s" in head
@@ -92,8 +92,8 @@ def test_the_readme_time_column_is_written_from_the_record(monkeypatch, tmp_path
     readme = tmp_path / "README.md"
     readme.write_text("| notebook | time | what |\n|---|---|---|\n| `01_x` | old | a |\n| `appendix_a_y` | old | b |\n"
                       "Times are stored figures from the last recorded run on a CPU.\n")
-    doctor.record_timings([{"notebook": Path("01_x.ipynb"), "seconds": 150.0, "error": None}], SPEED, "full")
-    doctor.record_timings([{"notebook": Path("01_x.ipynb"), "seconds": 21.0, "error": None}], SPEED, "smoke")
+    doctor.record_timings([{"notebook": Path("01_x.ipynb"), "seconds": 150.0, "error": None}], SPEED, "full", complete=True)
+    doctor.record_timings([{"notebook": Path("01_x.ipynb"), "seconds": 21.0, "error": None}], SPEED, "smoke", complete=True)
     assert doctor.update_readme_times(readme) and not doctor.update_readme_times(readme)
     text = readme.read_text()
     assert "| `01_x` | 2.5 min / 21 s | a |" in text and "| `appendix_a_y` | - / - | b |" in text

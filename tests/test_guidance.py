@@ -43,3 +43,45 @@ def test_with_guidance_acts_only_when_active_and_counts_iterations_per_step():
     seen = []
     with_guidance(fn, _quadratic(target), lambda t, v, g, d: seen.append(v.clone()) or 0.0)(x, torch.tensor([5]))
     assert torch.allclose(seen[0], torch.tensor([3.0]))
+
+
+def test_the_two_instances_are_the_loops_they_replaced():
+    """OmniControl's step and the foot correction, written out as plain loops, equal the hook's instances bit for bit."""
+    from scipy.ndimage import gaussian_filter1d
+
+    from humous_lite import zoo
+    from humous_lite.data.hints import Hint
+    from humous_lite.foot_guidance import FootGuidance, foot_sliding, plant_feet
+    from humous_lite.omnicontrol import guidance_objective, guidance_step
+    from humous_lite.representation import features_to_joints
+
+    norm = zoo.load("spatial_additive").normalizer
+    g = torch.Generator().manual_seed(0)
+    mu = torch.randn(2, 16, 263, generator=g) * 0.5
+    mask = torch.zeros(2, 16, 22, dtype=torch.bool)
+    mask[:, [3, 9, 15], 0] = True
+    hint = Hint(torch.randn(2, 16, 22, 3, generator=g) * mask[..., None], mask)
+    step = torch.tensor([0.3, 0.05])[:, None, None]
+
+    x = mu
+    for _ in range(4):                                   # OmniControl: fixed step, frame 0 held
+        x = x.detach().requires_grad_(True)
+        grad, = torch.autograd.grad(guidance_objective(x, hint, norm).sum(), x)
+        grad[:, 0] = 0.0
+        x = (x - step * grad).detach()
+    assert torch.equal(guidance_step(mu, hint, norm, step, 4), x)
+
+    frames = torch.arange(16)[None] < torch.tensor([16, 11])[:, None]
+    cfg = FootGuidance(iterations=3)
+    x = mu.detach()
+    for _ in range(cfg.iterations):                      # foot guidance: Polyak's step on the low-passed gradient
+        x = x.detach().requires_grad_(True)
+        f = norm.denormalize(x)
+        s = foot_sliding(f, features_to_joints(f), frames)
+        grad, = torch.autograd.grad(s.sum(), x)
+        d = torch.as_tensor(gaussian_filter1d(grad.numpy(), cfg.sigma, axis=1, mode="nearest")) * frames[..., None]
+        d[..., 0:4] = 0.0
+        slope = (grad * d).flatten(1).sum(1)
+        eta = torch.where(slope > 0, cfg.strength * s.detach() / slope.clamp_min(1e-12), torch.zeros_like(slope))
+        x = x.detach() - eta[:, None, None] * d
+    assert torch.equal(plant_feet(mu, norm, frames, cfg), x.detach())
