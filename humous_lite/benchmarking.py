@@ -16,7 +16,6 @@ import os
 import shlex
 import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -25,9 +24,9 @@ from . import zoo
 from .data.humanml3d import HumanML3D, collate
 from .data.spec import resolve_data
 from .doctor import matmul_gflops
+from .paths import REPO
 from .representation import features_to_joints
 
-REPO = Path(__file__).resolve().parents[1]
 
 
 @dataclass

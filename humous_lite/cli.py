@@ -21,7 +21,8 @@ import json
 import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from .paths import REPO
+
 # what a mistyped argument raises (the message names it); anything else is a bug and keeps its traceback
 USER_ERRORS = (ValueError, FileExistsError, FileNotFoundError)
 

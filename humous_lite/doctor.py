@@ -138,7 +138,8 @@ def update_headers(paths=None) -> list[Path]:
 
 def readme_times(text: str) -> str:
     """``text`` (the README) with the time column of its notebook table, ``| `stem` | time | ... |``, written
-    from :data:`TIMINGS` ("3.8 min / 33 s": full / smoke profile; "-" until measured)."""
+    from :data:`TIMINGS` ("3.8 min / 33 s": full / smoke profile; "-" until measured), and the date and core
+    count of the sentence that follows the table."""
     t = json.loads(TIMINGS.read_text()) if TIMINGS.is_file() else {}
     full, smoke = t.get("full", {}).get("seconds", {}), t.get("smoke", {}).get("seconds", {})
 
@@ -147,9 +148,9 @@ def readme_times(text: str) -> str:
         return " / ".join("-" if v is None else _duration(v).replace("minutes", "min") for v in (f, s))
     text = re.sub(r"^\| `(?P<stem>(?:\d\d|appendix)_\w+)` \| [^|]* \|",
                   lambda m: f"| `{m['stem']}` | {cell(m['stem'])} |", text, flags=re.M)
-    date = t.get("full", {}).get("date")
-    return text if date is None else re.sub(r"stored figures from the last recorded run(?: \(measured [\d-]+\))?",
-                                            f"stored figures from the last recorded run (measured {date})", text)
+    date, cores = t.get("full", {}).get("date"), t.get("cores", "?")
+    return text if date is None else re.sub(r"stored figures from the last recorded run(?: \(measured [\d-]+\))?(?: on a \S+-core CPU)?",
+                                            f"stored figures from the last recorded run (measured {date}) on a {cores}-core CPU", text)
 
 
 def update_readme_times(readme: Path | None = None) -> bool:

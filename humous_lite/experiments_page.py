@@ -19,8 +19,8 @@ import re
 from pathlib import Path
 
 from .atomic import write_text
+from .paths import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 PAGE = REPO / "docs" / "experiments.md"
 RECORDS = REPO / "docs" / "records"
 BLOCK = re.compile(r"(<!-- record: (?P<name>[\w.-]+\.json) -->\n)(?P<body>.*?)(<!-- end record -->)", re.S)
@@ -49,8 +49,8 @@ def _control(r: dict) -> str:
     text = (f"{r['samples_per_setting']} motions per setting, {r['sampler']}, CFG {r['cfg_scale']}, densities "
             f"{', '.join(map(str, r['densities']))}; average error in metres:\n\n"
             + _table(["model", "avg. error", "traj. error (50 cm)", "foot skating"] + [f"{j}" for j in joints], rows))
-    return text + ("\n\nLower average error than the reference, paired over the same cases: " + "; ".join(gains) + "."
-                   if gains else "")
+    return text + ("\n\nReduction of the average error against the reference (negative: a higher error), paired over the "
+                   "same cases: " + "; ".join(gains) + "." if gains else "")
 
 
 def _scene(r: dict) -> str:

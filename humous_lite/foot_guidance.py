@@ -38,9 +38,10 @@ import torch
 
 from .guidance import gradient_steps, with_guidance
 from .losses import foot_contact_loss, planted_labels
-from .representation import features_to_joints
+from .representation import FEATURE_BLOCKS, features_to_joints
 
-ROOT_CHANNELS = slice(0, 4)    # yaw velocity, ground velocity (2), height
+# yaw velocity, ground velocity (2), height: the first three blocks of the features
+ROOT_CHANNELS = slice(FEATURE_BLOCKS["root_yaw_velocity"].start, FEATURE_BLOCKS["root_height"].stop)
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,8 @@ import os
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from .paths import REPO
+
 NOTEBOOKS = REPO / "notebooks"
 
 

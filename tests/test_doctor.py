@@ -1,5 +1,6 @@
 """``humous doctor``: each check can fail, and the time estimate scales the recorded run by the matmul rate."""
 import json
+import os
 from pathlib import Path
 
 from humous_lite import doctor, zoo
@@ -91,10 +92,16 @@ def test_the_readme_time_column_is_written_from_the_record(monkeypatch, tmp_path
     monkeypatch.setattr(doctor, "TIMINGS", tmp_path / "timings.json")
     readme = tmp_path / "README.md"
     readme.write_text("| notebook | time | what |\n|---|---|---|\n| `01_x` | old | a |\n| `appendix_a_y` | old | b |\n"
-                      "Times are stored figures from the last recorded run on a CPU.\n")
+                      "Times are stored figures from the last recorded run on a 64-core CPU.\n")
     doctor.record_timings([{"notebook": Path("01_x.ipynb"), "seconds": 150.0, "error": None}], SPEED, "full", complete=True)
     doctor.record_timings([{"notebook": Path("01_x.ipynb"), "seconds": 21.0, "error": None}], SPEED, "smoke", complete=True)
     assert doctor.update_readme_times(readme) and not doctor.update_readme_times(readme)
     text = readme.read_text()
     assert "| `01_x` | 2.5 min / 21 s | a |" in text and "| `appendix_a_y` | - / - | b |" in text
-    assert "last recorded run (measured " in text
+    assert "last recorded run (measured " in text and f") on a {os.cpu_count()}-core CPU." in text
+    assert doctor.readme_times(text) == text                                  # idempotent
+
+
+def test_the_shipped_readme_shows_the_recorded_times():
+    readme = doctor.REPO / "README.md"
+    assert doctor.readme_times(readme.read_text()) == readme.read_text(), "run `humous headers` and commit README.md"

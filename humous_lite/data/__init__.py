@@ -2,10 +2,12 @@
 
 from pathlib import Path as _Path
 
+from ..paths import REPO as _REPO
+
 
 def stub_path() -> _Path:
     """The committed synthetic HumanML3D folder ``data_stubs/humanml3d`` of a source checkout."""
-    path = _Path(__file__).resolve().parents[2] / "data_stubs" / "humanml3d"
+    path = _REPO / "data_stubs" / "humanml3d"
     if not path.is_dir():
         raise FileNotFoundError(
             f"data stub not found at {path}: install humous_lite from a source checkout (pip install -e .), "

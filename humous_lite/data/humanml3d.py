@@ -27,6 +27,7 @@ import torch
 from torch.utils.data import Dataset
 
 from ..checks import as_int
+from ..paths import REPO
 from ..atomic import TEMP_NAME, staged, sweep, temp_path
 from ..representation import FEATURE_DIM, Normalizer, block_mean_std, features_to_joints_np, joints_to_features
 from ..skeleton import FPS
@@ -51,7 +52,7 @@ def _save_npy(path: Path, array: np.ndarray):
 
 def _protected() -> set[Path]:
     """The working directory, the home folder, the checkout and every folder above them."""
-    repo = Path(__file__).resolve().parents[2]
+    repo = REPO
     out = set()
     for p in (Path.cwd().resolve(), Path.home().resolve(), repo):
         out |= {p, *p.parents}

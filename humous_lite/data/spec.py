@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..paths import REPO
 from .synthetic import GENERATOR_VERSION, build_dataset
 
 
@@ -10,7 +11,7 @@ def resolve_data(spec: str, cache_root: Path | None = None) -> Path:
     """A HumanML3D folder for ``spec``; "synthetic:N:S" is generated once into ``data/`` of the checkout."""
     if spec.startswith("synthetic:"):
         _, n, seed = spec.split(":")
-        root = (cache_root or Path(__file__).resolve().parents[2] / "data") / f"synthetic-v{GENERATOR_VERSION}-n{n}-s{seed}"
+        root = (cache_root or REPO / "data") / f"synthetic-v{GENERATOR_VERSION}-n{n}-s{seed}"
         if not (root / "all.txt").is_file():
             build_dataset(root, int(n), seed=int(seed), overwrite=True)
         return root

@@ -13,9 +13,9 @@ from tqdm.auto import tqdm
 
 from ..atomic import atomic_path
 from ..baselines import generate
+from ..paths import PACKAGE
 from .protocol import Profile, chunks
 
-PACKAGE = Path(__file__).resolve().parents[1]  # humous_lite/, where GENERATING_CODE's paths start
 #: the sources and files that decide what a method generates (hashed into every chunk's fingerprint)
 GENERATING_CODE = ("refine.py", "baselines.py", "diffusion.py", "guidance.py", "omnicontrol.py", "representation.py", "pipeline.py", "checkpoints.py", "zoo.py", "losses.py", "skeleton.py",
                    "seeding.py", "text.py", "models/mdm.py", "models/controlnet.py", "data/hints.py", "evaluation/protocol.py",

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_path, write_text
+from ..paths import REPO
 from .protocol import ALL_METHODS, COLUMNS, TABLE1
 
-REPO = Path(__file__).resolve().parents[2]
 LABELS = {"ours": "Ours (HuMouS)", "ours_paper_loss": "Ours, paper's loss (no foot term)",
           "omnicontrol_lite": "OmniControl-lite", "dno_lite": "DNO-lite", "no_cycle": "w/o cycle",
           "no_spatial": "w/o spatial", "no_initialization": "w/o initialization",
