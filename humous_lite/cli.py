@@ -61,7 +61,7 @@ def _stub(args):
 
 
 def _notebooks(args):
-    from .doctor import record_timings, speed  # lazy: see the module docstring
+    from .doctor import record_timings, speed, update_headers, update_readme_times  # lazy: see the module docstring
     from .full_check import RECORD, fingerprint, record  # lazy: see the module docstring
     from .runner import run_notebooks  # lazy: see the module docstring
     before, measured = fingerprint(), speed()
@@ -74,7 +74,11 @@ def _notebooks(args):
     results = REPO / "results" / "full"
     print(f"evaluation results (Tables 1 and 2, plots): {results}"
           + ("" if (results / "tables.md").is_file() else "  (not there yet: run `humous reproduce --profile full`)"))
-    record_timings(done, measured, args.profile, complete=not args.only)
+    if record_timings(done, measured, args.profile, complete=not args.only):
+        # the README's table and the notebook headers show the record: keep them in step with it
+        changed = update_headers() + ([Path("README.md")] if update_readme_times() else [])
+        if changed:
+            print("recorded times written into", ", ".join(p.name for p in changed))
     if args.profile == "full":
         if record(done, before):
             print(f"the full-profile checks of the shipped checkpoints passed: recorded in {RECORD}")
