@@ -27,6 +27,7 @@ GUARDED: dict[str, tuple[str, ...]] = {
     "a": ("mdm_t2m", "spatial_cycle"),
     "04": ("spatial_cycle",),
     "05": ("mdm_t2m", "spatial_cycle"),
+    "07": ("mdm_t2m", "spatial_cycle", "spatial_nocycle", "abs_t2m", "abs_spatial", "evaluator"),
 }
 #: every checkpoint that some guarded notebook loads
 CHECKPOINTS = tuple(sorted({c for names in GUARDED.values() for c in names}))

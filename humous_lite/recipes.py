@@ -7,7 +7,8 @@
 Rebuild the shipped checkpoints with ``humous zoo-train NAME --profile full --export`` in this order:
 ``mdm_t2m_base`` (the text-to-motion transformer), ``mdm_t2m`` (the same plus its output filter,
 fine-tuned from ``mdm_t2m_base``), then the spatial branches ``spatial_nocycle``, ``spatial_cycle`` and
-``spatial_additive`` (trained on top of the frozen ``mdm_t2m``), and the metrics' ``evaluator``.
+``spatial_additive`` (trained on top of the frozen ``mdm_t2m``), and the metrics' ``evaluator``; the
+absolute-coordinate twin: ``abs_t2m``, then ``abs_spatial``.
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from .data import stub_path
 from .evaluator import EvaluatorTrainConfig
 from .evaluator import train_evaluator as _train_evaluator
 from .models.mdm import MDMConfig
+from .representation_abs import ABS_DIM
 from .train import TrainConfig
 from .train import train as _train_loop
 
@@ -61,6 +63,19 @@ def _spatial_recipes(injection: str, cycle_weight: float, t_thre: int = 200) -> 
 
 
 SPATIAL_STEPS = 2400
+# The absolute-coordinate twin (notebook 07, ``representation_abs``): the data, model size and budget of
+# mdm_t2m (its two stages' 4,000 + 1,000 steps of 64, here one run of 5,000 steps with the output filter
+# from the start, so that no stage-1 file is shipped) and spatial_nocycle's branch recipe; only what the
+# model predicts changes. No cycle loss: for T = identity it reweights the x0 loss on the hinted channels.
+_ABS = dict(representation="absolute")
+RECIPES["abs_t2m"] = {
+    "full": (TrainConfig(data="synthetic:2000:1", steps=5000, batch_size=64, lr=1e-3, warmup=100,
+                         ema_decay=0.995, seed=0, **_ABS), replace(_T2M_FILTERED, feature_dim=ABS_DIM)),
+    "smoke": (TrainConfig(data="stub", steps=30, batch_size=16, lr=3e-4, warmup=5, ema_decay=0.9,
+                          log_every=5, seed=0, **_ABS), replace(_T2M_FILTERED, feature_dim=ABS_DIM)),
+}
+RECIPES["abs_spatial"] = {p: (TrainConfig(**{**c.to_dict(), **_ABS, "base": "abs_t2m"}), m)
+                          for p, (c, m) in _spatial_recipes("cross_attention", 0.0).items()}
 RECIPES["spatial_nocycle"] = _spatial_recipes("cross_attention", 0.0)   # Sec. 3.2 without the cycle loss
 # Sec. 3.2 + 3.3, the paper's model. t_thre = 1000 (every noise level), not ControlNet++'s 200: with 200,
 # 300 steps of the branch gave no gain over the text-only model (the one-step hint error stayed at the

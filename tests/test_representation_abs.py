@@ -70,9 +70,8 @@ def test_normalizer_dimension_is_checked():
 
 
 def abs_t2m_smoke() -> tuple[TrainConfig, object]:
-    """mdm_t2m's smoke budget and model (with the output filter), on the absolute representation."""
-    cfg, _ = recipes.recipe("mdm_t2m_base", "smoke")
-    return TrainConfig(**{**cfg.to_dict(), "representation": "absolute"}), recipes._T2M_FILTERED
+    """The twin's smoke recipe."""
+    return recipes.recipe("abs_t2m", "smoke")
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,2 @@
+PROFILE: full
+SEED: 0

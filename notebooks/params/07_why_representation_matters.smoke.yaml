@@ -1,0 +1,5 @@
+PROFILE: smoke
+SEED: 0
+N_EVAL: 4
+JOINTS: [pelvis]
+DENSITIES: [5]
