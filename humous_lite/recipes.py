@@ -63,10 +63,18 @@ def _spatial_recipes(injection: str, cycle_weight: float, t_thre: int = 200) -> 
 
 
 SPATIAL_STEPS = 2400
+RECIPES["spatial_nocycle"] = _spatial_recipes("cross_attention", 0.0)   # Sec. 3.2 without the cycle loss
+# Sec. 3.2 + 3.3, the paper's model. t_thre = 1000 (every noise level), not ControlNet++'s 200: with 200,
+# 300 steps of the branch gave no gain over the text-only model (the one-step hint error stayed at the
+# base model's), with 1000 it fell at every level (see cycle_loss).
+RECIPES["spatial_cycle"] = _spatial_recipes("cross_attention", 1.0, t_thre=1000)
+RECIPES["spatial_additive"] = _spatial_recipes("additive", 0.0)         # OmniControl-style injection
+
 # The absolute-coordinate twin (notebook 07, ``representation_abs``): the data, model size and budget of
 # mdm_t2m (its two stages' 4,000 + 1,000 steps of 64, here one run of 5,000 steps with the output filter
 # from the start, so that no stage-1 file is shipped) and spatial_nocycle's branch recipe; only what the
-# model predicts changes. No cycle loss: for T = identity it reweights the x0 loss on the hinted channels.
+# model predicts changes. No cycle loss: with T the identity, Eq. 5 measures the hinted channels
+# themselves, which the x0 loss already fits (as a distance, not a square).
 _ABS = dict(representation="absolute")
 RECIPES["abs_t2m"] = {
     "full": (TrainConfig(data="synthetic:2000:1", steps=5000, batch_size=64, lr=1e-3, warmup=100,
@@ -76,12 +84,6 @@ RECIPES["abs_t2m"] = {
 }
 RECIPES["abs_spatial"] = {p: (TrainConfig(**{**c.to_dict(), **_ABS, "base": "abs_t2m"}), m)
                           for p, (c, m) in _spatial_recipes("cross_attention", 0.0).items()}
-RECIPES["spatial_nocycle"] = _spatial_recipes("cross_attention", 0.0)   # Sec. 3.2 without the cycle loss
-# Sec. 3.2 + 3.3, the paper's model. t_thre = 1000 (every noise level), not ControlNet++'s 200: with 200,
-# 300 steps of the branch gave no gain over the text-only model (the one-step hint error stayed at the
-# base model's), with 1000 it fell at every level (see cycle_loss).
-RECIPES["spatial_cycle"] = _spatial_recipes("cross_attention", 1.0, t_thre=1000)
-RECIPES["spatial_additive"] = _spatial_recipes("additive", 0.0)         # OmniControl-style injection
 
 
 def recipe(name: str, profile: str) -> tuple[TrainConfig, MDMConfig]:

@@ -1,4 +1,5 @@
 """The absolute-coordinate twin: T is a reshape, a hint is three channels, and training and sampling use it end to end."""
+import dataclasses
 import glob
 
 import numpy as np
@@ -74,15 +75,29 @@ def abs_t2m_smoke() -> tuple[TrainConfig, object]:
     return recipes.recipe("abs_t2m", "smoke")
 
 
+@pytest.mark.parametrize("profile", ["smoke", "full"])
+def test_the_twins_recipes_change_only_the_representation(profile):
+    """A controlled experiment: the branch recipe is spatial_nocycle's but for what it predicts and its base;
+    the text-to-motion recipe has mdm_t2m's data, batch, seed and total steps (its two stages in one run)."""
+    (a, am), (r, rm) = recipes.recipe("abs_spatial", profile), recipes.recipe("spatial_nocycle", profile)
+    differ = {k for k, v in a.to_dict().items() if r.to_dict()[k] != v}
+    assert differ == {"representation", "base"} and a.representation == "absolute" and a.base == "abs_t2m"
+    assert am == rm
+    (t, tm), (s1, _), (s2, s2m) = (recipes.recipe(n, profile) for n in ("abs_t2m", "mdm_t2m_base", "mdm_t2m"))
+    assert (t.data, t.batch_size, t.seed) == (s1.data, s1.batch_size, s1.seed) == (s2.data, s2.batch_size, s2.seed)
+    if profile == "full":
+        assert t.steps == s1.steps + s2.steps and t.lr == s1.lr
+    assert tm == dataclasses.replace(s2m, feature_dim=ABS_DIM)
+
+
 @pytest.fixture(scope="module")
 def abs_pair(tmp_path_factory):
     """An absolute text-to-motion model and a branch on it, a few smoke steps each."""
     d = tmp_path_factory.mktemp("abs")
     cfg, mcfg = abs_t2m_smoke()
     train(TrainConfig(**{**cfg.to_dict(), "steps": 6, "log_every": 3}), mcfg, out=d / "t2m.pt", progress=False)
-    cfg, mcfg = recipes.recipe("spatial_nocycle", "smoke")   # the same branch recipe, on the absolute model
-    spatial = TrainConfig(**{**cfg.to_dict(), "representation": "absolute", "steps": 4, "log_every": 2,
-                             "base": str(d / "t2m.pt")})
+    cfg, mcfg = recipes.recipe("abs_spatial", "smoke")
+    spatial = TrainConfig(**{**cfg.to_dict(), "steps": 4, "log_every": 2, "base": str(d / "t2m.pt")})
     train(spatial, mcfg, out=d / "sp.pt", progress=False)
     return d, spatial
 

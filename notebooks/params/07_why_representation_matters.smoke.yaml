@@ -1,5 +1,6 @@
 PROFILE: smoke
 SEED: 0
 N_EVAL: 4
+SAMPLE_STEPS: 5
 JOINTS: [pelvis]
 DENSITIES: [5]
