@@ -82,6 +82,9 @@ class TrainConfig:
     # file) and train only the parameters whose names start with ``train_only`` (empty: all)
     init: str = ""
     train_only: str = ""
+    # Gaussian noise (per-channel std) on the frozen sentence embedding, the result rescaled to the clean
+    # embedding's norm: the paraphrases the caption templates never wrote land near the ones they did
+    text_noise: float = 0.0
 
     def to_dict(self):
         return asdict(self)
@@ -237,6 +240,8 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         raise ValueError(f"hint_sampling: expected one of {tuple(HINT_SAMPLINGS)}, got {config.hint_sampling!r}")
     if config.t_sampling not in T_SAMPLINGS:
         raise ValueError(f"t_sampling: expected one of {T_SAMPLINGS}, got {config.t_sampling!r}")
+    if not (isinstance(config.text_noise, (int, float)) and 0 <= config.text_noise < float("inf")):
+        raise ValueError(f"text_noise: expected a finite number >= 0 (the noise's std per channel), got {config.text_noise!r}")
     if config.train_base and not config.base:
         raise ValueError("train_base: only for spatial training, where base names the MDM under the branch; base is empty")
     if config.representation not in REPRESENTATIONS:
@@ -334,6 +339,9 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         if absolute:
             x0 = joints_batch_to_abs(gt, mask, out_norm)
         text = encoder.encode(batch["caption"]) if encoder.trainable else torch.stack([texts[c] for c in batch["caption"]])
+        if config.text_noise:  # drawn only when on, so that every other recipe keeps its random stream
+            noisy = text + config.text_noise * torch.randn(text.shape, generator=gen)
+            text = noisy * (text.norm(dim=-1, keepdim=True) / noisy.norm(dim=-1, keepdim=True))
         t = sample_timesteps(config.batch_size, diffusion.num_train_timesteps, config.t_sampling, gen)
         noise = torch.randn(x0.shape, generator=gen)
         xt = diffusion.q_sample(x0, t, noise)

@@ -151,3 +151,15 @@ def test_timestep_sampling_uniform_is_the_old_rule_and_cubic_favours_high_noise(
     with pytest.raises(ValueError, match=r"t_sampling: expected one of \('uniform', 'cubic'\), got 'cubical'"):
         sample_timesteps(4, 1000, "cubical")
 
+
+
+def test_text_noise_is_checked_and_changes_only_what_it_should(tmp_path):
+    """Embedding noise: refused when negative; when on, training moves differently; the clean recipe is untouched."""
+    from humous_lite import recipes
+    cfg, mcfg = recipes.recipe("mdm_t2m_base", "smoke")
+    with pytest.raises(ValueError, match=r"text_noise: expected a finite number >= 0 .* got -0.1"):
+        train(TrainConfig(**{**cfg.to_dict(), "text_noise": -0.1}), mcfg, progress=False)
+    short = {**cfg.to_dict(), "steps": 2, "log_every": 1}
+    runs = [train(TrainConfig(**{**short, "text_noise": s}), mcfg, out=tmp_path / f"{s}.pt", progress=False) for s in (0.0, 0.0, 0.5)]
+    loss = [[h["loss"] for h in r["history"]] for r in runs]
+    assert loss[0] == loss[1] and loss[0] != loss[2]
