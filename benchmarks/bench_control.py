@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from humous_lite import zoo
 from humous_lite.benchmarking import bootstrap_relative_gain, emit, test_batch
@@ -100,6 +101,7 @@ def main():
     captions, lengths, gt = batch.captions, batch.lengths, batch.joints
     per_setting, per_sample, skate = {}, {m: [] for m in models}, {m: [] for m in models}
     t0 = time.time()
+    bar = tqdm(total=len(args.settings) * len(args.densities) * len(models), desc="settings x densities x models")
     for si, setting in enumerate(args.settings):
         joint = setting if setting == "all" else JOINT_NAMES.index(setting)
         for density in args.densities:
@@ -120,7 +122,9 @@ def main():
                 row[name] = {k: round(v, 4) for k, v in e.items() if k != "per_sample"} | {"foot_skating": round(sk, 4)}
                 per_sample[name].append(e["per_sample"]["avg_err"])
                 skate[name].append(sk)
+                bar.update(1)
             per_setting[f"{setting}@{density}"] = row
+    bar.close()
     summary = {}
     for name in models:
         rows = [per_setting[k][name] for k in per_setting]
