@@ -8,7 +8,8 @@ Rebuild the shipped checkpoints with ``humous zoo-train NAME --profile full --ex
 ``mdm_t2m_base`` (the text-to-motion transformer), ``mdm_t2m`` (the same plus its output filter,
 fine-tuned from ``mdm_t2m_base``), then the spatial branches ``spatial_nocycle``, ``spatial_cycle`` and
 ``spatial_additive`` (trained on top of the frozen ``mdm_t2m``), and the metrics' ``evaluator``; the
-absolute-coordinate twin: ``abs_t2m``, then ``abs_spatial``.
+absolute-coordinate twin: ``abs_t2m``, then ``abs_spatial``; ``mdm_t2m_wide`` (``mdm_t2m`` fine-tuned with
+noise on the sentence embedding, for prompts worded unlike the templates) after ``mdm_t2m``.
 """
 from __future__ import annotations
 
@@ -42,6 +43,17 @@ RECIPES: dict[str, dict[str, tuple[TrainConfig, MDMConfig]]] = {
                              ema_decay=0.995, seed=0, init="mdm_t2m_base"), _T2M_FILTERED),
         "smoke": (TrainConfig(data="stub", steps=30, batch_size=16, lr=3e-4, warmup=5, ema_decay=0.9,
                               log_every=5, seed=0, init="mdm_t2m_base"), _T2M_FILTERED),
+    },
+    # the text-to-motion model for prompts worded unlike the caption templates: mdm_t2m fine-tuned on with
+    # Gaussian noise on the frozen sentence embedding, so that nearby wordings land on the same action. Its
+    # own checkpoint, not mdm_t2m's next stage, because it pays for this on template captions (fewer walks
+    # pass, and every branch trained on it followed hints less closely: docs/checkpoints.md); over all of
+    # stage 2's steps the same noise lowered the template pass rate more (docs/experiments.md)
+    "mdm_t2m_wide": {
+        "full": (TrainConfig(data="synthetic:2000:1", steps=500, batch_size=64, lr=3e-4, warmup=50,
+                             ema_decay=0.995, seed=0, init="mdm_t2m", text_noise=0.1), _T2M_FILTERED),
+        "smoke": (TrainConfig(data="stub", steps=10, batch_size=16, lr=3e-4, warmup=2, ema_decay=0.9,
+                              log_every=5, seed=0, init="mdm_t2m", text_noise=0.1), _T2M_FILTERED),
     },
 }
 

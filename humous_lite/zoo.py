@@ -65,6 +65,9 @@ def export(name: str, payload: dict, where: str | None = None) -> Path:
             **({"final_cycle_loss": payload["history"][-1]["cycle_loss"]} if payload["history"] and "cycle_loss" in payload["history"][-1] else {}),
             **({"base": payload["train_config"]["base"], "base_sha256": manifest.get(payload["train_config"]["base"], {}).get("sha256")}
                if payload.get("kind") == "spatial" else {}),
+            # a fine-tune is only valid on the shipped weights it started from (as a branch on its base)
+            **({"init_sha256": manifest[payload["train_config"]["init"]]["sha256"]}
+               if payload["train_config"].get("init") in manifest else {}),
             "trained_on": where or _this_machine(),
         }
     return _ship(name, slim, entry)

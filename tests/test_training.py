@@ -135,8 +135,23 @@ def test_shipped_checkpoints_match_manifest():
         if entry.get("base"):  # a spatial branch is only valid on the base it was trained on
             assert entry["base_sha256"] == entries[entry["base"]]["sha256"], f"{name}: retrain it on the current {entry['base']}"
             assert model.spatial
+        if entry.get("init_sha256"):  # so is a fine-tune of a shipped model
+            assert entry["init_sha256"] == entries[entry["recipe"]["init"]]["sha256"], f"{name}: retrain it on the current {entry['recipe']['init']}"
     assert set(recipes.RECIPES) <= set(entries), f"recipes without a shipped checkpoint: {set(recipes.RECIPES) - set(entries)}"
-    assert total < 25e6
+    # every shipped file stays in git history: a budget that a new checkpoint (about 2 MB for a
+    # text-to-motion model, 4.5 MB for a branch) has to be raised for, on purpose
+    assert total < 28e6, total
+
+
+def test_the_manifest_records_the_recipes_in_the_code():
+    """Each shipped model's recorded recipe is its full recipe in ``recipes`` (a key recorded before it
+    existed must hold its default)."""
+    defaults = TrainConfig().to_dict()
+    entries = zoo.manifest()
+    for name in recipes.RECIPES:
+        code = recipes.recipe(name, "full")[0].to_dict()
+        assert {k: entries[name]["recipe"].get(k, defaults[k]) for k in code} == code, name
+    assert entries["mdm_t2m_wide"]["init_sha256"] == entries["mdm_t2m"]["sha256"]
 
 
 def test_timestep_sampling_uniform_is_the_old_rule_and_cubic_favours_high_noise():
