@@ -44,18 +44,16 @@ RECIPES: dict[str, dict[str, tuple[TrainConfig, MDMConfig]]] = {
         "smoke": (TrainConfig(data="stub", steps=30, batch_size=16, lr=3e-4, warmup=5, ema_decay=0.9,
                               log_every=5, seed=0, init="mdm_t2m_base"), _T2M_FILTERED),
     },
-    # the text-to-motion model for prompts worded unlike the caption templates: mdm_t2m fine-tuned on with
-    # Gaussian noise on the frozen sentence embedding, so that nearby wordings land on the same action. Its
-    # own checkpoint, not mdm_t2m's next stage, because it pays for this on template captions (fewer walks
-    # pass, and every branch trained on it followed hints less closely: docs/checkpoints.md); over all of
-    # stage 2's steps the same noise lowered the template pass rate more (docs/experiments.md)
-    "mdm_t2m_wide": {
-        "full": (TrainConfig(data="synthetic:2000:1", steps=500, batch_size=64, lr=3e-4, warmup=50,
-                             ema_decay=0.995, seed=0, init="mdm_t2m", text_noise=0.1), _T2M_FILTERED),
-        "smoke": (TrainConfig(data="stub", steps=10, batch_size=16, lr=3e-4, warmup=2, ema_decay=0.9,
-                              log_every=5, seed=0, init="mdm_t2m", text_noise=0.1), _T2M_FILTERED),
-    },
 }
+
+
+# the text-to-motion model for prompts worded unlike the caption templates: mdm_t2m's recipe, 500 steps on
+# from mdm_t2m with Gaussian noise on the frozen sentence embedding, so that nearby wordings land on the same
+# action. Its own checkpoint rather than mdm_t2m's next stage, because it pays for this on template captions
+# (fewer walks pass, and branches trained on it followed hints less closely: docs/checkpoints.md)
+_WIDE = {"full": dict(steps=500), "smoke": dict(steps=10, warmup=2)}
+RECIPES["mdm_t2m_wide"] = {p: (replace(c, init="mdm_t2m", text_noise=0.1, **_WIDE[p]), m)
+                           for p, (c, m) in RECIPES["mdm_t2m"].items()}
 
 
 def _spatial_recipes(injection: str, cycle_weight: float, t_thre: int = 200) -> dict:
