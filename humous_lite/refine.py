@@ -142,7 +142,7 @@ def _log_p(z: torch.Tensor, k: int) -> torch.Tensor:
 
 
 def probability_regularizer(z: torch.Tensor, lengths=None, k: int = 4, num_permutations: int = 100,
-                            generator: torch.Generator | None = None) -> torch.Tensor:
+                            generator: torch.Generator | None = None, size: int | None = None) -> torch.Tensor:
     """Eq. 8 (sign corrected), per sample: ``(B,)`` for ``z (B, N, 263)``; minimum 4 ln 2 = 2.77.
 
     Tang et al. 2024: flatten a sample's noise to D values, cut it into n = D / k rows of k consecutive
@@ -155,6 +155,10 @@ def probability_regularizer(z: torch.Tensor, lengths=None, k: int = 4, num_permu
 
     Only the real frames of each sample count (``lengths``; padding frames are not part of the motion).
     When D is not a multiple of k, the last D mod k values are left out (at most k - 1 of thousands).
+
+    ``size``: the length of the shared permutations (below); None takes the batch's largest D. A fixed
+    ``size`` (refine passes the model's longest clip) makes the draws, and so each sample's value, the
+    same whatever else is in the batch.
     """
     b, n, c = z.shape
     lengths = [n] * b if lengths is None else [int(v) for v in lengths]
@@ -167,7 +171,9 @@ def probability_regularizer(z: torch.Tensor, lengths=None, k: int = 4, num_permu
     # uniformly random permutation (the relative order of any subset of a uniform permutation is uniform).
     # Each sample's L_reg is the reference's estimator; only the samples' draws are no longer independent.
     # randperm is O(D) each, where sorting S x D random keys cost a fifth of an iteration.
-    d_max = max(sizes)
+    d_max = max(sizes) if size is None else int(size)
+    if d_max < max(sizes):
+        raise ValueError(f"size: expected at least the largest sample's {max(sizes)} values, got {d_max}")
     shared = torch.stack([torch.randperm(d_max, generator=generator) for _ in range(num_permutations)]).to(z.device)
     subsets = {d_max: shared}
     out = []
@@ -202,20 +208,33 @@ class _Permute(torch.autograd.Function):
 _permute = _Permute.apply
 
 
-def decorrelation_regularizer(z: torch.Tensor, lengths=None, generator: torch.Generator | None = None) -> torch.Tensor:
+def _pow2(length: int) -> int:
+    return 1 << max(int(math.ceil(math.log2(max(length, 2)))), 1)
+
+
+def decorrelation_regularizer(z: torch.Tensor, lengths=None, generator: torch.Generator | None = None,
+                              max_length: int | None = None) -> torch.Tensor:
     """Motion DNO's multi-scale lag-1 autocorrelation penalty along time, per sample ``(B,)``.
 
     Pad the real frames to the next power of two with fresh N(0, 1) values; at each scale add
     (mean of z * roll(z, 1, time))^2, then average-pool time by 2, until at most 2 frames are left.
+
+    The padding values are one block drawn per call and shared by the samples (each takes the rows it
+    needs), as long as the padding of a ``max_length``-frame clip (None: the batch's longest), so that
+    with a fixed ``max_length`` the draws do not depend on the batch.
     """
     b, n, c = z.shape
     lengths = [n] * b if lengths is None else [int(v) for v in lengths]
+    rows = _pow2(max(lengths) if max_length is None else int(max_length))
+    pad = torch.randn(rows, c, generator=generator).to(z)
     out = []
     for i, length in enumerate(lengths):
         x = z[i, :length]
-        size = 1 << max(int(math.ceil(math.log2(max(length, 2)))), 1)
+        size = _pow2(length)
+        if size - length > rows:
+            raise ValueError(f"max_length: expected at least the batch's longest clip ({max(lengths)} frames), got {max_length}")
         if size > length:
-            x = torch.cat([x, torch.randn(size - length, c, generator=generator).to(z)], 0)
+            x = torch.cat([x, pad[:size - length]], 0)
         total = z.new_zeros(())
         while x.shape[0] > 2:
             total = total + (x * torch.roll(x, 1, 0)).mean() ** 2
@@ -346,7 +365,11 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
     mask = torch.arange(n)[None] < lengths[:, None]
     text = model.encoder().encode(list(captions))
     den = _denoiser(model, text, mask, hint, config.cfg_scale, spatial)
+    # The regularisers' draws: one stream for the batch, of a fixed size per iteration (that of the
+    # model's longest clip), so that a sample's refinement does not depend on the rest of its batch.
     gen = torch.Generator().manual_seed(config.seed + 1)
+    max_frames = model.model.config.max_frames
+    perm_size = (max_frames * shape[2] // config.block) * config.block
     z = z_init.clone().requires_grad_(True)
     opt = torch.optim.Adam([z], lr=config.lr)
     frame_mask = mask[..., None].to(z.dtype)
@@ -377,9 +400,9 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
             r = reward(joints, goal_a, config.reward)
             skate = foot_contact_loss(joints, planted_labels(feats), len_a) if config.skate_weight > 0 else torch.zeros_like(r)
             if config.regularizer == "probability" and config.gamma > 0:
-                reg = probability_regularizer(z_a, len_a, config.block, config.num_permutations, gen)
+                reg = probability_regularizer(z_a, len_a, config.block, config.num_permutations, gen, size=perm_size)
             elif config.regularizer == "decorrelation" and config.gamma > 0:
-                reg = decorrelation_regularizer(z_a, len_a, gen)
+                reg = decorrelation_regularizer(z_a, len_a, gen, max_length=max_frames)
             else:
                 reg = torch.zeros_like(r)
             loss = (r + config.gamma * reg + config.skate_weight * skate).sum()  # a sum: each sample's gradient is its own

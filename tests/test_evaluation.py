@@ -33,6 +33,27 @@ def test_density_average_and_stratified_bootstrap():
     assert s["diversity"]["value"] == pytest.approx(np.sqrt(2))
 
 
+def test_all_is_the_mean_of_the_single_joint_rows_with_a_stratified_interval():
+    rng = np.random.default_rng(0)
+    joint = np.repeat(["pelvis", "head", "left_wrist"], 10)
+    density = np.tile(np.repeat([1, 100], 5), 3)
+    per = {k: rng.random(30) for k in ev.COLUMNS + ev.EXTRA}
+    per["embedding"] = rng.normal(size=(30, 4))
+    rows = np.arange(30)
+    whole = ev.summarize(per, rows, density, boot=300, group=joint)
+    by_joint = [ev.summarize(per, rows[joint == j], density, boot=10) for j in ("pelvis", "head", "left_wrist")]
+    for k in ev.COLUMNS:  # "All" is the mean of the rows, not the mean over their cases
+        assert whole[k]["value"] == pytest.approx(np.mean([b[k]["value"] for b in by_joint]))
+    lo, hi = whole["avg_err"]["ci95"]
+    assert lo < whole["avg_err"]["value"] < hi  # five cases per cell: a real interval
+    worse = {**per, "avg_err": per["avg_err"] + 0.3}
+    d = ev.paired_difference(worse, per, "avg_err", rows, density, group=joint)
+    assert d["value"] == pytest.approx(0.3) and d["detectable"] == pytest.approx(0.0, abs=1e-9)  # a constant shift
+    noisy = {**per, "avg_err": per["avg_err"] + rng.normal(0, 0.1, 30)}
+    d = ev.paired_difference(noisy, per, "avg_err", rows, density, group=joint)
+    assert 0.02 < d["detectable"] < 0.2  # about 2.8 x 0.1 / sqrt(30)
+
+
 def test_verdicts():
     assert ev.verdict({"value": -0.02, "ci95": [-0.03, -0.01]}, lower_is_better=True) == "holds"
     assert ev.verdict({"value": -0.02, "ci95": [-0.03, 0.01]}, lower_is_better=True) == "holds (not significant)"
@@ -62,7 +83,9 @@ def test_smoke_run_writes_every_output(smoke):
         assert (out / name).stat().st_size > 100, name
     stored = json.loads((out / "results.json").read_text())
     assert set(stored["table1"]) == {"ours", "ours_paper_loss", "omnicontrol_lite", "dno_lite", "real"}
-    assert set(stored["table1"]["ours"]) == {"pelvis", "all", "average"}
+    assert set(stored["table1"]["ours"]) == {"pelvis", "All", "all_at_once"}
+    assert stored["table1"]["ours"]["All"] == stored["table1"]["ours"]["pelvis"] | {"n": 2}  # one single joint here
+    assert all("detectable" in c["difference"] for c in stored["claims"])
     md = (out / "tables.md").read_text()
     for label in ("OmniControl-lite", "DNO-lite", "w/o cycle", "w/o spatial", "w/o initialization", "w/o regularization"):
         assert label in md
@@ -86,7 +109,7 @@ def test_smoke_run_resumes_from_partial_results(smoke):
             assert p.stat().st_mtime_ns == stamps[p], f"{p.name} was regenerated"
     assert victim.stat().st_mtime_ns != victim_stamp  # the stale chunk was generated again ...
     # ... to float round-off (two threads reduce in varying order: repeated calls differ by about 4e-7 m)
-    a, b = again["table1"]["ours"]["all"]["avg_err"], res["table1"]["ours"]["all"]["avg_err"]
+    a, b = again["table1"]["ours"]["all_at_once"]["avg_err"], res["table1"]["ours"]["all_at_once"]["avg_err"]
     assert a["value"] == pytest.approx(b["value"], abs=1e-5) and a["ci95"] == pytest.approx(b["ci95"], abs=1e-5)
 
 

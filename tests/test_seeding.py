@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from humous_lite import zoo
-from humous_lite.baselines import generate
+from humous_lite.baselines import LEARNING, TABLE1, TABLE2, generate
 from humous_lite.data.hints import Hint, make_hints
 from humous_lite.omnicontrol import guided_ddim_sample
 from humous_lite.refine import RefineConfig
@@ -80,16 +80,16 @@ def test_spatial_sample_and_guidance_are_batch_independent(spatial):
         assert torch.allclose(galone[0], gbatch[i, :m], atol=ATOL), (i, float((galone[0] - gbatch[i, :m]).abs().max()))
 
 
-def test_the_evaluation_methods_start_a_case_from_the_same_noise_alone_or_batched():
-    """``generate``'s unrefined and guided methods give a case the same joints alone and in a mixed batch.
-
-    (The refining methods share their regulariser's random draws across a batch, so only their start is
-    per case here.)"""
-    hint = _hints(LENGTHS, [1, 5, 100])
-    cfg = RefineConfig(steps=1, ddim_steps=2)
-    for method in ("unrefined_spatial", "unrefined_text", "omnicontrol_lite"):
-        batch = generate(method, CAPTIONS, LENGTHS, hint, cfg, seed=[3, 4, 5])
-        for i, m in enumerate(LENGTHS):
-            alone = generate(method, [CAPTIONS[i]], [m], Hint(hint.positions[i:i + 1, :m], hint.mask[i:i + 1, :m]),
-                             cfg, seed=[[3, 4, 5][i]])
-            assert torch.allclose(alone[0], batch[i, :m], atol=ATOL), (method, i)
+@pytest.mark.parametrize("method", TABLE1 + TABLE2[:-1] + LEARNING)
+def test_every_method_gives_a_case_the_same_motion_alone_or_in_a_mixed_batch(method):
+    """Nothing couples the samples of a batch: not the noise, OmniControl's scale, the regularisers' draws,
+    per-sample stopping or padding. Cases of three lengths and densities (1 keyframe beside a dense one)."""
+    hint = _hints(LENGTHS, [1, 100, 5])
+    cfg = RefineConfig(steps=3, warmup=1, ddim_steps=3, stop_below=0.02)  # a sample may leave the batch early
+    seeds = [3, 4, 5]
+    batch = generate(method, CAPTIONS, LENGTHS, hint, cfg, seed=seeds)
+    for i, m in enumerate(LENGTHS):
+        alone = generate(method, [CAPTIONS[i]], [m], Hint(hint.positions[i:i + 1, :m], hint.mask[i:i + 1, :m]),
+                         cfg, seed=seeds[i:i + 1])
+        gap = float((alone[0] - batch[i, :m]).abs().max())
+        assert gap < 1e-3, (method, i, gap)

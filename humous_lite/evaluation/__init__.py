@@ -6,9 +6,12 @@ foot, head, left wrist, right wrist, or all six at once) and one keyframe densit
 or 100 % of the frames); every method generates from the same captions, lengths, hints and seeds (one
 per case, :mod:`humous_lite.seeding`: a case's starting noise does not depend on its chunk). The
 7 x 5 = 35 (joint, density) cells are filled by cycling through the cases, so each cell holds
-``samples_per_cell`` motions. Figures per method and joint setting are means over the densities (the
-paper: "we report the average performance over all density levels"), each with a bootstrap 95 % interval
-(cases resampled within each density).
+``samples_per_cell`` motions. Figures per method and joint are means over the densities (the paper: "we
+report the average performance over all density levels"); the "All" row is the mean of the six
+single-joint rows, as OmniControl's "All" row is (its 0.0404 m is the mean of its per-joint rows). All six
+joints at once is an extra row, beyond the paper. Every row has a bootstrap 95 % interval: its own cases
+resampled within each stratum of its average (density; joint and density for "All"). The claims are
+judged on "All", each with the smallest difference its sample could detect.
 
 Metrics: control errors and foot skating from :mod:`humous_lite.metrics`; R-precision (top-3 unless said),
 diversity, multimodal distance and FID from the shipped evaluator (:func:`humous_lite.zoo.load_evaluator`).
@@ -18,8 +21,7 @@ at random ``rp_draws`` times; its expectation is Guo et al.'s batch-of-32 R-prec
 also one true motion and 31 others of the same set).
 
 Profiles (:data:`PROFILES`): ``smoke`` (a handful of samples, tiny budgets, for the tests); ``full`` (the
-README's tables: one motion per cell, test motions of at most 64 frames, 40 refinement iterations, under
-60 minutes on 2 cores); ``paper`` (the paper's budget: every test motion once, cycling over the cells, real
+README's tables: five motions per cell, test motions of at most 96 frames, 40 refinement iterations); ``paper`` (the paper's budget: every test motion once, cycling over the cells, real
 lengths uncut, 400 iterations through DDIM-10). Partial results are written after every chunk of every
 method (``<out>/partial/``), so an interrupted run resumes where it stopped.
 
@@ -27,8 +29,12 @@ Where the paper is unclear or inconsistent (recorded in :data:`PAPER_TABLES`):
 
 - Table 1 has no head row although the protocol lists the head; this package reports it.
 - Table 2 does not say which setting it uses. Its "Full" row equals Table 1's "Ours, All" row in five of
-  six columns (foot skating differs: 0.0621 against 0.0561), so it reads as the all-joints setting; this
-  package averages Table 2 over every setting (all 35 cells), which is the more informative figure here.
+  six columns (foot skating differs: 0.0621 against 0.0561), so it is read as the "All" protocol: the
+  mean of the six single-joint rows, as here.
+- Sec. 4.1 says that initialisation and regularisation "increase foot-skate and slightly degrade the
+  quality of control". The paper's Table 2 agrees for the regulariser and contradicts it for the
+  initialisation (without it: control 0.0384 against 0.0371, skating 0.0662 against 0.0621); all four
+  statements are claims here.
 - Sec. 4.1 says the learning-part ablations use no refinement, but its "w/o cycle" row shares three of
   its six columns with Table 1's "Ours, Pelvis" row (R-precision 0.724, diversity 9.72, trajectory error
   0.0389; foot skating, location and average error differ), and "w/o spatial" shares three with
@@ -97,19 +103,26 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
     per = {m: per_sample_metrics(gen["joints"][m], cases, evaluator, profile) for m in profile.methods}
     per["real"] = per_sample_metrics(cases["joints"], cases, evaluator, profile)
     density, joint = np.array(cases["density"]), np.array(cases["joint"])
-    rows = np.arange(len(density))
     where = lambda mask: np.nonzero(mask)[0]  # noqa: E731
+    single = [s for s in profile.joints if s != "all"]      # the paper's rows; "All" is their mean
+    one = where(joint != "all")                              # the single-joint cases
     t1 = [m for m in TABLE1 if m in per] + ["real"]
     t2 = [m for m in TABLE2 + LEARNING if m in per] + ["real"]
+
+    def table1_rows(p):
+        out = {s: summarize(p, where(joint == s), density) for s in single}
+        out["All"] = summarize(p, one, density, group=joint)
+        if "all" in profile.joints:
+            out["all_at_once"] = summarize(p, where(joint == "all"), density)
+        return out
     results = {
         "profile": profile.to_dict(), "data": data, "cases": len(density), "machine": zoo._this_machine(),
         "threads": torch.get_num_threads(), "date": time.strftime("%Y-%m-%d"), "departures": departures(profile),
         "generation_seconds": {m: round(v, 1) for m, v in gen["seconds"].items()},
-        "table1": {m: {s: summarize(per[m], where(joint == s), density) for s in profile.joints}
-                   | {"average": summarize(per[m], rows, density)} for m in t1},
-        "table2": {m: summarize(per[m], rows, density) for m in t2},
-        "by_density": {m: {str(d): summarize(per[m], where(density == d), density) for d in profile.densities}
-                       for m in list(profile.methods) + ["real"]},
+        "table1": {m: table1_rows(per[m]) for m in t1},
+        "table2": {m: summarize(per[m], one, density, group=joint) for m in t2},
+        "by_density": {m: {str(d): summarize(per[m], where((density == d) & (joint != "all")), density, group=joint)
+                           for d in profile.densities} for m in list(profile.methods) + ["real"]},
         "embedding": {m: {"multimodal_distance": multimodal_distance(cases["text_emb"], per[m]["embedding"]),
                           "fid_vs_real": frechet_distance(per["real"]["embedding"], per[m]["embedding"])}
                       for m in profile.methods},
@@ -118,9 +131,9 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
     for cid, text, metric, better, worse, paper_rows in CLAIMS:
         if better not in per or worse not in per:
             continue
-        diff = paired_difference(per[better], per[worse], metric, rows, density)
+        diff = paired_difference(per[better], per[worse], metric, one, density, group=joint)  # on "All"
         sign = -1 if metric in LOWER_IS_BETTER else 1
-        settings = [s for s in profile.joints if np.any(joint == s)]
+        settings = [s for s in single if np.any(joint == s)]
         wins = sum(sign * _density_mean((per[better][metric] - per[worse][metric])[joint == s], density[joint == s]) > 0
                    for s in settings)
         results["claims"].append({"id": cid, "claim": text, "metric": metric, "better": better, "worse": worse,

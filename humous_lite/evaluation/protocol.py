@@ -47,7 +47,7 @@ class Profile:
 PROFILES = {
     "smoke": Profile("smoke", samples_per_cell=1, max_frames=48, joints=("pelvis", "all"), densities=(1, 100),
                      refine=RefineConfig(steps=3, warmup=1, ddim_steps=4), rp_batch=4, chunk=4),
-    "full": Profile("full", samples_per_cell=1, max_frames=64, refine=RefineConfig(steps=40, warmup=10)),
+    "full": Profile("full", samples_per_cell=5, max_frames=96, refine=RefineConfig(steps=40, warmup=10)),
     "paper": Profile("paper", samples_per_cell=None, max_frames=None, refine=RefineConfig(steps=400, warmup=50), chunk=32),
 }
 
@@ -92,6 +92,12 @@ CLAIMS = (
      "no_regularization", ("table2", "full", "no_regularization")),
     ("regularizer_costs_control", "The regulariser slightly degrades control (Sec. 4.1)", "avg_err",
      "no_regularization", "ours", ("table2", "no_regularization", "full")),
+    ("regularizer_costs_skating", "The regulariser increases foot skating (Sec. 4.1)", "foot_skating",
+     "no_regularization", "ours", ("table2", "no_regularization", "full")),
+    ("initialization_costs_control", "Inversion initialisation slightly degrades control (Sec. 4.1)", "avg_err",
+     "no_initialization", "ours", ("table2", "no_initialization", "full")),
+    ("initialization_costs_skating", "Inversion initialisation increases foot skating (Sec. 4.1)", "foot_skating",
+     "no_initialization", "ours", ("table2", "no_initialization", "full")),
 )
 
 

@@ -14,6 +14,8 @@ from ..atomic import atomic_path, write_text
 from ..paths import REPO
 from .protocol import ALL_METHODS, COLUMNS, TABLE1
 
+#: Table 1's row names beside the joints
+SETTING_LABELS = {"All": "**All** (mean of the six)", "all_at_once": "all six at once (beyond the paper)"}
 LABELS = {"ours": "Ours (HuMouS)", "ours_paper_loss": "Ours, paper's loss (no foot term)",
           "omnicontrol_lite": "OmniControl-lite", "dno_lite": "DNO-lite", "no_cycle": "w/o cycle",
           "no_spatial": "w/o spatial", "no_initialization": "w/o initialization",
@@ -36,18 +38,22 @@ def markdown_tables(results: dict) -> str:
     for setting in next(iter(results["table1"].values())):
         for m, by in results["table1"].items():
             c = by[setting]
-            lines.append(f"| {LABELS[m]} | {setting.replace('_', ' ')} | " + " | ".join(_fmt(c[k]) for k in COLUMNS) + " |")
-    lines += ["", "### Table 2 (this package, every setting)", "",
+            label = SETTING_LABELS.get(setting, setting.replace("_", " "))
+            lines.append(f"| {LABELS[m]} | {label} | " + " | ".join(_fmt(c[k]) for k in COLUMNS) + " |")
+    lines += ["", "### Table 2 (this package, \"All\": the mean of the six single-joint rows)", "",
               "| Variant | R-precision (top 3) | Diversity | Foot skating | Traj. err. (50 cm) | Loc. err. (50 cm) | Avg. err. (m) |",
               "|" + "---|" * 7]
     for m, c in results["table2"].items():
         lines.append(f"| {LABELS[m]} | " + " | ".join(_fmt(c[k]) for k in COLUMNS) + " |")
-    lines += ["", "### The paper's claims, here", "",
-              "| Claim | Metric | Paper's figures show it | Here: difference (better - worse) [95 %] | Joint settings in direction | Verdict here |",
-              "|---|---|---|---|---|---|"]
+    lines += ["", "### The paper's claims, here (on \"All\")", "",
+              "| Claim | Metric | Paper's figures show it | Here: difference (better - worse) [95 %] | Detectable at this sample size | Joints in direction | Verdict here |",
+              "|---|---|---|---|---|---|---|"]
     for c in results["claims"]:
         lines.append(f"| {c['claim']} | {c['metric']} | {c['paper']} | {_fmt(c['difference'], 4)} | "
-                     f"{c['joint_settings_in_direction']} | **{c['verdict']}** |")
+                     f"±{c['difference']['detectable']:.4f} | {c['joint_settings_in_direction']} | **{c['verdict']}** |")
+    lines += ["", "\"Detectable\": the smallest true difference that this many cases would show as significant "
+              "80 % of the time (two-sided 5 %; 2.8 paired-bootstrap standard errors). A verdict \"not significant\" "
+              "on a difference below it says that the sample is too small to tell, not that there is no difference."]
     lines += ["", "Departures from the paper's protocol: " + "; ".join(results["departures"]) + "."]
     return "\n".join(lines) + "\n"
 
@@ -108,7 +114,7 @@ def plot(results: dict, out: Path):
         fig.savefig(tmp)
     plt.close(fig)
     fig, ax = plt.subplots(figsize=(5.6, 4), dpi=100)
-    rows = {m: c for m, c in results["table2"].items()} | {m: by_s["average"] for m, by_s in results["table1"].items()}
+    rows = {m: c for m, c in results["table2"].items()} | {m: by_s["All"] for m, by_s in results["table1"].items()}
     for m, c in rows.items():
         x, y = c["avg_err"], c["foot_skating"]
         ax.errorbar(x["value"] * 100, y["value"], xerr=[[x["value"] * 100 - x["ci95"][0] * 100], [x["ci95"][1] * 100 - x["value"] * 100]],
@@ -136,15 +142,19 @@ def _provenance(results: dict) -> str:
 
 
 def readme_block(results: dict) -> str:
-    """The README's results section: provenance, Table 1's "average" rows, the claims and the departures;
-    the whole tables are in RESULTS.md (:func:`results_page`)."""
+    """The README's results section: provenance, the "All" rows of both tables, the claims and the
+    departures; every joint is in RESULTS.md (:func:`results_page`)."""
     head = "| Method | R-precision (top 3) | Diversity | Foot skating | Traj. err. (50 cm) | Loc. err. (50 cm) | Avg. err. (m) |"
-    lines = [README_BEGIN, _provenance(results), "", "#### Table 1, averaged over the joint settings", "", head, "|" + "---|" * 7]
+    lines = [README_BEGIN, _provenance(results), "", "#### Table 1, \"All\" (the mean of the six single-joint rows)", "",
+             head, "|" + "---|" * 7]
     for m, by in results["table1"].items():
-        lines.append(f"| {LABELS[m]} | " + " | ".join(_fmt(by["average"][k]) for k in COLUMNS) + " |")
+        lines.append(f"| {LABELS[m]} | " + " | ".join(_fmt(by["All"][k]) for k in COLUMNS) + " |")
+    lines += ["", "#### Table 2, \"All\"", "", head.replace("| Method |", "| Variant |"), "|" + "---|" * 7]
+    for m, c in results["table2"].items():
+        lines.append(f"| {LABELS[m]} | " + " | ".join(_fmt(c[k]) for k in COLUMNS) + " |")
     full = markdown_tables(results)
     claims = full[full.index("### The paper's claims, here"):].replace("### ", "#### ")
-    lines += ["", "Every joint, Table 2 and the plots: [RESULTS.md](RESULTS.md).", "", claims.rstrip(), README_END]
+    lines += ["", "Every joint and the plots: [RESULTS.md](RESULTS.md).", "", claims.rstrip(), README_END]
     return "\n".join(lines)
 
 

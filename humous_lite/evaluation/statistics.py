@@ -27,40 +27,64 @@ def _density_mean(values: np.ndarray, density: np.ndarray) -> float:
     return float(np.mean([values[density == d].mean() for d in np.unique(density)]))
 
 
-def _statistic(metric: str, per: dict, rows: np.ndarray, density: np.ndarray) -> float:
-    if metric == "diversity":
-        return diversity(per["embedding"][rows], pairs=300, seed=0) if len(rows) > 1 else float("nan")
-    return _density_mean(per[metric][rows], density[rows])
+def _row_mean(values: np.ndarray, rows: np.ndarray, density: np.ndarray, group: np.ndarray | None) -> float:
+    """A row's figure from per-case ``values``: the density mean of its cases, or with ``group`` (the cases'
+    joint settings) the mean over the groups of each group's density mean: the paper's "All" row is the
+    mean of its single-joint rows, as OmniControl's is."""
+    if group is None:
+        return _density_mean(values[rows], density[rows])
+    return float(np.mean([_density_mean(values[rows[group[rows] == g]], density[rows[group[rows] == g]])
+                          for g in np.unique(group[rows])]))
 
 
-def _resample(rows: np.ndarray, density: np.ndarray, rng) -> np.ndarray:
-    """Cases drawn with replacement within each density (the strata of the density average)."""
-    return np.concatenate([rng.choice(rows[density[rows] == d], (density[rows] == d).sum())
-                           for d in np.unique(density[rows])])
+def _statistic(metric: str, per: dict, rows: np.ndarray, density: np.ndarray, group: np.ndarray | None = None) -> float:
+    if metric != "diversity":
+        return _row_mean(per[metric], rows, density, group)
+    if group is not None:  # diversity of each joint's cases, then their mean
+        return float(np.mean([_statistic(metric, per, rows[group[rows] == g], density) for g in np.unique(group[rows])]))
+    rows = np.unique(rows)  # a resample's duplicates would shrink the distances
+    return diversity(per["embedding"][rows], pairs=300, seed=0) if len(rows) > 1 else float("nan")
 
 
-def summarize(per: dict, rows: np.ndarray, density: np.ndarray, boot: int = 1000, seed: int = 0) -> dict:
-    """Every column for the cases ``rows``: value and bootstrap 95 % interval."""
+def _resample(rows: np.ndarray, density: np.ndarray, rng, group: np.ndarray | None = None) -> np.ndarray:
+    """The row's cases drawn with replacement within each stratum of its average: each density, or each
+    (joint, density) cell with ``group``."""
+    key = density[rows] if group is None else np.array([f"{g}|{d}" for g, d in zip(group[rows], density[rows])])
+    return np.concatenate([rng.choice(rows[key == k], (key == k).sum()) for k in np.unique(key)])
+
+
+def _interval(samples) -> list[float]:
+    return [float(np.nanpercentile(samples, 2.5)), float(np.nanpercentile(samples, 97.5))]
+
+
+def summarize(per: dict, rows: np.ndarray, density: np.ndarray, boot: int = 1000, seed: int = 0,
+              group: np.ndarray | None = None) -> dict:
+    """Every column for the row made of the cases ``rows`` (averaged over ``group`` too, when given):
+    value and bootstrap 95 % interval, the row's own cases resampled within their strata."""
     rng = np.random.default_rng(seed)
-    draws = [_resample(rows, density, rng) for _ in range(boot)]
+    draws = [_resample(rows, density, rng, group) for _ in range(boot)]
     out = {}
     for metric in COLUMNS + EXTRA:
-        value = _statistic(metric, per, rows, density)
-        samples = [_statistic(metric, per, r, density) for r in draws] if metric != "diversity" else \
-            [_statistic(metric, per, np.unique(r), density) for r in draws]  # duplicates would shrink distances
-        out[metric] = {"value": value, "ci95": [float(np.nanpercentile(samples, 2.5)), float(np.nanpercentile(samples, 97.5))]}
+        value = _statistic(metric, per, rows, density, group)
+        out[metric] = {"value": value, "ci95": _interval([_statistic(metric, per, r, density, group) for r in draws])}
     out["n"] = int(len(rows))
     return out
 
 
+#: z_(1 - 0.05/2) + z_(0.8): a true difference this many standard errors away is found 80 % of the time
+DETECTABLE_SE = 1.96 + 0.84
+
+
 def paired_difference(per_a: dict, per_b: dict, metric: str, rows: np.ndarray, density: np.ndarray,
-                      boot: int = 2000, seed: int = 0) -> dict:
-    """a - b on the same cases, with a paired bootstrap 95 % interval (cases resampled jointly)."""
+                      boot: int = 2000, seed: int = 0, group: np.ndarray | None = None) -> dict:
+    """a - b on the same cases, with a paired bootstrap 95 % interval (cases resampled jointly) and the
+    smallest difference this sample could detect (``detectable``: 80 % power at a two-sided 5 % level,
+    :data:`DETECTABLE_SE` bootstrap standard errors)."""
     rng = np.random.default_rng(seed)
-    diff = {metric: per_a[metric] - per_b[metric]}
-    value = _density_mean(diff[metric][rows], density[rows])
-    samples = [_density_mean(diff[metric][r], density[r]) for r in (_resample(rows, density, rng) for _ in range(boot))]
-    return {"value": value, "ci95": [float(np.percentile(samples, 2.5)), float(np.percentile(samples, 97.5))]}
+    diff = per_a[metric] - per_b[metric]
+    value = _row_mean(diff, rows, density, group)
+    samples = [_row_mean(diff, r, density, group) for r in (_resample(rows, density, rng, group) for _ in range(boot))]
+    return {"value": value, "ci95": _interval(samples), "detectable": float(DETECTABLE_SE * np.std(samples))}
 
 
 def verdict(diff: dict, lower_is_better: bool) -> str:
