@@ -227,6 +227,8 @@ def main(argv=None):
     p.add_argument("--out", default=None, help="results folder (default results/<profile>)")
     p.add_argument("--data", default=None, help="split spec (default: the evaluator's training data)")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--workers", type=int, default=None, help="generate on a local Dask cluster of N single-thread workers")
+    p.add_argument("--scheduler", default=None, help="generate on an existing Dask cluster (its scheduler's address)")
     p.add_argument("--update-readme", action="store_true", help="write the tables into README.md's generated block")
     p.set_defaults(func=_reproduce)
     args = parser.parse_args(argv)

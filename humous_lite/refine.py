@@ -208,6 +208,13 @@ class _Permute(torch.autograd.Function):
 _permute = _Permute.apply
 
 
+def permutation_size(model, k: int = 4) -> int:
+    """The length of the regulariser's shared permutations in :func:`refine`: the noise of the model's
+    longest clip, cut to a multiple of ``k``. Fixed per model, so that the draws do not depend on the batch."""
+    cfg = model.model.config
+    return (cfg.max_frames * cfg.feature_dim // k) * k
+
+
 def _pow2(length: int) -> int:
     return 1 << max(int(math.ceil(math.log2(max(length, 2)))), 1)
 
@@ -368,8 +375,7 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
     # The regularisers' draws: one stream for the batch, of a fixed size per iteration (that of the
     # model's longest clip), so that a sample's refinement does not depend on the rest of its batch.
     gen = torch.Generator().manual_seed(config.seed + 1)
-    max_frames = model.model.config.max_frames
-    perm_size = (max_frames * shape[2] // config.block) * config.block
+    max_frames, perm_size = model.model.config.max_frames, permutation_size(model, config.block)
     z = z_init.clone().requires_grad_(True)
     opt = torch.optim.Adam([z], lr=config.lr)
     frame_mask = mask[..., None].to(z.dtype)

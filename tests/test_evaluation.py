@@ -71,6 +71,16 @@ def test_bad_arguments():
         ev.evaluate("smoke", device="cuda")
 
 
+def test_data_on_another_scale_is_refused(tmp_path):
+    """``--data``: a folder whose Mean/Std are not the checkpoints' is refused by name (the data stub has its own)."""
+    from humous_lite.data import stub_path
+    with pytest.raises(ValueError, match=r"^data: .*Mean.npy / Std.npy differ .*'spatial_cycle'"):
+        ev.check_statistics(str(stub_path()))
+    with pytest.raises(FileNotFoundError, match=r"^data: expected a HumanML3D folder with Mean.npy"):
+        ev.check_statistics(str(tmp_path))
+    ev.check_statistics("synthetic:2000:1")  # the checkpoints' own data
+
+
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
     out = tmp_path_factory.mktemp("results")
@@ -111,6 +121,26 @@ def test_smoke_run_resumes_from_partial_results(smoke):
     # ... to float round-off (two threads reduce in varying order: repeated calls differ by about 4e-7 m)
     a, b = again["table1"]["ours"]["all_at_once"]["avg_err"], res["table1"]["ours"]["all_at_once"]["avg_err"]
     assert a["value"] == pytest.approx(b["value"], abs=1e-5) and a["ci95"] == pytest.approx(b["ci95"], abs=1e-5)
+
+
+def test_a_two_worker_dask_cluster_gives_the_serial_results(smoke, tmp_path):
+    """The chunks as tasks of a local 2-worker cluster (one thread each): the same motions and tables as the
+    serial run, to float round-off (one thread and two reduce in different orders)."""
+    distributed = pytest.importorskip("distributed")
+    out, res = smoke
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        par = ev.evaluate("smoke", out=tmp_path, progress=False, client=client)
+    assert par["workers"] == 2 and res["workers"] == 0
+    for m in ev.PROFILES["smoke"].methods:
+        a, b = (np.load(d / "partial" / f"{m}-000.npz")["joints"] for d in (out, tmp_path))
+        np.testing.assert_allclose(b, a, atol=1e-5, err_msg=m)
+    for m, rows in res["table1"].items():
+        for setting, cols in rows.items():
+            for metric, v in cols.items():
+                if isinstance(v, dict):
+                    assert par["table1"][m][setting][metric]["value"] == pytest.approx(v["value"], abs=1e-4), (m, setting, metric)
+    assert [c["verdict"] for c in par["claims"]] == [c["verdict"] for c in res["claims"]]
 
 
 def test_readme_tables_are_generated_from_the_stored_results(tmp_path):

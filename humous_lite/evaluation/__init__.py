@@ -57,8 +57,9 @@ import numpy as np
 import torch
 
 from .. import zoo
+from ..data.spec import resolve_data
 from ..metrics import frechet_distance, multimodal_distance, r_precision_per_sample  # noqa: F401 (re-exported)
-from .generation import GENERATING_CODE, PACKAGE, code_version, generate_all  # noqa: F401
+from .generation import GENERATING_CODE, PACKAGE, code_version, cost_estimate, generate_all  # noqa: F401
 from .protocol import (ALL_METHODS, CLAIMS, COLUMNS, DENSITIES, EXTRA, JOINT_SETTINGS, LEARNING,  # noqa: F401
                        LOWER_IS_BETTER, PAPER_TABLES, PROFILES, TABLE1, TABLE2, Profile, cells, chunks, departures,
                        load_cases)
@@ -68,20 +69,41 @@ from .statistics import (_density_mean, paired_difference, paper_holds, per_samp
                          verdict)
 
 __all__ = ["evaluate", "frechet_distance", "multimodal_distance", "r_precision_per_sample", "GENERATING_CODE", "PACKAGE",
-           "code_version", "generate_all", "ALL_METHODS", "CLAIMS", "COLUMNS", "DENSITIES", "EXTRA", "JOINT_SETTINGS",
+           "code_version", "cost_estimate", "check_statistics", "generate_all", "ALL_METHODS", "CLAIMS", "COLUMNS", "DENSITIES", "EXTRA", "JOINT_SETTINGS",
            "LEARNING", "LOWER_IS_BETTER", "PAPER_TABLES", "PROFILES", "TABLE1", "TABLE2", "Profile", "cells", "chunks",
            "departures", "load_cases", "LABELS", "README_BEGIN", "README_END", "REPO", "markdown_tables", "plot",
            "readme_block", "results_page", "update_readme", "write_outputs", "paired_difference", "paper_holds",
            "per_sample_metrics", "summarize", "verdict"]
 
 
+def check_statistics(data: str, names=("spatial_cycle", "mdm_t2m")) -> None:
+    """Refuse a dataset whose Mean.npy / Std.npy are not the ones the checkpoints ``names`` normalise with:
+    their motions would be read on another scale (``data``: a spec or a HumanML3D folder)."""
+    root = resolve_data(data)
+    for f in ("Mean.npy", "Std.npy"):
+        if not (root / f).is_file():
+            raise FileNotFoundError(f"data: expected a HumanML3D folder with {f}, got {root} without one")
+    mean, std = np.load(root / "Mean.npy"), np.load(root / "Std.npy")
+    for name in names:
+        norm = zoo.load(name).normalizer
+        ref_mean, ref_std = np.asarray(norm.mean, dtype=np.float64), np.asarray(norm.std, dtype=np.float64)
+        if mean.shape != ref_mean.shape:
+            raise ValueError(f"data: {root}'s Mean.npy has shape {mean.shape}; the checkpoint {name!r} expects {ref_mean.shape}")
+        gap = max(float(np.abs(mean - ref_mean).max()), float(np.abs(std - ref_std).max()))
+        if gap > 1e-4 * max(1.0, float(np.abs(ref_std).max())):
+            raise ValueError(f"data: {root}'s Mean.npy / Std.npy differ from those the checkpoint {name!r} was trained with "
+                             f"(largest difference {gap:.3g}): its motions are on another scale; evaluate on the "
+                             "checkpoints' data, or retrain the checkpoints on this folder")
+
+
 def evaluate(profile: str | Profile = "full", out=None, data: str | None = None, progress: bool = True,
-             device: str = "cpu") -> dict:
+             device: str = "cpu", client=None) -> dict:
     """Run the protocol for ``profile`` and write its results under ``out`` (default ``results/<profile>``).
 
     ``data``: the split spec (default: the one the shipped evaluator and models were trained on).
-    ``device``: only ``"cpu"`` for now (the samplers create their tensors on the CPU). Returns the
-    results dict that is also written to ``results.json``."""
+    ``device``: only ``"cpu"`` for now (the samplers create their tensors on the CPU). ``client``: a
+    Dask ``distributed.Client`` whose workers generate the chunks (:func:`generate_all`); the default runs
+    them here, one after another. Returns the results dict that is also written to ``results.json``."""
     if isinstance(profile, str):
         if profile not in PROFILES:
             raise ValueError(f"profile: expected one of {sorted(PROFILES)}, got {profile!r}")
@@ -96,10 +118,18 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
     out.mkdir(parents=True, exist_ok=True)
     evaluator = zoo.load_evaluator()
     data = data or evaluator.meta["train_config"]["data"]
+    check_statistics(data)
     cases = load_cases(profile, data)
     with torch.no_grad():
         cases["text_emb"] = evaluator.embed_text(cases["caption"]).numpy()
-    gen = generate_all(profile, cases, out, data, progress)
+    if progress and profile.name != "smoke":  # a long run says what it will cost before it starts
+        workers = len(client.scheduler_info()["workers"]) if client is not None else 1
+        c = cost_estimate(profile, cases, workers)
+        print(f"profile {profile.name}: {c['cases']} cases x {c['refining_methods']} refining methods x {c['iterations']} "
+              f"iterations = {c['sample_iterations']:,} sample-iterations at {c['seconds_per_sample_iteration']} s each "
+              f"({c['frames']} frames): at most {c['upper_bound_minutes']:.0f} min on {workers} worker(s) here; "
+              "samples that meet their hint stop early, so expect less", flush=True)
+    gen = generate_all(profile, cases, out, data, progress, client=client)
     per = {m: per_sample_metrics(gen["joints"][m], cases, evaluator, profile) for m in profile.methods}
     per["real"] = per_sample_metrics(cases["joints"], cases, evaluator, profile)
     density, joint = np.array(cases["density"]), np.array(cases["joint"])
@@ -117,7 +147,9 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
         return out
     results = {
         "profile": profile.to_dict(), "data": data, "cases": len(density), "machine": zoo._this_machine(),
-        "threads": torch.get_num_threads(), "date": time.strftime("%Y-%m-%d"), "departures": departures(profile),
+        "threads": torch.get_num_threads(),
+        "workers": len(client.scheduler_info()["workers"]) if client is not None else 0,   # 0: the serial run
+        "date": time.strftime("%Y-%m-%d"), "departures": departures(profile),
         "generation_seconds": {m: round(v, 1) for m, v in gen["seconds"].items()},
         "table1": {m: table1_rows(per[m]) for m in t1},
         "table2": {m: summarize(per[m], one, density, group=joint) for m in t2},

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,8 +13,10 @@ import torch
 from tqdm.auto import tqdm
 
 from ..atomic import atomic_path
-from ..baselines import generate
+from .. import zoo
+from ..baselines import METHODS, generate
 from ..paths import PACKAGE
+from ..refine import refine
 from .protocol import Profile, chunks
 
 #: the sources and files that decide what a method generates (hashed into every chunk's fingerprint)
@@ -43,39 +46,94 @@ def _fingerprint(profile: Profile, method: str, idx: np.ndarray, data: str, code
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: bool = True) -> dict:
+def cost_estimate(profile: Profile, cases: dict, workers: int = 1) -> dict:
+    """What the profile's refinement costs here: sample-iterations (cases x refining methods x iterations)
+    and an upper bound in minutes from one measured iteration (4 motions of the mean clip length through
+    the spatial model), with every case running every iteration; early stopping makes the run shorter."""
+    refining = [m for m in profile.methods if METHODS[m][1] == "refine"]
+    n, frames = len(cases["caption"]), int(cases["length"].float().mean().round())
+    sample_iterations = n * len(refining) * profile.refine.steps
+    model = zoo.load("spatial_cycle")
+    lengths = torch.full((4,), frames)
+    idx = np.argsort(np.abs(cases["length"].numpy() - frames), kind="stable")[:4]
+    hint = cases["hint"][idx][:, :frames]
+    cfg = replace(profile.refine, steps=1, stop_below=0.0, init="random")
+    z = torch.zeros(4, frames, model.model.config.feature_dim)
+    refine(model, [cases["caption"][i] for i in idx], lengths, hint, cfg, z_init=z, progress=False)  # warm-up
+    t0 = time.perf_counter()
+    refine(model, [cases["caption"][i] for i in idx], lengths, hint, cfg, z_init=z, progress=False)
+    per = (time.perf_counter() - t0) / 4
+    return {"cases": n, "refining_methods": len(refining), "iterations": profile.refine.steps,
+            "sample_iterations": sample_iterations, "seconds_per_sample_iteration": round(per, 3), "frames": frames,
+            "upper_bound_minutes": round(sample_iterations * per / max(workers, 1) / 60, 1)}
+
+
+def generate_chunk(method: str, captions: list[str], lengths: torch.Tensor, hint, refine_config, seeds: list[int],
+                   path: Path, key: str, threads: int | None = None) -> float:
+    """Generate one (method, chunk) and store it at ``path`` with its fingerprint ``key``; its seconds.
+
+    A task on its own: everything it needs is in its arguments, so a Dask worker on another machine can
+    run it (``threads``: torch threads in that process, one per worker core)."""
+    if threads is not None:
+        torch.set_num_threads(threads)
+    m = int(lengths.max())
+    t0 = time.time()
+    j = generate(method, captions, lengths, hint[:, :m], refine_config, seed=seeds)
+    seconds = time.time() - t0
+    with atomic_path(path) as tmp:
+        np.savez_compressed(tmp, joints=j[:, :m].numpy().astype(np.float32), fingerprint=np.array(key),
+                            seconds=np.array(seconds))
+    return seconds
+
+
+def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: bool = True, client=None) -> dict:
     """Joints ``(B, N, 22, 3)`` of every method for every case, and seconds per method.
 
     Each (method, chunk) is generated once and stored under ``out/partial`` with a fingerprint of the
-    profile, the method and the cases; a stored chunk with the right fingerprint is reused (resume)."""
+    profile, the method and the cases; a stored chunk with the right fingerprint is reused (resume).
+    ``client``: a Dask ``distributed.Client``; the chunks still to make are then its tasks (see
+    :func:`generate_chunk`), run by its workers in any order. Every case draws its noise from its own seed
+    and no method couples the samples of a batch, so the motions do not depend on which worker made a chunk."""
     partial = out / "partial"
     partial.mkdir(parents=True, exist_ok=True)
     n = cases["joints"].shape[1]
     groups = chunks(cases, profile.chunk)
     code = code_version()  # once per run, not per chunk
+    todo = []
+    for method in profile.methods:
+        for c, idx in enumerate(groups):
+            path, key = partial / f"{method}-{c:03d}.npz", _fingerprint(profile, method, idx, data, code)
+            stored = np.load(path) if path.is_file() else None
+            if stored is None or str(stored["fingerprint"]) != key:
+                todo.append((method, idx, path, key))
+    bar = tqdm(total=len(profile.methods) * len(groups), initial=len(profile.methods) * len(groups) - len(todo),
+               desc=f"evaluation ({profile.name})", disable=not progress)
+
+    def args(method, idx, path, key):
+        return (method, [cases["caption"][i] for i in idx], cases["length"][idx], cases["hint"][idx],
+                profile.refine, [cases["seed"][i] for i in idx], path, key)
+    if client is None:
+        for task in todo:
+            bar.set_postfix(method=task[0])
+            generate_chunk(*args(*task))
+            bar.update()
+    else:
+        from distributed import as_completed  # optional: the scale-out extra
+        threads = {w: info["nthreads"] for w, info in client.scheduler_info()["workers"].items()}
+        per_worker = min(threads.values()) if threads else 1
+        futures = [client.submit(generate_chunk, *args(*task), threads=per_worker, pure=False, key=f"{task[0]}-{task[2].stem}")
+                   for task in todo]
+        for f in as_completed(futures):
+            f.result()  # a failed task raises here, with the worker's traceback
+            bar.update()
+    bar.close()
     joints, seconds = {}, {}
-    bar = tqdm(total=len(profile.methods) * len(groups), desc=f"evaluation ({profile.name})", disable=not progress)
     for method in profile.methods:
         joints[method] = torch.zeros(len(cases["caption"]), n, 22, 3)
         seconds[method] = 0.0
         for c, idx in enumerate(groups):
-            bar.set_postfix(method=method, chunk=f"{c + 1}/{len(groups)}")
-            path = partial / f"{method}-{c:03d}.npz"
-            key = _fingerprint(profile, method, idx, data, code)
-            stored = np.load(path) if path.is_file() else None
-            if stored is None or str(stored["fingerprint"]) != key:
-                lengths = cases["length"][idx]
-                m = int(lengths.max())
-                t0 = time.time()
-                j = generate(method, [cases["caption"][i] for i in idx], lengths, cases["hint"][idx][:, :m],
-                             profile.refine, seed=[cases["seed"][i] for i in idx])
-                with atomic_path(path) as tmp:
-                    np.savez_compressed(tmp, joints=j[:, :m].numpy().astype(np.float32), fingerprint=np.array(key),
-                                        seconds=np.array(time.time() - t0))
-                stored = np.load(path)  # read back: a fresh and a resumed run see the same float32 values
+            stored = np.load(partial / f"{method}-{c:03d}.npz")  # read back: fresh and resumed runs see the same float32
             m = int(stored["joints"].shape[1])
             joints[method][idx, :m] = torch.from_numpy(stored["joints"])
             seconds[method] += float(stored["seconds"])
-            bar.update()
-    bar.close()
     return {"joints": joints, "seconds": seconds}

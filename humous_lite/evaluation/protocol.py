@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from ..baselines import LEARNING, TABLE1, TABLE2
+from ..departures import departures as package_departures
 from ..data.hints import DENSITIES, Hint, make_hints
 from ..data.humanml3d import HumanML3D
 from ..data.spec import resolve_data
@@ -146,9 +147,10 @@ def chunks(cases: dict, size: int) -> list[np.ndarray]:
 
 
 def departures(profile: Profile) -> list[str]:
-    """Where ``profile`` departs from the paper's protocol (and from the ``paper`` profile)."""
-    out = ["synthetic HumanML3D-format motions and captions, and models sized for a 2-core CPU (see the zoo's manifest)",
-           "R-precision from this package's evaluator (see humous_lite.evaluator), ranked per sample against "
+    """Where ``profile`` departs from the paper's protocol: the package's departures
+    (:func:`humous_lite.departures.departures`) with this profile's sample size, lengths and budget."""
+    d = package_departures()
+    out = [d["data"], "R-precision from this package's evaluator (see humous_lite.evaluator), ranked per sample against "
            f"{profile.rp_batch - 1} other motions of the same method"]
     if profile.samples_per_cell is None:
         out.append("every eligible test motion once, the cells taken in turn (paper: HumanML3D's test set)")
@@ -171,5 +173,5 @@ def departures(profile: Profile) -> list[str]:
         out.append(f"DDIM-{profile.refine.ddim_steps} (paper: DDIM-10)")
     if profile.joints != JOINT_SETTINGS or profile.densities != DENSITIES:
         out.append(f"joint settings {list(profile.joints)} and densities {list(profile.densities)} only")
-    out.append("'Ours' adds MDM's foot-contact term (weight 0.3) to the paper's loss; 'Ours, paper's loss' is Eq. 9 exactly")
+    out += [d["foot_term"], d["t_thre"], d["inversion_start"]]
     return out

@@ -1,0 +1,101 @@
+"""Where the evaluation's time goes: the refinement's throughput and how far it is from the machine's rate.
+
+    python benchmarks/bench_evaluation_speed.py                       # every setting below, as JSON
+    python benchmarks/bench_evaluation_speed.py --frames 64 --batch 12 --iters 2
+
+For each (clip length, batch): sample-iterations per second of ``refine`` with the full profile's
+refinement (classifier-free guided DDIM-10 through the spatial model, the reward, the regulariser, the
+foot term, Adam), with early stopping off so every sample runs every iteration; the floating-point
+operations of one iteration counted by ``torch.utils.flop_counter`` (forward and backward); the achieved
+GFLOP/s and its fraction of the best of several float32 matmul trials measured in the same process (the
+matmul rate itself swings between processes on this machine, hence the best). ``--layouts`` compares one
+process with two threads against two single-thread processes side by side (total throughput).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import time
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from humous_lite import zoo
+from humous_lite.benchmarking import emit, test_batch
+from humous_lite.data.hints import make_hints
+from humous_lite.doctor import matmul_gflops
+from humous_lite.evaluation.protocol import PROFILES
+from humous_lite.refine import initial_noise, refine
+
+
+def cases(model, frames: int, batch: int):
+    """``batch`` test captions at ``frames`` frames with pelvis hints (25 %) from test motions at least that long."""
+    tb = test_batch(model.meta["train_config"]["data"], 10_000)
+    keep = [i for i in range(len(tb.captions)) if tb.lengths[i] >= frames][:batch]
+    keep = (keep * batch)[:batch]
+    lengths = torch.full((batch,), frames)
+    hint = make_hints(tb.joints[keep][:, :frames], lengths, joint=0, density=25, generator=torch.Generator().manual_seed(0))
+    return [tb.captions[i] for i in keep], lengths, hint
+
+
+def measure(frames: int, batch: int, iters: int) -> dict:
+    model = zoo.load("spatial_cycle")
+    config = dataclasses.replace(PROFILES["full"].refine, steps=iters, warmup=1, stop_below=0.0)
+    captions, lengths, hint = cases(model, frames, batch)
+    t = time.perf_counter()
+    z0 = initial_noise(model, captions, lengths, hint, config, True)
+    inversion = time.perf_counter() - t
+    refine(model, captions[:1], lengths[:1], hint[:1], dataclasses.replace(config, steps=1), z_init=z0[:1], progress=False)  # warm-up
+    with FlopCounterMode(display=False) as fc:
+        refine(model, captions, lengths, hint, dataclasses.replace(config, steps=1), z_init=z0, progress=False)
+    flops_per_iteration = fc.get_total_flops()
+    t = time.perf_counter()
+    refine(model, captions, lengths, hint, config, z_init=z0, progress=False)
+    seconds = time.perf_counter() - t
+    rate = max(matmul_gflops() for _ in range(3))
+    achieved = flops_per_iteration * iters / seconds / 1e9
+    return {"frames": frames, "batch": batch, "iters": iters, "threads": torch.get_num_threads(),
+            "seconds": round(seconds, 2), "sample_iterations_per_s": round(batch * iters / seconds, 3),
+            "inversion_seconds_per_sample": round(inversion / batch, 3),
+            "gflop_per_sample_iteration": round(flops_per_iteration / batch / 1e9, 3),
+            "achieved_gflops": round(achieved, 1), "matmul_gflops_best": round(rate, 1),
+            "fraction_of_matmul": round(achieved / rate, 3)}
+
+
+def layouts(frames: int, batch: int, iters: int) -> dict:
+    """Total throughput of one 2-thread process against two 1-thread processes (each with the batch)."""
+    def run(threads: int, n: int) -> list[dict]:
+        cmd = [sys.executable, __file__, "--frames", str(frames), "--batch", str(batch), "--iters", str(iters), "--worker"]
+        env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+        procs = [subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, text=True) for _ in range(n)]
+        return [json.loads(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
+    one = run(2, 1)
+    two = run(1, 2)
+    return {"one_process_two_threads": one[0]["sample_iterations_per_s"],
+            "two_processes_one_thread": round(sum(r["sample_iterations_per_s"] for r in two), 3),
+            "runs": {"2x1": two, "1x2": one}}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, nargs="+", default=[64, 96])
+    ap.add_argument("--batch", type=int, nargs="+", default=[12, 32])
+    ap.add_argument("--iters", type=int, default=3)
+    ap.add_argument("--layouts", action="store_true", help="also compare thread layouts (at the first frames and batch)")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        print(json.dumps(measure(args.frames[0], args.batch[0], args.iters)))
+        return
+    out = {"settings": [measure(f, b, args.iters) for f in args.frames for b in args.batch]}
+    if args.layouts:
+        out["layouts"] = layouts(args.frames[0], args.batch[0], args.iters)
+    emit(out)
+
+
+if __name__ == "__main__":
+    main()
