@@ -10,6 +10,7 @@ how hard it is, so the spread of the sample matters more than its size; read the
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -26,8 +27,14 @@ def main():
     ap.add_argument("--profile", default="full", choices=sorted(PROFILES))
     ap.add_argument("--sample", type=int, default=7)
     ap.add_argument("--methods", nargs="*", default=None)
+    ap.add_argument("--max-frames", type=int, default=None, help="override the profile's clip-length cap")
+    ap.add_argument("--iterations", type=int, default=None, help="override the profile's refinement iterations")
     args = ap.parse_args()
     profile = PROFILES[args.profile]
+    if args.max_frames is not None:
+        profile = dataclasses.replace(profile, max_frames=args.max_frames)
+    if args.iterations is not None:
+        profile = dataclasses.replace(profile, refine=dataclasses.replace(profile.refine, steps=args.iterations))
     data = zoo.load_evaluator().meta["train_config"]["data"]
     cases = load_cases(profile, data)
     n = len(cases["caption"])
@@ -45,7 +52,7 @@ def main():
                               "profile_minutes": round(s / len(pick) * n / 60, 1)}
         print(method, per_method[method], flush=True)
     total = sum(v["profile_minutes"] for v in per_method.values())
-    emit({"profile": args.profile, "cases": n, "sampled": [{"joint": cases["joint"][i], "density": int(cases["density"][i]),
+    emit({"profile": args.profile, "max_frames": profile.max_frames, "iterations": profile.refine.steps, "cases": n, "sampled": [{"joint": cases["joint"][i], "density": int(cases["density"][i]),
                                                             "length": int(cases["length"][i])} for i in pick],
           "threads": torch.get_num_threads(), "methods": per_method, "estimated_minutes": round(total, 1)})
 
