@@ -143,7 +143,9 @@ def _verify_full(args):
 
 def _reproduce(args):
     from .evaluation import evaluate  # lazy: see the module docstring
-    results = evaluate(args.profile, out=args.out, data=args.data, device=args.device)
+    from .evaluation.cluster import dask_client
+    with dask_client(args.workers, args.scheduler) as client:
+        results = evaluate(args.profile, out=args.out, data=args.data, device=args.device, client=client)
     out = Path(args.out) if args.out else REPO / "results" / args.profile
     print(f"\n{results['cases']} cases, {len(results['generation_seconds'])} methods, {results['wall_seconds']:.0f} s")
     for c in results["claims"]:

@@ -30,6 +30,9 @@ def test_density_average_and_stratified_bootstrap():
     s = ev.summarize(per, np.arange(4), density, boot=200)
     assert s["avg_err"]["value"] == pytest.approx(0.5)   # mean of the density means, not 0.25
     assert s["avg_err"]["ci95"] == pytest.approx([0.5, 0.5])  # each stratum keeps its own cases
+    assert s["avg_err"]["resolvable"] is False   # ... and density 100 has only one: that interval says nothing
+    d = ev.paired_difference(per, {**per, "avg_err": np.zeros(4)}, "avg_err", np.arange(4), density)
+    assert d["detectable"] is None and ev.verdict(d, lower_is_better=True).startswith("undecidable")
     assert s["diversity"]["value"] == pytest.approx(np.sqrt(2))
 
 
@@ -45,7 +48,7 @@ def test_all_is_the_mean_of_the_single_joint_rows_with_a_stratified_interval():
     for k in ev.COLUMNS:  # "All" is the mean of the rows, not the mean over their cases
         assert whole[k]["value"] == pytest.approx(np.mean([b[k]["value"] for b in by_joint]))
     lo, hi = whole["avg_err"]["ci95"]
-    assert lo < whole["avg_err"]["value"] < hi  # five cases per cell: a real interval
+    assert lo < whole["avg_err"]["value"] < hi and whole["avg_err"]["resolvable"]  # five cases per cell: a real interval
     worse = {**per, "avg_err": per["avg_err"] + 0.3}
     d = ev.paired_difference(worse, per, "avg_err", rows, density, group=joint)
     assert d["value"] == pytest.approx(0.3) and d["detectable"] == pytest.approx(0.0, abs=1e-9)  # a constant shift
@@ -60,6 +63,7 @@ def test_verdicts():
     assert ev.verdict({"value": 0.02, "ci95": [0.01, 0.03]}, lower_is_better=True) == "reversed"
     assert ev.verdict({"value": 0.02, "ci95": [0.01, 0.03]}, lower_is_better=False) == "holds"
     assert ev.verdict({"value": 0.0, "ci95": [0.0, 0.0]}, lower_is_better=False).startswith("tie")
+    assert ev.verdict({"value": -0.02, "ci95": [-0.02, -0.02], "resolvable": False}, lower_is_better=True).startswith("undecidable")
     assert ev.paper_holds("avg_err", ("table2", "full", "no_cycle")) == "yes (0.0371 vs 0.0399)"
     assert ev.paper_holds("foot_skating", ("table2", "no_initialization", "full")).startswith("no")
 
@@ -69,6 +73,35 @@ def test_bad_arguments():
         ev.evaluate("huge")
     with pytest.raises(ValueError, match="device: only 'cpu'"):
         ev.evaluate("smoke", device="cuda")
+
+
+def test_cluster_arguments_are_checked():
+    from humous_lite.evaluation.cluster import dask_client
+    for kw, msg in (({"workers": 0}, r"workers: expected an integer >= 1, got 0"),
+                    ({"workers": True}, r"workers: expected an integer >= 1, got True"),
+                    ({"workers": 2, "scheduler": "tcp://h:1"}, r"workers, scheduler: give one of them"),
+                    ({"scheduler": " "}, r"scheduler: expected an address")):
+        with pytest.raises(ValueError, match=msg), dask_client(**kw):
+            pass
+    with dask_client() as client:
+        assert client is None   # the serial run
+
+
+def test_reproduce_workers_reach_the_evaluation(monkeypatch, capsys):
+    """``humous reproduce --workers 2`` hands evaluate() a client of two single-thread workers."""
+    pytest.importorskip("distributed")
+    from humous_lite import cli, evaluation
+    seen = {}
+
+    def fake(profile, client=None, **kw):
+        info = client.scheduler_info()["workers"]
+        seen.update(workers=len(info), threads=sorted(w["nthreads"] for w in info.values()))
+        return {"cases": 0, "generation_seconds": {}, "wall_seconds": 0.0, "claims": []}
+    monkeypatch.setattr(evaluation, "evaluate", fake)
+    assert cli.main(["reproduce", "--profile", "smoke", "--workers", "2"]) == 0
+    assert seen == {"workers": 2, "threads": [1, 1]}
+    assert cli.main(["reproduce", "--profile", "smoke", "--workers", "0"]) == 2
+    assert "workers: expected an integer >= 1, got 0" in capsys.readouterr().err
 
 
 def test_data_on_another_scale_is_refused(tmp_path):

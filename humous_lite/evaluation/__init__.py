@@ -55,11 +55,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from .. import zoo
 from ..data.spec import resolve_data
 from ..metrics import frechet_distance, multimodal_distance, r_precision_per_sample  # noqa: F401 (re-exported)
-from .generation import GENERATING_CODE, PACKAGE, code_version, cost_estimate, generate_all  # noqa: F401
+from .generation import GENERATING_CODE, PACKAGE, code_version, cost_estimate, generate_all, pending  # noqa: F401
 from .protocol import (ALL_METHODS, CLAIMS, COLUMNS, DENSITIES, EXTRA, JOINT_SETTINGS, LEARNING,  # noqa: F401
                        LOWER_IS_BETTER, PAPER_TABLES, PROFILES, TABLE1, TABLE2, Profile, cells, chunks, departures,
                        load_cases)
@@ -110,6 +111,9 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
         profile = PROFILES[profile]
     if device != "cpu":
         raise ValueError(f"device: only 'cpu' is supported (the samplers build their tensors on the CPU), got {device!r}")
+    if profile.refine.early_stop_tol > 0:  # it stops on the batch's mean reward: a case would depend on its chunk
+        raise ValueError(f"profile.refine.early_stop_tol: expected 0 in an evaluation (per-sample stop_below "
+                         f"keeps cases independent of their batch), got {profile.refine.early_stop_tol}")
     unknown = sorted(set(profile.methods) - set(ALL_METHODS))
     if unknown:
         raise ValueError(f"profile.methods: expected names from {list(ALL_METHODS)}, got {unknown}")
@@ -124,13 +128,17 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
         cases["text_emb"] = evaluator.embed_text(cases["caption"]).numpy()
     if progress and profile.name != "smoke":  # a long run says what it will cost before it starts
         workers = len(client.scheduler_info()["workers"]) if client is not None else 1
-        c = cost_estimate(profile, cases, workers)
+        todo = pending(profile, cases, out, data)
+        c = cost_estimate(profile, cases, [t[:2] for t in todo], workers)
         print(f"profile {profile.name}: {c['cases']} cases x {c['refining_methods']} refining methods x {c['iterations']} "
-              f"iterations = {c['sample_iterations']:,} sample-iterations at {c['seconds_per_sample_iteration']} s each "
-              f"({c['frames']} frames): at most {c['upper_bound_minutes']:.0f} min on {workers} worker(s) here; "
-              "samples that meet their hint stop early, so expect less", flush=True)
+              f"iterations; still to make: {len(todo)} chunks, {c['pending_sample_iterations']:,} sample-iterations at "
+              f"{c['seconds_per_sample_iteration']} s each (about {c['frames']} frames): about {c['serial_minutes']:.0f} min "
+              f"in one process here" + (f", {c['perfect_scaling_minutes']:.0f} min if {workers} workers scaled perfectly"
+                                        if workers > 1 else "") +
+              "; samples that meet their hint stop early, so expect less", flush=True)
     gen = generate_all(profile, cases, out, data, progress, client=client)
-    per = {m: per_sample_metrics(gen["joints"][m], cases, evaluator, profile) for m in profile.methods}
+    per = {m: per_sample_metrics(gen["joints"][m], cases, evaluator, profile)
+           for m in tqdm(profile.methods, desc="metrics", disable=not progress)}
     per["real"] = per_sample_metrics(cases["joints"], cases, evaluator, profile)
     density, joint = np.array(cases["density"]), np.array(cases["joint"])
     where = lambda mask: np.nonzero(mask)[0]  # noqa: E731

@@ -21,7 +21,7 @@ from .protocol import Profile, chunks
 
 #: the sources and files that decide what a method generates (hashed into every chunk's fingerprint)
 GENERATING_CODE = ("refine.py", "baselines.py", "diffusion.py", "guidance.py", "omnicontrol.py", "representation.py", "pipeline.py", "checkpoints.py", "zoo.py", "losses.py", "skeleton.py",
-                   "seeding.py", "text.py", "models/mdm.py", "models/controlnet.py", "data/hints.py", "evaluation/protocol.py",
+                   "schedules.py", "foot_guidance.py", "seeding.py", "text.py", "models/mdm.py", "models/controlnet.py", "data/hints.py", "evaluation/protocol.py",
                    "evaluation/generation.py", "checkpoints/manifest.json")
 
 
@@ -46,44 +46,73 @@ def _fingerprint(profile: Profile, method: str, idx: np.ndarray, data: str, code
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def cost_estimate(profile: Profile, cases: dict, workers: int = 1) -> dict:
-    """What the profile's refinement costs here: sample-iterations (cases x refining methods x iterations)
-    and an upper bound in minutes from one measured iteration (4 motions of the mean clip length through
-    the spatial model), with every case running every iteration; early stopping makes the run shorter."""
-    refining = [m for m in profile.methods if METHODS[m][1] == "refine"]
-    n, frames = len(cases["caption"]), int(cases["length"].float().mean().round())
-    sample_iterations = n * len(refining) * profile.refine.steps
+def cost_estimate(profile: Profile, cases: dict, todo: list | None = None, workers: int = 1) -> dict:
+    """What the profile's refinement still costs here: sample-iterations (cases x refining methods x
+    iterations, over the chunks in ``todo``, default all) and minutes, from the best of two timed
+    iterations on the 4 cases nearest the mean clip length (their own lengths and hints) through the
+    spatial model, with every case running every iteration (the refinement is 99 % of the measured
+    profile; early stopping makes the run shorter). ``workers`` > 1: the time if they scaled perfectly,
+    which single-thread workers on shared cores do not (two measured 1.15x one process here)."""
+    refining = {m for m in profile.methods if METHODS[m][1] == "refine"}
+    if todo is None:
+        todo = [(m, idx) for m in profile.methods for idx in chunks(cases, profile.chunk)]
+    n_todo = sum(len(t[1]) for t in todo if t[0] in refining)
+    sample_iterations = n_todo * profile.refine.steps
     model = zoo.load("spatial_cycle")
-    lengths = torch.full((4,), frames)
-    idx = np.argsort(np.abs(cases["length"].numpy() - frames), kind="stable")[:4]
-    hint = cases["hint"][idx][:, :frames]
+    mean = float(cases["length"].float().mean())
+    idx = np.argsort(np.abs(cases["length"].numpy() - mean), kind="stable")[:4]
+    lengths = cases["length"][idx]
+    hint = cases["hint"][idx][:, :int(lengths.max())]
     cfg = replace(profile.refine, steps=1, stop_below=0.0, init="random")
-    z = torch.zeros(4, frames, model.model.config.feature_dim)
-    refine(model, [cases["caption"][i] for i in idx], lengths, hint, cfg, z_init=z, progress=False)  # warm-up
-    t0 = time.perf_counter()
-    refine(model, [cases["caption"][i] for i in idx], lengths, hint, cfg, z_init=z, progress=False)
-    per = (time.perf_counter() - t0) / 4
-    return {"cases": n, "refining_methods": len(refining), "iterations": profile.refine.steps,
-            "sample_iterations": sample_iterations, "seconds_per_sample_iteration": round(per, 3), "frames": frames,
-            "upper_bound_minutes": round(sample_iterations * per / max(workers, 1) / 60, 1)}
+    z = torch.zeros(len(idx), int(lengths.max()), model.model.config.feature_dim)
+    captions = [cases["caption"][i] for i in idx]
+    refine(model, captions, lengths, hint, cfg, z_init=z, progress=False)  # warm-up
+    times = []
+    for _ in range(2):
+        t0 = time.perf_counter()
+        refine(model, captions, lengths, hint, cfg, z_init=z, progress=False)
+        times.append((time.perf_counter() - t0) / len(idx))
+    per = min(times)
+    serial = sample_iterations * per / 60
+    return {"cases": len(cases["caption"]), "refining_methods": len(refining), "iterations": profile.refine.steps,
+            "pending_sample_iterations": sample_iterations, "seconds_per_sample_iteration": round(per, 3),
+            "frames": int(lengths.max()), "serial_minutes": round(serial, 1),
+            "perfect_scaling_minutes": round(serial / max(workers, 1), 1)}
 
 
 def generate_chunk(method: str, captions: list[str], lengths: torch.Tensor, hint, refine_config, seeds: list[int],
-                   path: Path, key: str, threads: int | None = None) -> float:
-    """Generate one (method, chunk) and store it at ``path`` with its fingerprint ``key``; its seconds.
+                   threads: int | None = None) -> tuple[np.ndarray, float]:
+    """One (method, chunk): the joints ``(B, max(lengths), 22, 3)`` as float32 and the seconds they took.
 
-    A task on its own: everything it needs is in its arguments, so a Dask worker on another machine can
-    run it (``threads``: torch threads in that process, one per worker core)."""
+    A task on its own: everything it needs is in its arguments and the result comes back to the caller,
+    which stores it, so a Dask worker on another machine can run it without a shared file system
+    (``threads``: torch threads in that process, one per worker core)."""
     if threads is not None:
         torch.set_num_threads(threads)
     m = int(lengths.max())
     t0 = time.time()
     j = generate(method, captions, lengths, hint[:, :m], refine_config, seed=seeds)
-    seconds = time.time() - t0
+    return j[:, :m].numpy().astype(np.float32), time.time() - t0
+
+
+def _store(path: Path, key: str, joints: np.ndarray, seconds: float) -> None:
     with atomic_path(path) as tmp:
-        np.savez_compressed(tmp, joints=j[:, :m].numpy().astype(np.float32), fingerprint=np.array(key),
-                            seconds=np.array(seconds))
-    return seconds
+        np.savez_compressed(tmp, joints=joints, fingerprint=np.array(key), seconds=np.array(seconds))
+
+
+def pending(profile: Profile, cases: dict, out: Path, data: str) -> list[tuple]:
+    """The (method, case indices, path, fingerprint) of every chunk not yet stored under ``out/partial``
+    with the fingerprint it would have now."""
+    partial = out / "partial"
+    code = code_version()  # once per run, not per chunk
+    todo = []
+    for method in profile.methods:
+        for c, idx in enumerate(chunks(cases, profile.chunk)):
+            path, key = partial / f"{method}-{c:03d}.npz", _fingerprint(profile, method, idx, data, code)
+            stored = np.load(path) if path.is_file() else None
+            if stored is None or str(stored["fingerprint"]) != key:
+                todo.append((method, idx, path, key))
+    return todo
 
 
 def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: bool = True, client=None) -> dict:
@@ -98,33 +127,27 @@ def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: 
     partial.mkdir(parents=True, exist_ok=True)
     n = cases["joints"].shape[1]
     groups = chunks(cases, profile.chunk)
-    code = code_version()  # once per run, not per chunk
-    todo = []
-    for method in profile.methods:
-        for c, idx in enumerate(groups):
-            path, key = partial / f"{method}-{c:03d}.npz", _fingerprint(profile, method, idx, data, code)
-            stored = np.load(path) if path.is_file() else None
-            if stored is None or str(stored["fingerprint"]) != key:
-                todo.append((method, idx, path, key))
+    todo = pending(profile, cases, out, data)
     bar = tqdm(total=len(profile.methods) * len(groups), initial=len(profile.methods) * len(groups) - len(todo),
                desc=f"evaluation ({profile.name})", disable=not progress)
 
-    def args(method, idx, path, key):
+    def args(method, idx):
         return (method, [cases["caption"][i] for i in idx], cases["length"][idx], cases["hint"][idx],
-                profile.refine, [cases["seed"][i] for i in idx], path, key)
+                profile.refine, [cases["seed"][i] for i in idx])
     if client is None:
-        for task in todo:
-            bar.set_postfix(method=task[0])
-            generate_chunk(*args(*task))
+        for method, idx, path, key in todo:
+            bar.set_postfix(method=method)
+            _store(path, key, *generate_chunk(*args(method, idx)))
             bar.update()
     else:
         from distributed import as_completed  # optional: the scale-out extra
         threads = {w: info["nthreads"] for w, info in client.scheduler_info()["workers"].items()}
         per_worker = min(threads.values()) if threads else 1
-        futures = [client.submit(generate_chunk, *args(*task), threads=per_worker, pure=False, key=f"{task[0]}-{task[2].stem}")
-                   for task in todo]
+        # pure=False: every submission is its own task (keys made by Dask, unique on a shared scheduler)
+        futures = {client.submit(generate_chunk, *args(method, idx), threads=per_worker, pure=False): (path, key)
+                   for method, idx, path, key in todo}
         for f in as_completed(futures):
-            f.result()  # a failed task raises here, with the worker's traceback
+            _store(*futures[f], *f.result())  # a failed task raises here, with the worker's traceback
             bar.update()
     bar.close()
     joints, seconds = {}, {}

@@ -28,7 +28,13 @@ def _fmt(cell: dict, digits: int = 3) -> str:
     v, (lo, hi) = cell["value"], cell["ci95"]
     if not np.isfinite(v):
         return "n/a"
+    if cell.get("resolvable") is False:
+        return f"{v:.{digits}f} [one case per cell: no interval]"
     return f"{v:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def _detectable(diff: dict) -> str:
+    return "n/a (one case per cell)" if diff.get("detectable") is None else f"±{diff['detectable']:.4f}"
 
 
 def markdown_tables(results: dict) -> str:
@@ -50,10 +56,12 @@ def markdown_tables(results: dict) -> str:
               "|---|---|---|---|---|---|---|"]
     for c in results["claims"]:
         lines.append(f"| {c['claim']} | {c['metric']} | {c['paper']} | {_fmt(c['difference'], 4)} | "
-                     f"±{c['difference']['detectable']:.4f} | {c['joint_settings_in_direction']} | **{c['verdict']}** |")
+                     f"{_detectable(c['difference'])} | {c['joint_settings_in_direction']} | **{c['verdict']}** |")
     lines += ["", "\"Detectable\": the smallest true difference that this many cases would show as significant "
               "80 % of the time (two-sided 5 %; 2.8 paired-bootstrap standard errors). A verdict \"not significant\" "
-              "on a difference below it says that the sample is too small to tell, not that there is no difference."]
+              "on a difference below it says that the sample is too small to tell, not that there is no difference. "
+              "The intervals are plain percentile bootstraps within each (joint, density) cell; with five cases per "
+              "cell they understate the standard error by about a tenth (sqrt(4/5))."]
     lines += ["", "Departures from the paper's protocol: " + "; ".join(results["departures"]) + "."]
     return "\n".join(lines) + "\n"
 

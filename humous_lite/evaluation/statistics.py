@@ -54,7 +54,17 @@ def _resample(rows: np.ndarray, density: np.ndarray, rng, group: np.ndarray | No
 
 
 def _interval(samples) -> list[float]:
+    samples = np.asarray(samples, dtype=float)
+    if np.isnan(samples).all():  # a statistic undefined on these cases (diversity of one motion)
+        return [float("nan"), float("nan")]
     return [float(np.nanpercentile(samples, 2.5)), float(np.nanpercentile(samples, 97.5))]
+
+
+def resolvable(rows: np.ndarray, density: np.ndarray, group: np.ndarray | None = None) -> bool:
+    """Whether every stratum of the row holds at least two cases: with one, every resample is the row
+    itself, and its interval (zero wide) says nothing about the spread."""
+    key = density[rows] if group is None else np.array([f"{g}|{d}" for g, d in zip(group[rows], density[rows])])
+    return bool(len(rows)) and int(np.unique(key, return_counts=True)[1].min()) >= 2
 
 
 def summarize(per: dict, rows: np.ndarray, density: np.ndarray, boot: int = 1000, seed: int = 0,
@@ -63,10 +73,12 @@ def summarize(per: dict, rows: np.ndarray, density: np.ndarray, boot: int = 1000
     value and bootstrap 95 % interval, the row's own cases resampled within their strata."""
     rng = np.random.default_rng(seed)
     draws = [_resample(rows, density, rng, group) for _ in range(boot)]
+    ok = resolvable(rows, density, group)
     out = {}
     for metric in COLUMNS + EXTRA:
         value = _statistic(metric, per, rows, density, group)
-        out[metric] = {"value": value, "ci95": _interval([_statistic(metric, per, r, density, group) for r in draws])}
+        out[metric] = {"value": value, "ci95": _interval([_statistic(metric, per, r, density, group) for r in draws]),
+                       "resolvable": ok}
     out["n"] = int(len(rows))
     return out
 
@@ -84,11 +96,16 @@ def paired_difference(per_a: dict, per_b: dict, metric: str, rows: np.ndarray, d
     diff = per_a[metric] - per_b[metric]
     value = _row_mean(diff, rows, density, group)
     samples = [_row_mean(diff, r, density, group) for r in (_resample(rows, density, rng, group) for _ in range(boot))]
-    return {"value": value, "ci95": _interval(samples), "detectable": float(DETECTABLE_SE * np.std(samples))}
+    ok = resolvable(rows, density, group)
+    return {"value": value, "ci95": _interval(samples), "resolvable": ok,
+            "detectable": float(DETECTABLE_SE * np.std(samples)) if ok else None}
 
 
 def verdict(diff: dict, lower_is_better: bool) -> str:
-    """"holds", "holds (not significant)", "does not hold" or "reversed" for better - worse = ``diff``."""
+    """"holds", "holds (not significant)", "does not hold" or "reversed" for better - worse = ``diff``;
+    "undecidable" when a stratum has a single case (no interval to judge by)."""
+    if diff.get("resolvable") is False:
+        return "undecidable (one case per cell)"
     lo, hi = diff["ci95"]
     sign = -1 if lower_is_better else 1       # the claim: sign * (better - worse) > 0
     v, lo, hi = sign * diff["value"], min(sign * lo, sign * hi), max(sign * lo, sign * hi)
