@@ -193,6 +193,15 @@ def test_readme_tables_are_generated_from_the_stored_results(tmp_path):
         ev.update_readme({}, readme)
 
 
+def test_the_readme_takes_only_the_full_profile(tmp_path):
+    """A smoke run's tables never land in the README's results:full block or RESULTS.md."""
+    readme = tmp_path / "README.md"
+    readme.write_text("intro\n" + ev.README_BEGIN + "\nold\n" + ev.README_END + "\n")
+    with pytest.raises(ValueError, match="expected the full profile's results .* got the 'smoke' profile's"):
+        ev.update_readme({"profile": {"name": "smoke"}}, readme)
+    assert readme.read_text().count("old") == 1 and not (tmp_path / "RESULTS.md").exists()
+
+
 def test_code_version_follows_the_generating_code(tmp_path):
     """A stored chunk's fingerprint includes the code that made it: editing refinement changes the version."""
     import shutil

@@ -14,8 +14,7 @@ from ..atomic import atomic_path, write_text
 from ..paths import REPO
 from .protocol import ALL_METHODS, COLUMNS, TABLE1
 
-#: Table 1's row names beside the joints
-SETTING_LABELS = {"All": "**All** (mean of the six)", "all_at_once": "all six at once (beyond the paper)"}
+_NUMBERS = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five", 6: "six"}
 LABELS = {"ours": "Ours (HuMouS)", "ours_paper_loss": "Ours, paper's loss (no foot term)",
           "omnicontrol_lite": "OmniControl-lite", "dno_lite": "DNO-lite", "no_cycle": "w/o cycle",
           "no_spatial": "w/o spatial", "no_initialization": "w/o initialization",
@@ -34,7 +33,30 @@ def _fmt(cell: dict, digits: int = 3) -> str:
 
 
 def _detectable(diff: dict) -> str:
-    return "n/a (one case per cell)" if diff.get("detectable") is None else f"±{diff['detectable']:.4f}"
+    # a magnitude in the metric's unit, not an interval's half-width
+    return "n/a (one case per cell)" if diff.get("detectable") is None else f"{diff['detectable']:.4f}"
+
+
+def _single_joints(results: dict) -> str:
+    """How many single-joint rows "All" averages, in words (six in the paper's protocol)."""
+    n = len([j for j in results["profile"]["joints"] if j != "all"])
+    return _NUMBERS.get(n, str(n))
+
+
+def _setting_label(results: dict, setting: str) -> str:
+    """Table 1's row name beside a joint setting."""
+    n = _single_joints(results)
+    return {"All": f"**All** (mean of the {n})", "all_at_once": f"all {n} at once (beyond the paper)"}.get(
+        setting, setting.replace("_", " "))
+
+
+def _bootstrap_note(results: dict) -> str:
+    """What the per-cell percentile bootstrap leaves out at this profile's cell size."""
+    n = results["profile"]["samples_per_cell"]
+    if n is None or n < 2:
+        return ""
+    return (f" With {n} cases per cell they understate the standard error by a factor of about "
+            f"sqrt({n - 1}/{n}) = {((n - 1) / n) ** 0.5:.2f}.")
 
 
 def markdown_tables(results: dict) -> str:
@@ -44,9 +66,9 @@ def markdown_tables(results: dict) -> str:
     for setting in next(iter(results["table1"].values())):
         for m, by in results["table1"].items():
             c = by[setting]
-            label = SETTING_LABELS.get(setting, setting.replace("_", " "))
+            label = _setting_label(results, setting)
             lines.append(f"| {LABELS[m]} | {label} | " + " | ".join(_fmt(c[k]) for k in COLUMNS) + " |")
-    lines += ["", "### Table 2 (this package, \"All\": the mean of the six single-joint rows)", "",
+    lines += ["", f"### Table 2 (this package, \"All\": the mean of the {_single_joints(results)} single-joint rows)", "",
               "| Variant | R-precision (top 3) | Diversity | Foot skating | Traj. err. (50 cm) | Loc. err. (50 cm) | Avg. err. (m) |",
               "|" + "---|" * 7]
     for m, c in results["table2"].items():
@@ -60,8 +82,7 @@ def markdown_tables(results: dict) -> str:
     lines += ["", "\"Detectable\": the smallest true difference that this many cases would show as significant "
               "80 % of the time (two-sided 5 %; 2.8 paired-bootstrap standard errors). A verdict \"not significant\" "
               "on a difference below it says that the sample is too small to tell, not that there is no difference. "
-              "The intervals are plain percentile bootstraps within each (joint, density) cell; with five cases per "
-              "cell they understate the standard error by about a tenth (sqrt(4/5))."]
+              "The intervals are plain percentile bootstraps within each (joint, density) cell." + _bootstrap_note(results)]
     lines += ["", "Departures from the paper's protocol: " + "; ".join(results["departures"]) + "."]
     return "\n".join(lines) + "\n"
 
@@ -144,7 +165,10 @@ README_END = "<!-- /results:full -->"
 
 def _provenance(results: dict) -> str:
     p = results["profile"]
-    return (f"Measured with `humous reproduce --profile {p['name']}` on {results['machine']}, {results['threads']} threads, "
+    workers = results.get("workers", 0)
+    how = (f"`humous reproduce --profile {p['name']} --workers {workers}` on {results['machine']}, {workers} single-thread "
+           f"workers" if workers else f"`humous reproduce --profile {p['name']}` on {results['machine']}, {results['threads']} threads")
+    return (f"Measured with {how}, "
             f"{results['date']}: {results['cases']} cases, {results['wall_seconds'] / 60:.0f} minutes. "
             f"Values are density averages with bootstrap 95 % intervals; plots in `results/{p['name']}/`.")
 
@@ -153,7 +177,7 @@ def readme_block(results: dict) -> str:
     """The README's results section: provenance, the "All" rows of both tables, the claims and the
     departures; every joint is in RESULTS.md (:func:`results_page`)."""
     head = "| Method | R-precision (top 3) | Diversity | Foot skating | Traj. err. (50 cm) | Loc. err. (50 cm) | Avg. err. (m) |"
-    lines = [README_BEGIN, _provenance(results), "", "#### Table 1, \"All\" (the mean of the six single-joint rows)", "",
+    lines = [README_BEGIN, _provenance(results), "", f"#### Table 1, \"All\" (the mean of the {_single_joints(results)} single-joint rows)", "",
              head, "|" + "---|" * 7]
     for m, by in results["table1"].items():
         lines.append(f"| {LABELS[m]} | " + " | ".join(_fmt(by["All"][k]) for k in COLUMNS) + " |")
@@ -167,9 +191,12 @@ def readme_block(results: dict) -> str:
 
 
 def results_page(results: dict) -> str:
-    """RESULTS.md: the provenance and every table (:func:`markdown_tables`)."""
+    """RESULTS.md: the provenance, every table (:func:`markdown_tables`) and the two plots."""
+    where = f"results/{results['profile']['name']}"
+    plots = (f"\n## Plots\n\n![Average error against keyframe density]({where}/error_vs_density.png)\n\n"
+             f"![Foot skating against control error]({where}/skating_vs_error.png)\n")
     return ("# Results\n\n<!-- generated by `humous reproduce --profile full --update-readme`; do not edit -->\n\n"
-            + _provenance(results) + "\n\n" + markdown_tables(results))
+            + _provenance(results) + "\n\n" + markdown_tables(results) + plots)
 
 
 def update_readme(results: dict, readme: str | os.PathLike = REPO / "README.md") -> Path:
@@ -179,6 +206,9 @@ def update_readme(results: dict, readme: str | os.PathLike = REPO / "README.md")
     text = path.read_text()
     if README_BEGIN not in text or README_END not in text:
         raise ValueError(f"readme: {path} has no generated block; add the two marker lines\n{README_BEGIN}\n{README_END}")
+    if results["profile"]["name"] != "full":  # the block and RESULTS.md hold the full profile, whatever ran last
+        raise ValueError(f"results: expected the full profile's results for {path}'s block and RESULTS.md, "
+                         f"got the {results['profile']['name']!r} profile's")
     a, b = text.index(README_BEGIN), text.index(README_END) + len(README_END)
     write_text(path.parent / "RESULTS.md", results_page(results))
     write_text(path, text[:a] + readme_block(results) + text[b:])
