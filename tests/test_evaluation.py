@@ -104,6 +104,40 @@ def test_reproduce_workers_reach_the_evaluation(monkeypatch, capsys):
     assert "workers: expected an integer >= 1, got 0" in capsys.readouterr().err
 
 
+def test_reproduce_scheduler_connects_to_an_existing_cluster(monkeypatch):
+    """``humous reproduce --scheduler ADDRESS`` hands evaluate() a client of the cluster at that address (here
+    an in-process one, standing in for a cluster that dask-jobqueue started)."""
+    distributed = pytest.importorskip("distributed")
+    from humous_lite import cli, evaluation
+    seen = {}
+
+    def fake(profile, client=None, **kw):
+        seen.update(address=client.scheduler.address, workers=len(client.scheduler_info()["workers"]))
+        return {"cases": 0, "generation_seconds": {}, "wall_seconds": 0.0, "claims": []}
+    monkeypatch.setattr(evaluation, "evaluate", fake)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        assert cli.main(["reproduce", "--profile", "smoke", "--scheduler", cluster.scheduler_address]) == 0
+        assert seen == {"address": cluster.scheduler_address, "workers": 1}
+
+
+def test_the_cost_estimate_counts_what_is_left_to_make():
+    """Sample-iterations = refined cases x iterations over the chunks still to make; minutes follow from the
+    timed seconds per sample-iteration, and perfect scaling divides them by the workers."""
+    from humous_lite import zoo
+    from humous_lite.baselines import METHODS
+    profile = ev.PROFILES["smoke"]
+    cases = ev.load_cases(profile, zoo.load_evaluator().meta["train_config"]["data"])
+    refining = [m for m in profile.methods if METHODS[m][1] == "refine"]
+    todo = [(m, idx) for m in profile.methods for idx in ev.chunks(cases, profile.chunk)]
+    c = ev.cost_estimate(profile, cases, todo, workers=2)
+    assert c["pending_sample_iterations"] == len(refining) * len(cases["caption"]) * profile.refine.steps
+    assert c["seconds_per_sample_iteration"] > 0 and c["refining_methods"] == len(refining)
+    assert c["serial_minutes"] == pytest.approx(c["pending_sample_iterations"] * c["seconds_per_sample_iteration"] / 60, rel=0.01, abs=0.1)
+    assert c["perfect_scaling_minutes"] == pytest.approx(c["serial_minutes"] / 2, abs=0.1)
+    half = ev.cost_estimate(profile, cases, [t for t in todo if t[0] == refining[0]])
+    assert half["pending_sample_iterations"] == len(cases["caption"]) * profile.refine.steps
+
+
 def test_data_on_another_scale_is_refused(tmp_path):
     """``--data``: a folder whose Mean/Std are not the checkpoints' is refused by name (the data stub has its own)."""
     from humous_lite.data import stub_path
