@@ -11,7 +11,8 @@ from humous_lite.seeding import as_seeds, randn_tensor, sample_seeds
 
 CAPTIONS = ["a person walks forward", "a person jumps", "a person waves with the right hand"]
 LENGTHS = [24, 40, 16]  # unequal, so that padding differs between a batch and a sample alone
-ATOL = 1e-4             # metres: batched matmuls may sum in another order
+ATOL = 1e-4             # metres: batched matmuls may sum in another order (measured gaps: at most 4.2e-6 m
+                        # over every method of both tables)
 
 
 @pytest.fixture(scope="module")
@@ -92,4 +93,4 @@ def test_every_method_gives_a_case_the_same_motion_alone_or_in_a_mixed_batch(met
         alone = generate(method, [CAPTIONS[i]], [m], Hint(hint.positions[i:i + 1, :m], hint.mask[i:i + 1, :m]),
                          cfg, seed=seeds[i:i + 1])
         gap = float((alone[0] - batch[i, :m]).abs().max())
-        assert gap < 1e-3, (method, i, gap)
+        assert gap < ATOL, (method, i, gap)
