@@ -65,8 +65,20 @@ def _scene(r: dict) -> str:
     return text
 
 
+def _guidance_scale(r: dict) -> str:
+    ps, pb = r["per_sample"], r["per_batch"]
+    rows = [[f"{d} %" if int(d) > 5 else d, f"{ps['avg_err_by_density'][d]:.3f}", f"{pb['avg_err_by_density'][d]:.3f}"]
+            for d in ps["avg_err_by_density"]]
+    rows.append(["**All** (the single joints)", f"**{ps['avg_err_all']:.3f}**", f"**{pb['avg_err_all']:.3f}**"])
+    if ps["avg_err_all_at_once"] is not None:
+        rows.append(["all joints at once", f"{ps['avg_err_all_at_once']:.3f}", f"{pb['avg_err_all_at_once']:.3f}"])
+    return (f"OmniControl-lite on the {r['profile']} profile's {r['cases']} cases; average error in metres:\n\n"
+            + _table(["keyframes", "scale per sample (OmniControl's)", "scale per batch"], rows))
+
+
 #: benchmark script -> how its JSON becomes markdown
-RENDERERS = {"bench_mdm.py": _mdm, "bench_control.py": _control, "bench_scene.py": _scene}
+RENDERERS = {"bench_mdm.py": _mdm, "bench_control.py": _control, "bench_scene.py": _scene,
+             "bench_omnicontrol_scale.py": _guidance_scale}
 
 
 def render(record: dict) -> str:
