@@ -2,6 +2,7 @@
 
     python benchmarks/bench_evaluation_speed.py                       # every setting below, as JSON
     python benchmarks/bench_evaluation_speed.py --frames 64 --batch 12 --iters 2
+    python benchmarks/bench_evaluation_speed.py --frames 64 --batch 12 --parts   # what an iteration is made of
 
 For each (clip length, batch): sample-iterations per second of ``refine`` with the full profile's
 refinement (classifier-free guided DDIM-10 through the spatial model, the reward, the regulariser, the
@@ -66,6 +67,31 @@ def measure(frames: int, batch: int, iters: int) -> dict:
             "fraction_of_matmul": round(achieved / rate, 3)}
 
 
+#: what one refinement iteration is made of: each variant leaves one part out (or halves it)
+PARTS = {"shipped": {}, "one_cfg_pass (cfg_scale 1)": {"cfg_scale": 1.0}, "no_regulariser": {"regularizer": "none"},
+         "no_foot_term": {"skate_weight": 0.0}, "ddim_5_steps": {"ddim_steps": 5}}
+
+
+def parts(frames: int, batch: int, iters: int) -> dict:
+    """Seconds per sample-iteration of the full profile's refinement with each of :data:`PARTS` changed,
+    from the same start (early stopping off): what each part of an iteration costs."""
+    model = zoo.load("spatial_cycle")
+    base = dataclasses.replace(PROFILES["full"].refine, steps=iters, warmup=1, stop_below=0.0)
+    captions, lengths, hint = cases(model, frames, batch)
+    z0 = initial_noise(model, captions, lengths, hint, base, True)
+    refine(model, captions[:1], lengths[:1], hint[:1], dataclasses.replace(base, steps=1), z_init=z0[:1], progress=False)  # warm-up
+    out = {}
+    for name, change in PARTS.items():
+        t = time.perf_counter()
+        refine(model, captions, lengths, hint, dataclasses.replace(base, **change), z_init=z0, progress=False)
+        out[name] = round((time.perf_counter() - t) / (batch * iters), 4)
+    t = time.perf_counter()
+    initial_noise(model, captions, lengths, hint, base, True)
+    out["inversion (once per case and method)"] = round((time.perf_counter() - t) / batch, 4)
+    return {"frames": frames, "batch": batch, "iters": iters, "threads": torch.get_num_threads(),
+            "seconds_per_sample_iteration": out}
+
+
 def layouts(frames: int, batch: int, iters: int) -> dict:
     """Total throughput of one 2-thread process against two 1-thread processes (each with the batch)."""
     def run(threads: int, n: int) -> list[dict]:
@@ -86,10 +112,14 @@ def main():
     ap.add_argument("--batch", type=int, nargs="+", default=[12, 32])
     ap.add_argument("--iters", type=int, default=3)
     ap.add_argument("--layouts", action="store_true", help="also compare thread layouts (at the first frames and batch)")
+    ap.add_argument("--parts", action="store_true", help="only the cost of each part of an iteration (at the first frames and batch)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
         print(json.dumps(measure(args.frames[0], args.batch[0], args.iters)))
+        return
+    if args.parts:
+        emit({"parts": parts(args.frames[0], args.batch[0], args.iters)})
         return
     out = {"settings": [measure(f, b, args.iters) for f in args.frames for b in args.batch]}
     if args.layouts:
