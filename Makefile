@@ -42,7 +42,7 @@ browser-deps:
 test: $(STAMP) browser-deps
 	TQDM_DISABLE=1 MPLBACKEND=Agg $(BIN)/python -m pytest -q -ra
 
-# the paper's Tables 1 and 2 into results/$(PROFILE)/ (full: under an hour on 2 cores; resumable)
+# the paper's Tables 1 and 2 into results/$(PROFILE)/ (full: about 4 hours on 2 cores, see docs/experiments.md; resumable)
 reproduce: $(STAMP)
 	$(BIN)/humous reproduce --profile $(PROFILE)
 

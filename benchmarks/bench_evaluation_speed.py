@@ -43,20 +43,32 @@ def cases(model, frames: int, batch: int):
     return [tb.captions[i] for i in keep], lengths, hint
 
 
+def _loop_seconds(model, captions, lengths, hint, config, z0, iters: int) -> float:
+    """Seconds of ``iters`` iterations of the loop alone: a run of ``iters + 1`` less a run of 1, so that the
+    final no-grad chain that turns the optimised noise into motions (once per run) is not counted."""
+    times = []
+    for steps in (iters + 1, 1):
+        t = time.perf_counter()
+        refine(model, captions, lengths, hint, dataclasses.replace(config, steps=steps), z_init=z0, progress=False)
+        times.append(time.perf_counter() - t)
+    return times[0] - times[1]
+
+
 def measure(frames: int, batch: int, iters: int) -> dict:
     model = zoo.load("spatial_cycle")
-    config = dataclasses.replace(PROFILES["full"].refine, steps=iters, warmup=1, stop_below=0.0)
+    config = dataclasses.replace(PROFILES["full"].refine, warmup=1, stop_below=0.0)
     captions, lengths, hint = cases(model, frames, batch)
     t = time.perf_counter()
     z0 = initial_noise(model, captions, lengths, hint, config, True)
     inversion = time.perf_counter() - t
     refine(model, captions[:1], lengths[:1], hint[:1], dataclasses.replace(config, steps=1), z_init=z0[:1], progress=False)  # warm-up
-    with FlopCounterMode(display=False) as fc:
-        refine(model, captions, lengths, hint, dataclasses.replace(config, steps=1), z_init=z0, progress=False)
-    flops_per_iteration = fc.get_total_flops()
-    t = time.perf_counter()
-    refine(model, captions, lengths, hint, config, z_init=z0, progress=False)
-    seconds = time.perf_counter() - t
+    flops = []
+    for steps in (2, 1):  # one iteration's operations: two less one (the final chain counted once in each)
+        with FlopCounterMode(display=False) as fc:
+            refine(model, captions, lengths, hint, dataclasses.replace(config, steps=steps), z_init=z0, progress=False)
+        flops.append(fc.get_total_flops())
+    flops_per_iteration = flops[0] - flops[1]
+    seconds = _loop_seconds(model, captions, lengths, hint, config, z0, iters)
     rate = max(matmul_gflops() for _ in range(3))
     achieved = flops_per_iteration * iters / seconds / 1e9
     return {"frames": frames, "batch": batch, "iters": iters, "threads": torch.get_num_threads(),
@@ -73,18 +85,15 @@ PARTS = {"shipped": {}, "one_cfg_pass (cfg_scale 1)": {"cfg_scale": 1.0}, "no_re
 
 
 def parts(frames: int, batch: int, iters: int) -> dict:
-    """Seconds per sample-iteration of the full profile's refinement with each of :data:`PARTS` changed,
+    """Seconds per sample-iteration of the full profile's refinement loop with each of :data:`PARTS` changed,
     from the same start (early stopping off): what each part of an iteration costs."""
     model = zoo.load("spatial_cycle")
-    base = dataclasses.replace(PROFILES["full"].refine, steps=iters, warmup=1, stop_below=0.0)
+    base = dataclasses.replace(PROFILES["full"].refine, warmup=1, stop_below=0.0)
     captions, lengths, hint = cases(model, frames, batch)
     z0 = initial_noise(model, captions, lengths, hint, base, True)
     refine(model, captions[:1], lengths[:1], hint[:1], dataclasses.replace(base, steps=1), z_init=z0[:1], progress=False)  # warm-up
-    out = {}
-    for name, change in PARTS.items():
-        t = time.perf_counter()
-        refine(model, captions, lengths, hint, dataclasses.replace(base, **change), z_init=z0, progress=False)
-        out[name] = round((time.perf_counter() - t) / (batch * iters), 4)
+    out = {name: round(_loop_seconds(model, captions, lengths, hint, dataclasses.replace(base, **change), z0, iters)
+                       / (batch * iters), 4) for name, change in PARTS.items()}
     t = time.perf_counter()
     initial_noise(model, captions, lengths, hint, base, True)
     out["inversion (once per case and method)"] = round((time.perf_counter() - t) / batch, 4)

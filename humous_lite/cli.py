@@ -9,6 +9,7 @@
     humous export-html [--executed build/notebooks]        executed notebooks as offline HTML handouts
     humous zoo-train mdm_t2m --profile full --export      retrain a shipped checkpoint from its recipe
     humous reproduce [--profile smoke|full|paper]          the paper's Tables 1 and 2 into results/<profile>/
+        [--workers N | --scheduler ADDRESS] [--data PATH]  on a Dask cluster; on another HumanML3D folder
     humous experiments-page [--check]                      docs/experiments.md's figures from docs/records/*.json
 
 Each subcommand imports what it needs when it runs (lazy imports), so that ``humous --help`` and a
@@ -24,7 +25,7 @@ from pathlib import Path
 from .paths import REPO
 
 # what a mistyped argument raises (the message names it); anything else is a bug and keeps its traceback
-USER_ERRORS = (ValueError, FileExistsError, FileNotFoundError)
+USER_ERRORS = (ValueError, FileExistsError, FileNotFoundError, ConnectionError)
 
 
 def _split_fractions(text: str) -> tuple[float, float, float]:
@@ -142,6 +143,12 @@ def _verify_full(args):
 
 
 def _reproduce(args):
+    if args.update_readme and args.profile != "full":  # refused now, not after the run
+        raise ValueError(f"--update-readme: the README's block holds the full profile's results; got --profile {args.profile}")
+    if args.workers is not None or args.scheduler is not None:
+        import importlib.util
+        if importlib.util.find_spec("distributed") is None:
+            raise ValueError("--workers / --scheduler: Dask distributed is not installed; pip install 'humous_lite[scale]'")
     from .evaluation import evaluate  # lazy: see the module docstring
     from .evaluation.cluster import dask_client
     with dask_client(args.workers, args.scheduler) as client:
@@ -153,7 +160,8 @@ def _reproduce(args):
     print(f"results: {out}  (results.json, table1.csv, table2.csv, tables.md, error_vs_density.png, skating_vs_error.png)")
     if args.update_readme:
         from .evaluation import update_readme  # lazy: see the module docstring
-        print("updated", update_readme(results))
+        readme = update_readme(results)
+        print("updated", readme, "and", readme.parent / "RESULTS.md")
 
 
 def _zoo_train(args):
@@ -227,7 +235,8 @@ def main(argv=None):
     p = sub.add_parser("reproduce", help="the paper's evaluation (Tables 1 and 2) into results/<profile>/; resumable")
     p.add_argument("--profile", choices=("smoke", "full", "paper"), default="full")
     p.add_argument("--out", default=None, help="results folder (default results/<profile>)")
-    p.add_argument("--data", default=None, help="split spec (default: the evaluator's training data)")
+    p.add_argument("--data", default=None, help="a split spec such as synthetic:2000:1 or a HumanML3D folder whose "
+                   "Mean/Std match the checkpoints' (default: the checkpoints' own data)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--workers", type=int, default=None, help="generate on a local Dask cluster of N single-thread workers")
     p.add_argument("--scheduler", default=None, help="generate on an existing Dask cluster (its scheduler's address)")

@@ -57,6 +57,24 @@ def test_all_is_the_mean_of_the_single_joint_rows_with_a_stratified_interval():
     assert 0.02 < d["detectable"] < 0.2  # about 2.8 x 0.1 / sqrt(30)
 
 
+def test_the_bootstrap_is_widened_for_small_cells_to_the_analytic_standard_error():
+    """Five cases per cell: the plain stratified bootstrap spreads a row's mean by sqrt(4/5) of its standard
+    error; the widened one matches the analytic sqrt(sum_h s_h^2 / n_h) / H (s_h with n_h - 1)."""
+    rng = np.random.default_rng(1)
+    joint = np.repeat(["pelvis", "head", "left_wrist"], 10)
+    density = np.tile(np.repeat([1, 100], 5), 3)
+    diff = rng.normal(0, 0.1, 30)
+    a, b = {"avg_err": diff}, {"avg_err": np.zeros(30)}
+    rows = np.arange(30)
+    assert ev.small_strata_factor(rows, density, joint) == pytest.approx(np.sqrt(5 / 4))
+    key = np.array([f"{j}|{d}" for j, d in zip(joint, density)])
+    # "All": the mean over 3 joints of the mean over 2 densities of each cell's mean (1/6 of each cell mean)
+    analytic = np.sqrt(sum(diff[key == k].var(ddof=1) / 5 for k in np.unique(key))) / 6
+    d = ev.paired_difference(a, b, "avg_err", rows, density, boot=4000, group=joint)
+    assert d["detectable"] / ev.DETECTABLE_SE == pytest.approx(analytic, rel=0.06)
+    assert d["detectable"] / ev.DETECTABLE_SE / ev.small_strata_factor(rows, density, joint) < 0.95 * analytic
+
+
 def test_verdicts():
     assert ev.verdict({"value": -0.02, "ci95": [-0.03, -0.01]}, lower_is_better=True) == "holds"
     assert ev.verdict({"value": -0.02, "ci95": [-0.03, 0.01]}, lower_is_better=True) == "holds (not significant)"
@@ -73,6 +91,12 @@ def test_bad_arguments():
         ev.evaluate("huge")
     with pytest.raises(ValueError, match="device: only 'cpu'"):
         ev.evaluate("smoke", device="cuda")
+    from dataclasses import replace
+    smoke = ev.PROFILES["smoke"]
+    with pytest.raises(ValueError, match=r"profile.refine.early_stop_tol: expected 0 in an evaluation .*got 0.01"):
+        ev.evaluate(replace(smoke, refine=replace(smoke.refine, early_stop_tol=0.01)))
+    with pytest.raises(ValueError, match=r"profile.joints: expected at least one single joint besides 'all', got \('all',\)"):
+        ev.evaluate(replace(smoke, joints=("all",)))
 
 
 def test_cluster_arguments_are_checked():
@@ -85,6 +109,17 @@ def test_cluster_arguments_are_checked():
             pass
     with dask_client() as client:
         assert client is None   # the serial run
+    pytest.importorskip("distributed")
+    with pytest.raises(ConnectionError, match=r"^scheduler: no Dask scheduler answered at 'tcp://127.0.0.1:9' within 2 s"), \
+            dask_client(scheduler="tcp://127.0.0.1:9", timeout=2):
+        pass
+
+
+def test_reproduce_refuses_update_readme_for_another_profile_before_running(monkeypatch, capsys):
+    from humous_lite import cli, evaluation
+    monkeypatch.setattr(evaluation, "evaluate", lambda *a, **k: pytest.fail("ran the evaluation"))
+    assert cli.main(["reproduce", "--profile", "smoke", "--update-readme"]) == 2
+    assert "--update-readme: the README's block holds the full profile's results; got --profile smoke" in capsys.readouterr().err
 
 
 def test_reproduce_workers_reach_the_evaluation(monkeypatch, capsys):
@@ -112,12 +147,14 @@ def test_reproduce_scheduler_connects_to_an_existing_cluster(monkeypatch):
     seen = {}
 
     def fake(profile, client=None, **kw):
-        seen.update(address=client.scheduler.address, workers=len(client.scheduler_info()["workers"]))
+        seen.update(address=client.scheduler.address, workers=len(client.scheduler_info()["workers"]),
+                    run_by=evaluation._run_by(client))
         return {"cases": 0, "generation_seconds": {}, "wall_seconds": 0.0, "claims": []}
     monkeypatch.setattr(evaluation, "evaluate", fake)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
         assert cli.main(["reproduce", "--profile", "smoke", "--scheduler", cluster.scheduler_address]) == 0
-        assert seen == {"address": cluster.scheduler_address, "workers": 1}
+        assert seen == {"address": cluster.scheduler_address, "workers": 1,
+                        "run_by": {"kind": "scheduler", "workers": 1, "scheduler": cluster.scheduler_address}}
 
 
 def test_the_cost_estimate_counts_what_is_left_to_make():
@@ -141,7 +178,7 @@ def test_the_cost_estimate_counts_what_is_left_to_make():
 def test_data_on_another_scale_is_refused(tmp_path):
     """``--data``: a folder whose Mean/Std are not the checkpoints' is refused by name (the data stub has its own)."""
     from humous_lite.data import stub_path
-    with pytest.raises(ValueError, match=r"^data: .*Mean.npy / Std.npy differ .*'spatial_cycle'"):
+    with pytest.raises(ValueError, match=r"^data: .*Mean.npy / Std.npy differ .*the checkpoint '\w+'"):
         ev.check_statistics(str(stub_path()))
     with pytest.raises(FileNotFoundError, match=r"^data: expected a HumanML3D folder with Mean.npy"):
         ev.check_statistics(str(tmp_path))
@@ -199,15 +236,35 @@ def test_a_two_worker_dask_cluster_gives_the_serial_results(smoke, tmp_path):
             distributed.Client(cluster) as client:
         par = ev.evaluate("smoke", out=tmp_path, progress=False, client=client)
     assert par["workers"] == 2 and res["workers"] == 0
+    assert par["run_by"] == {"kind": "local cluster", "workers": 2, "scheduler": None} and res["run_by"]["kind"] == "serial"
     for m in ev.PROFILES["smoke"].methods:
         a, b = (np.load(d / "partial" / f"{m}-000.npz")["joints"] for d in (out, tmp_path))
         np.testing.assert_allclose(b, a, atol=1e-5, err_msg=m)
-    for m, rows in res["table1"].items():
-        for setting, cols in rows.items():
-            for metric, v in cols.items():
-                if isinstance(v, dict):
-                    assert par["table1"][m][setting][metric]["value"] == pytest.approx(v["value"], abs=1e-4), (m, setting, metric)
+    rows = [(("table1", m, s), cols) for m, by in res["table1"].items() for s, cols in by.items()]
+    rows += [(("table2", m), cols) for m, cols in res["table2"].items()]
+    for where, cols in rows:
+        other = par[where[0]][where[1]] if len(where) == 2 else par[where[0]][where[1]][where[2]]
+        for metric, v in cols.items():
+            if isinstance(v, dict):
+                got = other[metric]
+                assert got["value"] == pytest.approx(v["value"], abs=1e-4, nan_ok=True), (where, metric)
+                assert got["ci95"] == pytest.approx(v["ci95"], abs=1e-4, nan_ok=True), (where, metric)
     assert [c["verdict"] for c in par["claims"]] == [c["verdict"] for c in res["claims"]]
+
+
+def test_every_departure_is_in_one_list_and_the_readme_states_each(smoke):
+    """t_thre, the inversion's start, the foot term and Eq. 10's junction target in the package's list, the
+    iteration count in the profile's; the README's block states all of them in those words."""
+    from humous_lite.departures import departures
+    d = departures()
+    assert {"t_thre", "inversion_start", "foot_term", "junction_target", "stop_below"} <= set(d)
+    full = ev.departures(ev.PROFILES["full"])
+    assert "40 refinement iterations (paper: 400), warm-up 10" in full
+    assert {d["t_thre"], d["inversion_start"], d["foot_term"], d["stop_below"]} <= set(full)
+    _, res = smoke
+    block = ev.readme_block(res)
+    for sentence in list(d.values()) + res["departures"]:
+        assert sentence in block, sentence
 
 
 def test_readme_tables_are_generated_from_the_stored_results(tmp_path):

@@ -86,7 +86,9 @@ def test_every_method_gives_a_case_the_same_motion_alone_or_in_a_mixed_batch(met
     """Nothing couples the samples of a batch: not the noise, OmniControl's scale, the regularisers' draws,
     per-sample stopping or padding. Cases of three lengths and densities (1 keyframe beside a dense one)."""
     hint = _hints(LENGTHS, [1, 100, 5])
-    cfg = RefineConfig(steps=3, warmup=1, ddim_steps=3, stop_below=0.02)  # a sample may leave the batch early
+    # at 0.4 m the 5-keyframe case leaves every refining method's batch after the first iteration while the
+    # others go on (measured), so per-sample stopping is part of what is compared
+    cfg = RefineConfig(steps=3, warmup=1, ddim_steps=3, stop_below=0.4)
     seeds = [3, 4, 5]
     batch = generate(method, CAPTIONS, LENGTHS, hint, cfg, seed=seeds)
     for i, m in enumerate(LENGTHS):

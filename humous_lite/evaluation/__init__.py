@@ -58,6 +58,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .. import zoo
+from ..baselines import METHODS
 from ..data.spec import resolve_data
 from ..metrics import frechet_distance, multimodal_distance, r_precision_per_sample  # noqa: F401 (re-exported)
 from .generation import GENERATING_CODE, PACKAGE, code_version, cost_estimate, generate_all, pending  # noqa: F401
@@ -66,30 +67,34 @@ from .protocol import (ALL_METHODS, CLAIMS, COLUMNS, DENSITIES, EXTRA, JOINT_SET
                        load_cases)
 from .reports import (LABELS, README_BEGIN, README_END, REPO, markdown_tables, plot, readme_block,  # noqa: F401
                       results_page, update_readme, write_outputs)
-from .statistics import (_density_mean, paired_difference, paper_holds, per_sample_metrics, summarize,  # noqa: F401
-                         verdict)
+from .statistics import (DETECTABLE_SE, _density_mean, paired_difference, paper_holds, per_sample_metrics,  # noqa: F401
+                         small_strata_factor, summarize, verdict)
 
 __all__ = ["evaluate", "frechet_distance", "multimodal_distance", "r_precision_per_sample", "GENERATING_CODE", "PACKAGE",
            "code_version", "cost_estimate", "check_statistics", "generate_all", "ALL_METHODS", "CLAIMS", "COLUMNS", "DENSITIES", "EXTRA", "JOINT_SETTINGS",
            "LEARNING", "LOWER_IS_BETTER", "PAPER_TABLES", "PROFILES", "TABLE1", "TABLE2", "Profile", "cells", "chunks",
            "departures", "load_cases", "LABELS", "README_BEGIN", "README_END", "REPO", "markdown_tables", "plot",
            "readme_block", "results_page", "update_readme", "write_outputs", "paired_difference", "paper_holds",
-           "per_sample_metrics", "summarize", "verdict"]
+           "per_sample_metrics", "summarize", "verdict", "DETECTABLE_SE", "small_strata_factor"]
 
 
-def check_statistics(data: str, names=("spatial_cycle", "mdm_t2m")) -> None:
-    """Refuse a dataset whose Mean.npy / Std.npy are not the ones the checkpoints ``names`` normalise with:
-    their motions would be read on another scale (``data``: a spec or a HumanML3D folder)."""
+def check_statistics(data: str, names=None) -> None:
+    """Refuse a dataset whose Mean.npy / Std.npy are not the ones the checkpoints ``names`` (default: every
+    checkpoint of the protocol's methods, and the evaluator) normalise with: their motions would be read on
+    another scale (``data``: a spec or a HumanML3D folder)."""
     root = resolve_data(data)
     for f in ("Mean.npy", "Std.npy"):
         if not (root / f).is_file():
             raise FileNotFoundError(f"data: expected a HumanML3D folder with {f}, got {root} without one")
     mean, std = np.load(root / "Mean.npy"), np.load(root / "Std.npy")
+    if names is None:
+        names = sorted({METHODS[m][0] for m in ALL_METHODS}) + ["evaluator"]
     for name in names:
-        norm = zoo.load(name).normalizer
+        norm = (zoo.load_evaluator() if name == "evaluator" else zoo.load(name)).normalizer
         ref_mean, ref_std = np.asarray(norm.mean, dtype=np.float64), np.asarray(norm.std, dtype=np.float64)
-        if mean.shape != ref_mean.shape:
-            raise ValueError(f"data: {root}'s Mean.npy has shape {mean.shape}; the checkpoint {name!r} expects {ref_mean.shape}")
+        for f, got, want in (("Mean.npy", mean, ref_mean), ("Std.npy", std, ref_std)):
+            if got.shape != want.shape:
+                raise ValueError(f"data: {root}'s {f} has shape {got.shape}; the checkpoint {name!r} expects {want.shape}")
         gap = max(float(np.abs(mean - ref_mean).max()), float(np.abs(std - ref_std).max()))
         if gap > 1e-4 * max(1.0, float(np.abs(ref_std).max())):
             raise ValueError(f"data: {root}'s Mean.npy / Std.npy differ from those the checkpoint {name!r} was trained with "
@@ -97,11 +102,24 @@ def check_statistics(data: str, names=("spatial_cycle", "mdm_t2m")) -> None:
                              "checkpoints' data, or retrain the checkpoints on this folder")
 
 
+def _run_by(client) -> dict:
+    """How the chunks were generated: here (serial), on a local cluster this run started, or on an existing
+    one (its scheduler's address)."""
+    if client is None:
+        return {"kind": "serial", "workers": 0}
+    workers = len(client.scheduler_info()["workers"])
+    local = getattr(client, "cluster", None) is not None
+    return {"kind": "local cluster" if local else "scheduler", "workers": workers,
+            "scheduler": None if local else client.scheduler.address}
+
+
 def evaluate(profile: str | Profile = "full", out=None, data: str | None = None, progress: bool = True,
              device: str = "cpu", client=None) -> dict:
     """Run the protocol for ``profile`` and write its results under ``out`` (default ``results/<profile>``).
 
-    ``data``: the split spec (default: the one the shipped evaluator and models were trained on).
+    ``data``: a split spec such as ``"synthetic:2000:1"`` or a HumanML3D folder (default: the spec the shipped
+    evaluator and models were trained on); a folder whose Mean/Std are not the checkpoints' is refused
+    (:func:`check_statistics`).
     ``device``: only ``"cpu"`` for now (the samplers create their tensors on the CPU). ``client``: a
     Dask ``distributed.Client`` whose workers generate the chunks (:func:`generate_all`); the default runs
     them here, one after another. Returns the results dict that is also written to ``results.json``."""
@@ -117,12 +135,14 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
     unknown = sorted(set(profile.methods) - set(ALL_METHODS))
     if unknown:
         raise ValueError(f"profile.methods: expected names from {list(ALL_METHODS)}, got {unknown}")
+    if not [j for j in profile.joints if j != "all"]:  # "All" and the claims are means over single joints
+        raise ValueError(f"profile.joints: expected at least one single joint besides 'all', got {profile.joints}")
     t0 = time.time()
     out = Path(out) if out is not None else REPO / "results" / profile.name
     out.mkdir(parents=True, exist_ok=True)
     evaluator = zoo.load_evaluator()
     data = data or evaluator.meta["train_config"]["data"]
-    check_statistics(data)
+    check_statistics(data, sorted({METHODS[m][0] for m in profile.methods}) + ["evaluator"])
     cases = load_cases(profile, data)
     with torch.no_grad():
         cases["text_emb"] = evaluator.embed_text(cases["caption"]).numpy()
@@ -146,29 +166,38 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
     one = where(joint != "all")                              # the single-joint cases
     t1 = [m for m in TABLE1 if m in per] + ["real"]
     t2 = [m for m in TABLE2 + LEARNING if m in per] + ["real"]
+    n_rows = (len(t1) * (len(single) + 1 + ("all" in profile.joints)) + len(t2)
+              + (len(profile.methods) + 1) * len(profile.densities))
+    bar = tqdm(total=n_rows, desc="bootstrap intervals", disable=not progress)
+
+    def row(*a, **k):  # about 150 rows of 1,000 resamples each in the full profile: a bar, row by row
+        bar.update()
+        return summarize(*a, **k)
 
     def table1_rows(p):
-        out = {s: summarize(p, where(joint == s), density) for s in single}
-        out["All"] = summarize(p, one, density, group=joint)
+        out = {s: row(p, where(joint == s), density) for s in single}
+        out["All"] = row(p, one, density, group=joint)
         if "all" in profile.joints:
-            out["all_at_once"] = summarize(p, where(joint == "all"), density)
+            out["all_at_once"] = row(p, where(joint == "all"), density)
         return out
     results = {
         "profile": profile.to_dict(), "data": data, "cases": len(density), "machine": zoo._this_machine(),
         "threads": torch.get_num_threads(),
         "workers": len(client.scheduler_info()["workers"]) if client is not None else 0,   # 0: the serial run
+        "run_by": _run_by(client),
         "date": time.strftime("%Y-%m-%d"), "departures": departures(profile),
         "generation_seconds": {m: round(v, 1) for m, v in gen["seconds"].items()},
         "table1": {m: table1_rows(per[m]) for m in t1},
-        "table2": {m: summarize(per[m], one, density, group=joint) for m in t2},
-        "by_density": {m: {str(d): summarize(per[m], where((density == d) & (joint != "all")), density, group=joint)
+        "table2": {m: row(per[m], one, density, group=joint) for m in t2},
+        "by_density": {m: {str(d): row(per[m], where((density == d) & (joint != "all")), density, group=joint)
                            for d in profile.densities} for m in list(profile.methods) + ["real"]},
         "embedding": {m: {"multimodal_distance": multimodal_distance(cases["text_emb"], per[m]["embedding"]),
                           "fid_vs_real": frechet_distance(per["real"]["embedding"], per[m]["embedding"])}
                       for m in profile.methods},
         "claims": [],
     }
-    for cid, text, metric, better, worse, paper_rows in CLAIMS:
+    bar.close()
+    for cid, text, metric, better, worse, paper_rows in tqdm(CLAIMS, desc="claims", disable=not progress):
         if better not in per or worse not in per:
             continue
         diff = paired_difference(per[better], per[worse], metric, one, density, group=joint)  # on "All"

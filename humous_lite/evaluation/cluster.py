@@ -36,6 +36,10 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, timeou
             client.wait_for_workers(workers, timeout=timeout)
             yield client
     else:
-        with Client(scheduler, timeout=timeout) as client:
+        try:
+            client = Client(scheduler, timeout=timeout)
+        except OSError as e:  # distributed's "Timed out trying to connect", a refused connection
+            raise ConnectionError(f"scheduler: no Dask scheduler answered at {scheduler!r} within {timeout:g} s ({e})") from e
+        with client:
             client.wait_for_workers(1, timeout=timeout)
             yield client

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..atomic import atomic_path, write_text
 from ..paths import REPO
+from ..departures import departures as package_departures
 from .protocol import ALL_METHODS, COLUMNS, TABLE1
 
 _NUMBERS = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five", 6: "six"}
@@ -51,12 +52,13 @@ def _setting_label(results: dict, setting: str) -> str:
 
 
 def _bootstrap_note(results: dict) -> str:
-    """What the per-cell percentile bootstrap leaves out at this profile's cell size."""
+    """How the per-cell percentile bootstrap is corrected at this profile's cell size."""
     n = results["profile"]["samples_per_cell"]
     if n is None or n < 2:
         return ""
-    return (f" With {n} cases per cell they understate the standard error by a factor of about "
-            f"sqrt({n - 1}/{n}) = {((n - 1) / n) ** 0.5:.2f}.")
+    return (f" Resampling {n} cases per cell spreads a mean by sqrt({n - 1}/{n}) = {((n - 1) / n) ** 0.5:.2f} of its "
+            f"standard error, so intervals and detectable differences are widened by sqrt({n}/{n - 1}) = "
+            f"{(n / (n - 1)) ** 0.5:.2f} around the estimate.")
 
 
 def markdown_tables(results: dict) -> str:
@@ -82,7 +84,7 @@ def markdown_tables(results: dict) -> str:
     lines += ["", "\"Detectable\": the smallest true difference that this many cases would show as significant "
               "80 % of the time (two-sided 5 %; 2.8 paired-bootstrap standard errors). A verdict \"not significant\" "
               "on a difference below it says that the sample is too small to tell, not that there is no difference. "
-              "The intervals are plain percentile bootstraps within each (joint, density) cell." + _bootstrap_note(results)]
+              "The intervals are percentile bootstraps within each (joint, density) cell." + _bootstrap_note(results)]
     lines += ["", "Departures from the paper's protocol: " + "; ".join(results["departures"]) + "."]
     return "\n".join(lines) + "\n"
 
@@ -165,11 +167,19 @@ README_END = "<!-- /results:full -->"
 
 def _provenance(results: dict) -> str:
     p = results["profile"]
-    workers = results.get("workers", 0)
-    how = (f"`humous reproduce --profile {p['name']} --workers {workers}` on {results['machine']}, {workers} single-thread "
-           f"workers" if workers else f"`humous reproduce --profile {p['name']}` on {results['machine']}, {results['threads']} threads")
-    return (f"Measured with {how}, "
-            f"{results['date']}: {results['cases']} cases, {results['wall_seconds'] / 60:.0f} minutes. "
+    run = results.get("run_by") or {"kind": "local cluster" if results.get("workers") else "serial",
+                                     "workers": results.get("workers", 0)}
+    cmd = f"humous reproduce --profile {p['name']}"
+    if run["kind"] == "serial":
+        how = f"`{cmd}` on {results['machine']}, {results['threads']} threads"
+    elif run["kind"] == "local cluster":
+        how = f"`{cmd} --workers {run['workers']}` on {results['machine']}, {run['workers']} single-thread workers"
+    else:
+        how = f"`{cmd} --scheduler ADDRESS` on a cluster of {run['workers']} workers (the client on {results['machine']})"
+    worker_minutes = sum(results["generation_seconds"].values()) / 60
+    return (f"Measured with {how}, {results['date']}: {results['cases']} cases. Generating them took "
+            f"{worker_minutes:.0f} worker-minutes (every chunk's time, summed over the sessions of a resumed run); "
+            f"the session that finished the run took {results['wall_seconds'] / 60:.0f} minutes. "
             f"Values are density averages with bootstrap 95 % intervals; plots in `results/{p['name']}/`.")
 
 
@@ -186,6 +196,9 @@ def readme_block(results: dict) -> str:
         lines.append(f"| {LABELS[m]} | " + " | ".join(_fmt(c[k]) for k in COLUMNS) + " |")
     full = markdown_tables(results)
     claims = full[full.index("### The paper's claims, here"):].replace("### ", "#### ")
+    rest = [v for v in package_departures().values() if v not in results["departures"]]
+    if rest:  # the package's other departures, so that the README states every one of them
+        claims = claims.rstrip() + "\n\nElsewhere in the package (not the evaluation): " + "; ".join(rest) + "."
     lines += ["", "Every joint and the plots: [RESULTS.md](RESULTS.md).", "", claims.rstrip(), README_END]
     return "\n".join(lines)
 

@@ -49,35 +49,56 @@ def _statistic(metric: str, per: dict, rows: np.ndarray, density: np.ndarray, gr
 def _resample(rows: np.ndarray, density: np.ndarray, rng, group: np.ndarray | None = None) -> np.ndarray:
     """The row's cases drawn with replacement within each stratum of its average: each density, or each
     (joint, density) cell with ``group``."""
-    key = density[rows] if group is None else np.array([f"{g}|{d}" for g, d in zip(group[rows], density[rows])])
+    key = _strata(rows, density, group)
     return np.concatenate([rng.choice(rows[key == k], (key == k).sum()) for k in np.unique(key)])
 
 
-def _interval(samples) -> list[float]:
+def _strata(rows: np.ndarray, density: np.ndarray, group: np.ndarray | None = None) -> np.ndarray:
+    """The stratum of each of the row's cases: its density, or its (joint, density) cell with ``group``."""
+    return density[rows] if group is None else np.array([f"{g}|{d}" for g, d in zip(group[rows], density[rows])])
+
+
+def small_strata_factor(rows: np.ndarray, density: np.ndarray, group: np.ndarray | None = None) -> float:
+    """sqrt(n / (n - 1)) for the row's smallest stratum of n cases (1 when n < 2).
+
+    Resampling n cases with replacement inside a stratum spreads the stratum's mean by sqrt((n - 1) / n)
+    of its standard error (the plug-in variance divides by n, not n - 1): at the protocol's 5 cases per
+    cell, 0.89 of it. The intervals and the detectable differences are widened by this factor around the
+    point estimate so that they are not narrower than the data allow (the rescaling of Rao and Wu, 1988,
+    taken for every stratum at the smallest one's size: the safe side when the sizes differ)."""
+    n = int(np.unique(_strata(rows, density, group), return_counts=True)[1].min()) if len(rows) else 0
+    return float(np.sqrt(n / (n - 1))) if n >= 2 else 1.0
+
+
+def _interval(samples, value: float, factor: float = 1.0) -> list[float]:
+    """The percentile 95 % interval of the bootstrap ``samples``, widened by ``factor`` around ``value``."""
     samples = np.asarray(samples, dtype=float)
     if np.isnan(samples).all():  # a statistic undefined on these cases (diversity of one motion)
         return [float("nan"), float("nan")]
-    return [float(np.nanpercentile(samples, 2.5)), float(np.nanpercentile(samples, 97.5))]
+    lo, hi = np.nanpercentile(samples, 2.5), np.nanpercentile(samples, 97.5)
+    return [float(value + factor * (lo - value)), float(value + factor * (hi - value))]
 
 
 def resolvable(rows: np.ndarray, density: np.ndarray, group: np.ndarray | None = None) -> bool:
     """Whether every stratum of the row holds at least two cases: with one, every resample is the row
     itself, and its interval (zero wide) says nothing about the spread."""
-    key = density[rows] if group is None else np.array([f"{g}|{d}" for g, d in zip(group[rows], density[rows])])
+    key = _strata(rows, density, group)
     return bool(len(rows)) and int(np.unique(key, return_counts=True)[1].min()) >= 2
 
 
 def summarize(per: dict, rows: np.ndarray, density: np.ndarray, boot: int = 1000, seed: int = 0,
               group: np.ndarray | None = None) -> dict:
     """Every column for the row made of the cases ``rows`` (averaged over ``group`` too, when given):
-    value and bootstrap 95 % interval, the row's own cases resampled within their strata."""
+    value and bootstrap 95 % interval, the row's own cases resampled within their strata (the interval
+    widened by :func:`small_strata_factor`)."""
     rng = np.random.default_rng(seed)
     draws = [_resample(rows, density, rng, group) for _ in range(boot)]
     ok = resolvable(rows, density, group)
+    factor = small_strata_factor(rows, density, group)
     out = {}
     for metric in COLUMNS + EXTRA:
         value = _statistic(metric, per, rows, density, group)
-        out[metric] = {"value": value, "ci95": _interval([_statistic(metric, per, r, density, group) for r in draws]),
+        out[metric] = {"value": value, "ci95": _interval([_statistic(metric, per, r, density, group) for r in draws], value, factor),
                        "resolvable": ok}
     out["n"] = int(len(rows))
     return out
@@ -91,19 +112,23 @@ def paired_difference(per_a: dict, per_b: dict, metric: str, rows: np.ndarray, d
                       boot: int = 2000, seed: int = 0, group: np.ndarray | None = None) -> dict:
     """a - b on the same cases, with a paired bootstrap 95 % interval (cases resampled jointly) and the
     smallest difference this sample could detect (``detectable``: 80 % power at a two-sided 5 % level,
-    :data:`DETECTABLE_SE` bootstrap standard errors)."""
+    :data:`DETECTABLE_SE` bootstrap standard errors); both widened by :func:`small_strata_factor`."""
     rng = np.random.default_rng(seed)
     diff = per_a[metric] - per_b[metric]
     value = _row_mean(diff, rows, density, group)
     samples = [_row_mean(diff, r, density, group) for r in (_resample(rows, density, rng, group) for _ in range(boot))]
     ok = resolvable(rows, density, group)
-    return {"value": value, "ci95": _interval(samples), "resolvable": ok,
-            "detectable": float(DETECTABLE_SE * np.std(samples)) if ok else None}
+    factor = small_strata_factor(rows, density, group)
+    return {"value": value, "ci95": _interval(samples, value, factor), "resolvable": ok,
+            "detectable": float(DETECTABLE_SE * factor * np.std(samples)) if ok else None}
 
 
 def verdict(diff: dict, lower_is_better: bool) -> str:
-    """"holds", "holds (not significant)", "does not hold" or "reversed" for better - worse = ``diff``;
-    "undecidable" when a stratum has a single case (no interval to judge by)."""
+    """The verdict on "better beats worse" from ``diff`` (better - worse): "holds" (the whole interval on
+    the claimed side), "holds (not significant)" (the point there, the interval across zero), "does not
+    hold (not significant)" (the point on the other side, the interval across zero), "reversed" (the
+    whole interval on the other side), "tie (no difference)" (a zero-wide interval at zero) or
+    "undecidable (one case per cell)" when a stratum has a single case (no interval to judge by)."""
     if diff.get("resolvable") is False:
         return "undecidable (one case per cell)"
     lo, hi = diff["ci95"]
