@@ -170,7 +170,7 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
               + (len(profile.methods) + 1) * len(profile.densities))
     bar = tqdm(total=n_rows, desc="bootstrap intervals", disable=not progress)
 
-    def row(*a, **k):  # about 150 rows of 1,000 resamples each in the full profile: a bar, row by row
+    def row(*a, **k):  # 109 rows of 1,000 resamples each in the full profile: a bar, row by row
         bar.update()
         return summarize(*a, **k)
 
