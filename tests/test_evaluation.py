@@ -200,6 +200,7 @@ def test_smoke_run_writes_every_output(smoke):
     assert set(stored["table1"]["ours"]) == {"pelvis", "All", "all_at_once"}
     assert stored["table1"]["ours"]["All"] == stored["table1"]["ours"]["pelvis"] | {"n": 2}  # one single joint here
     assert all("detectable" in c["difference"] for c in stored["claims"])
+    assert stored["code_version"] == ev.code_version()  # which generating code made these motions
     md = (out / "tables.md").read_text()
     for label in ("OmniControl-lite", "DNO-lite", "w/o cycle", "w/o spatial", "w/o initialization", "w/o regularization"):
         assert label in md

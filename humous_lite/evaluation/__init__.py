@@ -181,7 +181,8 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
             out["all_at_once"] = row(p, where(joint == "all"), density)
         return out
     results = {
-        "profile": profile.to_dict(), "data": data, "cases": len(density), "machine": zoo._this_machine(),
+        "profile": profile.to_dict(), "data": data, "cases": len(density), "code_version": code_version(),
+        "machine": zoo._this_machine(),
         "threads": torch.get_num_threads(),
         "workers": len(client.scheduler_info()["workers"]) if client is not None else 0,   # 0: the serial run
         "run_by": _run_by(client),
