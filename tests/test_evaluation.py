@@ -201,6 +201,7 @@ def test_smoke_run_writes_every_output(smoke):
     assert stored["table1"]["ours"]["All"] == stored["table1"]["ours"]["pelvis"] | {"n": 2}  # one single joint here
     assert all("detectable" in c["difference"] for c in stored["claims"])
     assert stored["code_version"] == ev.code_version()  # which generating code made these motions
+    assert stored["chunks"] == {"total": len(ev.PROFILES["smoke"].methods), "made_now": len(ev.PROFILES["smoke"].methods)}
     md = (out / "tables.md").read_text()
     for label in ("OmniControl-lite", "DNO-lite", "w/o cycle", "w/o spatial", "w/o initialization", "w/o regularization"):
         assert label in md
@@ -223,6 +224,7 @@ def test_smoke_run_resumes_from_partial_results(smoke):
         if p != victim:
             assert p.stat().st_mtime_ns == stamps[p], f"{p.name} was regenerated"
     assert victim.stat().st_mtime_ns != victim_stamp  # the stale chunk was generated again ...
+    assert again["chunks"]["made_now"] == 1 and "resumed: the last session made 1 of its" in ev.readme_block(again)
     # ... to float round-off (two threads reduce in varying order: repeated calls differ by about 4e-7 m)
     a, b = again["table1"]["ours"]["all_at_once"]["avg_err"], res["table1"]["ours"]["all_at_once"]["avg_err"]
     assert a["value"] == pytest.approx(b["value"], abs=1e-5) and a["ci95"] == pytest.approx(b["ci95"], abs=1e-5)

@@ -146,9 +146,9 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
     cases = load_cases(profile, data)
     with torch.no_grad():
         cases["text_emb"] = evaluator.embed_text(cases["caption"]).numpy()
+    todo = pending(profile, cases, out, data)
     if progress and profile.name != "smoke":  # a long run says what it will cost before it starts
         workers = len(client.scheduler_info()["workers"]) if client is not None else 1
-        todo = pending(profile, cases, out, data)
         c = cost_estimate(profile, cases, [t[:2] for t in todo], workers)
         print(f"profile {profile.name}: {c['cases']} cases x {c['refining_methods']} refining methods x {c['iterations']} "
               f"iterations; still to make: {len(todo)} chunks, {c['pending_sample_iterations']:,} sample-iterations at "
@@ -188,6 +188,7 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
         "run_by": _run_by(client),
         "date": time.strftime("%Y-%m-%d"), "departures": departures(profile),
         "generation_seconds": {m: round(v, 1) for m, v in gen["seconds"].items()},
+        "chunks": {"total": len(profile.methods) * len(chunks(cases, profile.chunk)), "made_now": len(todo)},
         "table1": {m: table1_rows(per[m]) for m in t1},
         "table2": {m: row(per[m], one, density, group=joint) for m in t2},
         "by_density": {m: {str(d): row(per[m], where((density == d) & (joint != "all")), density, group=joint)

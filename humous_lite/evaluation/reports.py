@@ -177,9 +177,14 @@ def _provenance(results: dict) -> str:
     else:
         how = f"`{cmd} --scheduler ADDRESS` on a cluster of {run['workers']} workers (the client on {results['machine']})"
     worker_minutes = sum(results["generation_seconds"].values()) / 60
-    return (f"Measured with {how}, {results['date']}: {results['cases']} cases. Generating them took "
-            f"{worker_minutes:.0f} worker-minutes (every chunk's time, summed over the sessions of a resumed run); "
-            f"the session that finished the run took {results['wall_seconds'] / 60:.0f} minutes. "
+    chunks = results.get("chunks")
+    if chunks is None or chunks["made_now"] == chunks["total"]:
+        when = f"in {results['wall_seconds'] / 60:.0f} minutes"
+    else:  # a resumed run: this session's wall time is not the run's
+        when = (f"resumed: the last session made {chunks['made_now']} of its {chunks['total']} chunks in "
+                f"{results['wall_seconds'] / 60:.0f} minutes")
+    return (f"Measured with {how}, {results['date']}: {results['cases']} cases, {when}; the motions took "
+            f"{worker_minutes:.0f} worker-minutes to generate (every chunk's time, summed over all sessions). "
             f"Values are density averages with bootstrap 95 % intervals; plots in `results/{p['name']}/`.")
 
 
