@@ -73,6 +73,13 @@ def test_the_bootstrap_is_widened_for_small_cells_to_the_analytic_standard_error
     d = ev.paired_difference(a, b, "avg_err", rows, density, boot=4000, group=joint)
     assert d["detectable"] / ev.DETECTABLE_SE == pytest.approx(analytic, rel=0.06)
     assert d["detectable"] / ev.DETECTABLE_SE / ev.small_strata_factor(rows, density, joint) < 0.95 * analytic
+    per = {k: 1.0 + diff for k in ev.COLUMNS + ev.EXTRA}   # a row's own interval, away from the metric's bounds
+    per["embedding"] = rng.normal(size=(30, 4))
+    lo, hi = ev.summarize(per, rows, density, boot=4000, group=joint)["avg_err"]["ci95"]
+    assert (hi - lo) / (2 * 1.96) == pytest.approx(analytic, rel=0.08)
+    rate = {**per, "traj_err_50cm": (np.arange(30) % 5 == 0).astype(float)}  # one hit per cell: a rate of 0.2
+    lo, hi = ev.summarize(rate, rows, density, boot=500, group=joint)["traj_err_50cm"]["ci95"]
+    assert 0.0 <= lo <= 0.2 <= hi <= 1.0   # widened, yet inside the metric's range
 
 
 def test_verdicts():
@@ -110,8 +117,12 @@ def test_cluster_arguments_are_checked():
     with dask_client() as client:
         assert client is None   # the serial run
     pytest.importorskip("distributed")
-    with pytest.raises(ConnectionError, match=r"^scheduler: no Dask scheduler answered at 'tcp://127.0.0.1:9' within 2 s"), \
-            dask_client(scheduler="tcp://127.0.0.1:9", timeout=2):
+    import socket
+    with socket.socket() as sock:  # a port that was free a moment ago: nothing listens there
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    with pytest.raises(ConnectionError, match=rf"^scheduler: no Dask scheduler answered at 'tcp://127.0.0.1:{port}' within 2 s"), \
+            dask_client(scheduler=f"tcp://127.0.0.1:{port}", timeout=2):
         pass
 
 

@@ -96,3 +96,24 @@ def test_every_method_gives_a_case_the_same_motion_alone_or_in_a_mixed_batch(met
                          cfg, seed=seeds[i:i + 1])
         gap = float((alone[0] - batch[i, :m]).abs().max())
         assert gap < ATOL, (method, i, gap)
+
+
+def test_the_mixed_batch_stops_one_case_early_in_every_refining_method():
+    """The premise of the test above: at its 0.4 m threshold each refining method freezes at least one of the
+    three cases after the first iteration while another goes on, so per-sample stopping is compared too."""
+    from dataclasses import replace
+
+    from humous_lite.baselines import METHODS
+    from humous_lite.refine import initial_noise, refine
+    from humous_lite.seeding import generators
+    hint = _hints(LENGTHS, [1, 100, 5])
+    cfg = RefineConfig(steps=3, warmup=1, ddim_steps=3, stop_below=0.4)
+    lengths = torch.tensor(LENGTHS)
+    for method, (checkpoint, how, overrides, spatial) in METHODS.items():
+        if how != "refine":
+            continue
+        model, c = zoo.load(checkpoint), replace(cfg, **overrides)
+        x_T = randn_tensor((3, max(LENGTHS), model.model.config.feature_dim), generators([3, 4, 5], 3), lengths)
+        z = initial_noise(model, CAPTIONS, lengths, hint, c, spatial, x_T=x_T)
+        active = [h["active"] for h in refine(model, CAPTIONS, lengths, hint, c, spatial=spatial, z_init=z, progress=False).history]
+        assert active[0] == 3 and 1 <= min(active[1:]) < 3, (method, active)

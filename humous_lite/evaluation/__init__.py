@@ -107,8 +107,9 @@ def _run_by(client) -> dict:
     one (its scheduler's address)."""
     if client is None:
         return {"kind": "serial", "workers": 0}
+    from distributed import LocalCluster  # a client exists: the extra is installed
     workers = len(client.scheduler_info()["workers"])
-    local = getattr(client, "cluster", None) is not None
+    local = isinstance(getattr(client, "cluster", None), LocalCluster)  # a SLURMCluster's client is not local
     return {"kind": "local cluster" if local else "scheduler", "workers": workers,
             "scheduler": None if local else client.scheduler.address}
 

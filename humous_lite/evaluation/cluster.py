@@ -41,5 +41,8 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, timeou
         except OSError as e:  # distributed's "Timed out trying to connect", a refused connection
             raise ConnectionError(f"scheduler: no Dask scheduler answered at {scheduler!r} within {timeout:g} s ({e})") from e
         with client:
-            client.wait_for_workers(1, timeout=timeout)
+            try:
+                client.wait_for_workers(1, timeout=timeout)
+            except TimeoutError as e:
+                raise ConnectionError(f"scheduler: no worker joined the cluster at {scheduler!r} within {timeout:g} s") from e
             yield client

@@ -52,13 +52,17 @@ def _setting_label(results: dict, setting: str) -> str:
 
 
 def _bootstrap_note(results: dict) -> str:
-    """How the per-cell percentile bootstrap is corrected at this profile's cell size."""
-    n = results["profile"]["samples_per_cell"]
-    if n is None or n < 2:
+    """How the per-cell percentile bootstrap was corrected in these results (its widening factor per row)."""
+    raw = [c.get("interval_factor", 1.0) for by in results["table1"].values() for c in by.values()]
+    factors = {round(x, 3) for x in raw}
+    if factors <= {1.0}:
         return ""
-    return (f" Resampling {n} cases per cell spreads a mean by sqrt({n - 1}/{n}) = {((n - 1) / n) ** 0.5:.2f} of its "
-            f"standard error, so intervals and detectable differences are widened by sqrt({n}/{n - 1}) = "
-            f"{(n / (n - 1)) ** 0.5:.2f} around the estimate.")
+    f = max(raw)
+    n = round(1 / (1 - 1 / f ** 2))  # f = sqrt(n / (n - 1)) for the smallest cell of n cases
+    return (f" Resampling {n} cases per cell spreads a mean by sqrt({n - 1}/{n}) = {1 / f:.2f} of its standard error, so "
+            f"intervals and detectable differences are widened by sqrt({n}/{n - 1}) = {f:.2f} around the estimate"
+            + ("" if len(factors) == 1 else " (the factor of the smallest cell, for every row)")
+            + ", inside each metric's range.")
 
 
 def markdown_tables(results: dict) -> str:
@@ -180,6 +184,8 @@ def _provenance(results: dict) -> str:
     chunks = results.get("chunks")
     if chunks is None or chunks["made_now"] == chunks["total"]:
         when = f"in {results['wall_seconds'] / 60:.0f} minutes"
+    elif chunks["made_now"] == 0:
+        when = f"every chunk read back from earlier sessions, the tables computed in {results['wall_seconds'] / 60:.0f} minutes"
     else:  # a resumed run: this session's wall time is not the run's
         when = (f"resumed: the last session made {chunks['made_now']} of its {chunks['total']} chunks in "
                 f"{results['wall_seconds'] / 60:.0f} minutes")

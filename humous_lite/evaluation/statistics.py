@@ -70,13 +70,18 @@ def small_strata_factor(rows: np.ndarray, density: np.ndarray, group: np.ndarray
     return float(np.sqrt(n / (n - 1))) if n >= 2 else 1.0
 
 
-def _interval(samples, value: float, factor: float = 1.0) -> list[float]:
-    """The percentile 95 % interval of the bootstrap ``samples``, widened by ``factor`` around ``value``."""
+#: the range of each metric (rates and shares in [0, 1], distances from 0); a widened interval stays inside it
+RANGE = {"avg_err": (0.0, np.inf), "diversity": (0.0, np.inf)}
+
+
+def _interval(samples, value: float, factor: float = 1.0, bounds=(-np.inf, np.inf)) -> list[float]:
+    """The percentile 95 % interval of the bootstrap ``samples``, widened by ``factor`` around ``value`` and
+    kept inside ``bounds`` (the metric's range: a widened rate never reads below 0)."""
     samples = np.asarray(samples, dtype=float)
     if np.isnan(samples).all():  # a statistic undefined on these cases (diversity of one motion)
         return [float("nan"), float("nan")]
     lo, hi = np.nanpercentile(samples, 2.5), np.nanpercentile(samples, 97.5)
-    return [float(value + factor * (lo - value)), float(value + factor * (hi - value))]
+    return [float(np.clip(value + factor * (lo - value), *bounds)), float(np.clip(value + factor * (hi - value), *bounds))]
 
 
 def resolvable(rows: np.ndarray, density: np.ndarray, group: np.ndarray | None = None) -> bool:
@@ -98,9 +103,11 @@ def summarize(per: dict, rows: np.ndarray, density: np.ndarray, boot: int = 1000
     out = {}
     for metric in COLUMNS + EXTRA:
         value = _statistic(metric, per, rows, density, group)
-        out[metric] = {"value": value, "ci95": _interval([_statistic(metric, per, r, density, group) for r in draws], value, factor),
-                       "resolvable": ok}
+        out[metric] = {"value": value, "resolvable": ok,
+                       "ci95": _interval([_statistic(metric, per, r, density, group) for r in draws], value, factor,
+                                         RANGE.get(metric, (0.0, 1.0)))}
     out["n"] = int(len(rows))
+    out["interval_factor"] = factor
     return out
 
 
@@ -119,7 +126,8 @@ def paired_difference(per_a: dict, per_b: dict, metric: str, rows: np.ndarray, d
     samples = [_row_mean(diff, r, density, group) for r in (_resample(rows, density, rng, group) for _ in range(boot))]
     ok = resolvable(rows, density, group)
     factor = small_strata_factor(rows, density, group)
-    return {"value": value, "ci95": _interval(samples, value, factor), "resolvable": ok,
+    lo, hi = RANGE.get(metric, (0.0, 1.0))
+    return {"value": value, "ci95": _interval(samples, value, factor, (lo - hi, hi - lo)), "resolvable": ok,
             "detectable": float(DETECTABLE_SE * factor * np.std(samples)) if ok else None}
 
 
