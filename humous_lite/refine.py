@@ -52,6 +52,13 @@ from .schedules import warmup_cosine
 from .seeding import generators, randn_tensor
 
 LN2 = math.log(2.0)
+INITS = ("inversion", "random")
+INIT_TEXTS = ("null", "empty", "caption")
+REWARDS = ("l2", "l1", "mse")
+REGULARIZERS = ("probability", "decorrelation", "none")
+FIRST_STEPS = ("skip", "model", "zero_eps")
+MAX_BLOCK = 64
+MAX_PERMUTATIONS = 10_000
 
 
 @dataclass
@@ -62,8 +69,10 @@ class RefineConfig:
     warmup: int = 50                 # linear warm-up iterations, then cosine decay to 0
     gamma: float = 0.01              # weight of the regulariser
     regularizer: str = "probability"  # "probability" (Tang et al.), "decorrelation" (motion DNO) or "none"
-    init: str = "inversion_empty"    # "inversion_empty" (the paper's), "inversion_text" or "random"
-    cfg_scale: float = 2.5           # classifier-free guidance scale inside G and the inversion
+    init: str = "inversion"          # "inversion" (the paper's: G's own sample, DDIM-inverted) or "random" (x_T)
+    init_text: str = "empty"         # the inversion's text: "null" (the null condition), "empty" ("") or "caption"
+    init_cfg_scale: float | None = None  # guidance scale of the inversion (None: cfg_scale; 1: no guidance)
+    cfg_scale: float = 2.5           # classifier-free guidance scale inside G
     reward: str = "l2"               # "l2" (metres, per entry), "l1" (motion DNO) or "mse"
     normalize_grad: bool = True      # each sample's gradient to unit norm before Adam (motion DNO)
     checkpointing: bool = False      # recompute each DDIM step in the backward pass (less memory)
@@ -269,42 +278,67 @@ def _check_config(config: RefineConfig):
         as_int(getattr(config, name), f"config.{name}", minimum=least)
     for name in ("lr", "gamma", "cfg_scale", "early_stop_tol", "stop_below", "skate_weight"):
         finite_number(getattr(config, name), f"config.{name}")
+    for name in ("lr", "gamma", "early_stop_tol", "stop_below", "skate_weight"):
+        if getattr(config, name) < 0:  # a negative weight would reward what the term penalises
+            raise ValueError(f"config.{name}: expected a number >= 0, got {getattr(config, name)!r}")
+    if config.lr == 0:
+        raise ValueError("config.lr: expected a number > 0 (0 returns the starting motion unrefined), got 0")
+    if not 1 <= config.block <= MAX_BLOCK:  # Eq. 8's rows of k values; a huge k leaves too few rows to test
+        raise ValueError(f"config.block: expected an integer in 1..{MAX_BLOCK} (Tang et al. use 4), got {config.block!r}")
+    if config.num_permutations > MAX_PERMUTATIONS:
+        raise ValueError(f"config.num_permutations: expected at most {MAX_PERMUTATIONS} (each costs a pass over z "
+                         f"per iteration; the paper's S is 100), got {config.num_permutations!r}")
+    if config.init not in INITS:
+        raise ValueError(f"config.init: expected one of {INITS}, got {config.init!r}")
+    if config.init_text not in INIT_TEXTS:
+        raise ValueError(f"config.init_text: expected one of {INIT_TEXTS}, got {config.init_text!r}")
+    if config.init_cfg_scale is not None:
+        finite_number(config.init_cfg_scale, "config.init_cfg_scale")
+    for name in ("reward", "regularizer", "inversion_first_step"):
+        allowed = {"reward": REWARDS, "regularizer": REGULARIZERS, "inversion_first_step": FIRST_STEPS}[name]
+        if getattr(config, name) not in allowed:
+            raise ValueError(f"config.{name}: expected one of {allowed}, got {getattr(config, name)!r}")
+
+
+def _raw_denoiser(model, text, mask, hint, spatial: bool):
+    """``denoise(x_t, t, uncond) -> x0_hat`` of ``model``: with the hint through the branch, or text only."""
+    if spatial or not model.spatial:
+        return model.denoiser(text, mask, hint if spatial else None)
+
+    def base(x, t, uncond=False):  # a spatial model with its branch unused is its frozen MDM
+        return model.model.base(x, t, text, mask, uncond=uncond)
+    return base
 
 
 def _denoiser(model, text, mask, hint, cfg_scale, spatial: bool):
     """The guided x0 predictor of ``model``: with the hint through the branch, or text only."""
-    if spatial or not model.spatial:
-        return guided(model.denoiser(text, mask, hint if spatial else None), cfg_scale)
-
-    def base(x, t, uncond=False):  # a spatial model with its branch unused is its frozen MDM
-        return model.model.base(x, t, text, mask, uncond=uncond)
-    return guided(base, cfg_scale)
+    return guided(_raw_denoiser(model, text, mask, hint, spatial), cfg_scale)
 
 
 def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, spatial: bool = True,
                   progress: bool = False, x_T: torch.Tensor | None = None) -> torch.Tensor:
     """z_0 for the refinement (Sec. 3.4, "Initialization"), ``(B, N, 263)``.
 
-    "inversion_empty": sample x = G(c_s, c_t, x_T) with the spatial model, then DDIM-invert x with the
-    text set to "" (the paper's choice); "inversion_text": invert with the real text; "random": x_T
-    itself (the noise the unrefined sample came from). ``x_T``: that noise; None draws it per sample from
-    ``config.seed`` as :meth:`~humous_lite.pipeline.TextToMotion.sample` does, so that the motion inverted is
-    the one ``sample`` gives with the same seed.
+    "inversion": sample x = G(c_s, c_t, x_T) with the model (K = ``inversion_steps``, default G's K),
+    then DDIM-invert x with the text ``init_text``: "null" is the model's null condition (the text-off
+    model of classifier-free training, so guidance does not apply), "empty" the caption "", "caption"
+    the real one, each guided at ``init_cfg_scale`` (None: ``cfg_scale``; 1: none). "random": x_T itself
+    (the noise the unrefined sample came from). ``x_T``: that noise; None draws it per sample from
+    ``config.seed`` as :meth:`~humous_lite.pipeline.TextToMotion.sample` does.
 
     Where the inversion starts (``inversion_first_step``) is our choice, the paper does not say. The last
     DDIM step (t_1 -> clean) of an x0-predicting model discards the sample's noise, and inverting it
-    divides the model's error by sqrt(1 - abar_0) ~ 0.006 (std 13 instead of 1, measured). The default
-    "skip" inverts from the chain's own state at t_1, which is known because we just sampled it; "model"
-    and "zero_eps" invert the clean motion as in :func:`~humous_lite.diffusion.ddim_invert`.
+    divides the model's error by sqrt(1 - abar_0) ~ 0.006. The default "skip" inverts from the chain's
+    own state at t_1, known because we just sampled it; "model" and "zero_eps" invert the clean motion as
+    in :func:`~humous_lite.diffusion.ddim_invert`.
     """
+    _check_config(config)
     lengths = torch.as_tensor(lengths)
     n = int(lengths.max())
     if x_T is None:
         x_T = randn_tensor((len(captions), n, model.model.config.feature_dim), generators(config.seed, len(captions)), lengths)
     if config.init == "random":
         return x_T
-    if config.init not in ("inversion_empty", "inversion_text"):
-        raise ValueError(f"init: expected 'inversion_empty', 'inversion_text' or 'random', got {config.init!r}")
     use_hint = model.spatial and spatial
     mask = torch.arange(n)[None] < lengths[:, None]
     enc = model.encoder()
@@ -315,11 +349,16 @@ def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, sp
         x0, states = ddim_sample(_denoiser(model, enc.encode(list(captions)), mask, hint, config.cfg_scale, use_hint),
                                  x_T, sched, progress=False, return_states=True)
         start = states[-2] if config.inversion_first_step == "skip" else x0 * mask[..., None]
-        text = enc.encode([""] * len(captions)) if config.init == "inversion_empty" else enc.encode(list(captions))
+        text = enc.encode(list(captions) if config.init_text == "caption" else [""] * len(captions))
+        raw = _raw_denoiser(model, text, mask, hint, use_hint)
+        if config.init_text == "null":
+            def den(x, t):
+                return raw(x, t, True)
+        else:
+            den = guided(raw, config.cfg_scale if config.init_cfg_scale is None else config.init_cfg_scale)
         inv = DDIMInverseScheduler(model.diffusion)
         inv.set_timesteps(k)
-        return ddim_invert(_denoiser(model, text, mask, hint, config.cfg_scale, use_hint), start, inv,
-                           progress=progress, first_step=config.inversion_first_step)
+        return ddim_invert(den, start, inv, progress=progress, first_step=config.inversion_first_step)
 
 
 def lr_at(step: int, config: RefineConfig) -> float:
@@ -359,8 +398,6 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
     if (goal.mask.flatten(1).sum(1) == 0).any():
         raise ValueError(f"hint.mask: samples {(goal.mask.flatten(1).sum(1) == 0).nonzero()[:, 0].tolist()} have no "
                          "constrained entry; refinement needs at least one target per sample")
-    if config.regularizer not in ("probability", "decorrelation", "none"):
-        raise ValueError(f"regularizer: expected 'probability', 'decorrelation' or 'none', got {config.regularizer!r}")
     sched = DDIMScheduler(model.diffusion)
     sched.set_timesteps(config.ddim_steps)  # raises for K outside 1..num_train_timesteps
     if z_init is None:

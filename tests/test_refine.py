@@ -223,12 +223,12 @@ def test_inversion_from_the_chain_state_gives_unit_noise(spatial):
     h = make_hints(j, [n, n], joint=0, density=5, generator=torch.Generator().manual_seed(0))
     caps = ["a person walks forward", "a person walks forward"]
     x_T = initial_noise(spatial, caps, [n, n], h, RefineConfig(init="random"))
-    z = initial_noise(spatial, caps, [n, n], h, RefineConfig(init="inversion_text"))
+    z = initial_noise(spatial, caps, [n, n], h, RefineConfig(init_text="caption"))
     corr = torch.corrcoef(torch.stack([z.flatten(), x_T.flatten()]))[0, 1]
     assert 0.9 < float(z.std()) < 1.1 and float(corr) > 0.9, (float(z.std()), float(corr))
-    textbook = initial_noise(spatial, caps, [n, n], h, RefineConfig(init="inversion_text", inversion_first_step="model"))
+    textbook = initial_noise(spatial, caps, [n, n], h, RefineConfig(init_text="caption", inversion_first_step="model"))
     assert float(textbook.std()) > 2.0   # the ill-conditioned first step inflates the noise
-    empty = initial_noise(spatial, caps, [n, n], h, RefineConfig(init="inversion_empty"))
+    empty = initial_noise(spatial, caps, [n, n], h, RefineConfig(init_text="empty"))
     assert not torch.allclose(empty, z) and 0.9 < float(empty.std()) < 1.1
 
 

@@ -1,0 +1,66 @@
+"""The anytime curve: its points and schedules, bad budgets, and a stopped run that resumes."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from humous_lite.evaluation import budget, generation
+from humous_lite.evaluation.budget import GUIDED_METHOD, point_profile, points, run_budget, schedule
+from humous_lite.evaluation.protocol import PROFILES
+
+
+def test_schedule_passes_through_the_full_profile_and_the_paper():
+    assert schedule(40) == PROFILES["full"].refine.warmup
+    assert schedule(400) == PROFILES["paper"].refine.warmup
+    assert [schedule(s) for s in (1, 10, 20, 100, 200)] == [1, 2, 5, 25, 50]
+
+
+def test_points_and_profiles():
+    pts = points((10, 20), (10, 100), ("ours",))
+    assert pts == [("ours", 10), ("ours", 20), (GUIDED_METHOD, 10), (GUIDED_METHOD, 100)]
+    p = point_profile("ours", 100)
+    assert (p.refine.steps, p.refine.warmup, p.samples_per_cell, p.methods) == (100, 25, 1, ("ours",))
+    g = point_profile(GUIDED_METHOD, 1000)
+    assert (g.refine.ddim_steps, g.refine.steps) == (1000, PROFILES["full"].refine.steps)
+    assert p.max_frames == PROFILES["full"].max_frames and p.seed == PROFILES["full"].seed
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"iterations": (20, 10)}, r"iterations: expected increasing"),
+    ({"iterations": (0, 10)}, r"iterations: expected an integer >= 1"),
+    ({"guided_steps": ()}, r"guided_steps: expected increasing"),
+    ({"methods": ("omnicontrol_lite",)}, r"methods: expected refining methods"),
+    ({"methods": ("nope",)}, r"methods: expected refining methods"),
+])
+def test_bad_budgets_are_refused_by_name(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        points(**kwargs)
+
+
+def test_a_stopped_run_resumes_without_losing_a_chunk(tmp_path, monkeypatch):
+    smoke = PROFILES["smoke"]
+    real = generation.generate_chunk
+    made = []
+
+    def counting(method, *a, **k):
+        made.append(method)
+        if method == GUIDED_METHOD:
+            raise KeyboardInterrupt  # stopped in the middle of the run
+        return real(method, *a, **k)
+    monkeypatch.setattr(generation, "generate_chunk", counting)
+    kw = dict(iterations=(1,), guided_steps=(2,), methods=("ours",), base=smoke, progress=False)
+    with pytest.raises(KeyboardInterrupt):
+        run_budget(tmp_path, **kw)
+    first = sorted(p.name for p in (tmp_path / "budget" / "ours-1" / "partial").iterdir())
+    assert first and not (tmp_path / "budget.json").exists()
+    made.clear()
+    monkeypatch.setattr(generation, "generate_chunk", lambda method, *a, **k: (made.append(method), real(method, *a, **k))[1])
+    summary = run_budget(tmp_path, **kw)
+    assert "ours" not in made and GUIDED_METHOD in made  # the finished point is read back, not made again
+    assert sorted(p.name for p in (tmp_path / "budget" / "ours-1" / "partial").iterdir()) == first
+    stored = json.loads((tmp_path / "budget.json").read_text())
+    assert [(r["method"], r["budget"]) for r in stored["points"]] == [("ours", 1), (GUIDED_METHOD, 2)]
+    assert all(r["worker_seconds_per_motion"] > 0 and r["cases"] == 4 for r in summary["points"])
+    assert (tmp_path / "budget.png").stat().st_size > 10_000
+    assert "| Ours (HuMouS) | 1 iterations | 1 |" in budget.budget_table(summary)
