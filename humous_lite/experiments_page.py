@@ -76,9 +76,22 @@ def _guidance_scale(r: dict) -> str:
             + _table(["keyframes", "scale per sample (OmniControl's)", "scale per batch"], rows))
 
 
+def _refine_start(r: dict) -> str:
+    rows = [[label, f"{v['hint_error']:.3f}", f"{v['distance_to_unrefined']:.3f}", f"{v['l_reg']:.1f}", f"{v['z_std']:.2f}",
+             f"{v['z_corr_x_T']:.2f}", f"{v['r_precision']:.3f}", f"{v['foot_skating']:.3f}", f"{v['grad_reward_norm']:.3f}",
+             f"{v['grad_reg_norm']:.3f}", f"{v['step_cosine_reward']:.2f}"] for label, v in r["starts"].items()]
+    cfg = r["refine"]
+    return (f"Every start of the refinement through `{r['model']}`, on the {r['profile']} profile's first {r['cases']} cases "
+            f"(G: DDIM-{cfg['ddim_steps']}, CFG {cfg['cfg_scale']:g}; gamma {cfg['gamma']:g}, foot term {cfg['skate_weight']:g}). "
+            "Hint error and distance in metres; L_reg's floor is 4 ln 2 = 2.77; the gradients are those of the reward and "
+            "of gamma L_reg at the first iteration, the cosine that of Adam's first step with the reward's descent:\n\n"
+            + _table(["start", "hint error of G(z)", "distance to unrefined", "L_reg", "z std", "corr. with x_T",
+                      "R-precision", "foot skating", "|grad reward|", "|grad gamma L_reg|", "step cosine"], rows))
+
+
 #: benchmark script -> how its JSON becomes markdown
 RENDERERS = {"bench_mdm.py": _mdm, "bench_control.py": _control, "bench_scene.py": _scene,
-             "bench_omnicontrol_scale.py": _guidance_scale}
+             "bench_omnicontrol_scale.py": _guidance_scale, "bench_refine_start.py": _refine_start}
 
 
 def render(record: dict) -> str:

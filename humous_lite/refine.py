@@ -16,8 +16,8 @@ The pieces:
   and the block statistics of Tang et al. 2024 spelled out (see the function); minimum 4 ln 2.
 - :func:`decorrelation_regularizer`: motion DNO's multi-scale lag-1 autocorrelation penalty, for comparison.
 - :func:`initial_noise`: the paper's initialisation, DDIM inversion of the spatial model's own sample with
-  the text set to the empty string "" (not the null condition: "" is a caption like any other), or
-  inversion with the real text, or random noise (the ablation).
+  the text off (``init_text``: the null condition by default, or the caption "" or the real one; chosen
+  by ``benchmarks/bench_refine_start.py``), or random noise (the ablation).
 - :func:`refine`: the whole F(c_s, c_t), returning the motion and a history.
 
 The paper's optimiser settings are incomplete: "Adam ... learning rate from 1e-5" is a fine-tuning rate
@@ -70,7 +70,7 @@ class RefineConfig:
     gamma: float = 0.01              # weight of the regulariser
     regularizer: str = "probability"  # "probability" (Tang et al.), "decorrelation" (motion DNO) or "none"
     init: str = "inversion"          # "inversion" (the paper's: G's own sample, DDIM-inverted) or "random" (x_T)
-    init_text: str = "empty"         # the inversion's text: "null" (the null condition), "empty" ("") or "caption"
+    init_text: str = "null"          # the inversion's text: "null" (the null condition: text off), "empty" ("") or "caption"
     init_cfg_scale: float | None = None  # guidance scale of the inversion (None: cfg_scale; 1: no guidance)
     cfg_scale: float = 2.5           # classifier-free guidance scale inside G
     reward: str = "l2"               # "l2" (metres, per entry), "l1" (motion DNO) or "mse"
