@@ -77,13 +77,23 @@ def run_budget(out, data: str | None = None, samples_per_cell: int = 1, iteratio
     out = Path(out)
     data = data or zoo.load("spatial_cycle").meta["train_config"]["data"]
     evaluator = zoo.load_evaluator()
-    rows = []
-    for method, budget in todo:
+    def one(point):
+        method, budget = point
         profile = point_profile(method, budget, samples_per_cell, base)
         cases = load_cases(profile, data)
         with torch.no_grad():
             cases["text_emb"] = evaluator.embed_text(cases["caption"]).numpy()
         gen = generate_all(profile, cases, out / "budget" / f"{method}-{budget}", data, progress=progress, client=client)
+        return profile, cases, gen
+
+    if client is None:
+        made = [one(p) for p in todo]
+    else:  # every point's chunks in flight at once, so that no worker waits for a point's last chunk
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(len(todo)) as pool:
+            made = list(pool.map(one, todo))
+    rows = []
+    for (method, budget), (profile, cases, gen) in zip(todo, made):
         per = per_sample_metrics(gen["joints"][method], cases, evaluator, profile)
         single = np.array(cases["joint"]) != "all"
         row = {"method": method, "budget": budget, "unit": "iterations" if METHODS[method][1] == "refine" else "DDIM steps",
