@@ -18,7 +18,11 @@ mistyped argument answer at once, without loading torch.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
+import os
+import re
+import shutil
 import sys
 from pathlib import Path
 
@@ -26,6 +30,110 @@ from .paths import REPO
 
 # what a mistyped argument raises (the message names it); anything else is a bug and keeps its traceback
 USER_ERRORS = (ValueError, FileExistsError, FileNotFoundError, ConnectionError)
+# what the machine refuses (permissions, a read-only or full disk): one line, not a traceback
+MACHINE_ERRNOS = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT}
+BYTES_PER_MOTION = 160e3  # a synthetic motion on disk (data_stubs: 4.5 MB for 32), with some margin
+RESULTS_KEYS = ("profile", "cases", "table1", "table2", "by_density", "claims", "departures", "generation_seconds",
+                "wall_seconds", "machine", "threads", "date")
+
+
+# ------------------------------------------------------------------ argument checks: "--flag: expected ..., got ..."
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors on one line (the flag, what it expects, the value) instead of the usage."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
+def _at_least(flag: str, value: int, minimum: int) -> int:
+    if value < minimum:
+        raise ValueError(f"{flag}: expected an integer >= {minimum}, got {value}")
+    return value
+
+
+def _out_path(flag: str, value, folder: bool = True) -> Path:
+    """``value`` as a path that can be written: not empty, not under a file, a folder (or a file) if it exists."""
+    kind = "folder" if folder else "file"
+    text = str(value)
+    if not text.strip():
+        raise ValueError(f"{flag}: expected a {kind} path, got {text!r}")
+    path = Path(text).expanduser()
+    if path.is_symlink() and not path.exists():
+        raise ValueError(f"{flag}: expected a {kind} path, got {text!r}, a link to {path.readlink()}, which is not there")
+    if path.exists() and path.is_dir() != folder:
+        raise ValueError(f"{flag}: expected a {kind} path, got {text!r}, which is a {'file' if folder else 'folder'}")
+    parent = next((p for p in path.parents if p.exists()), Path("."))
+    if not parent.is_dir():
+        raise ValueError(f"{flag}: expected a {kind} path, got {text!r}, which is under the file {parent}")
+    return path
+
+
+def _existing(flag: str, value, what: str, folder: bool) -> Path:
+    path = Path(str(value)).expanduser()
+    if not (path.is_dir() if folder else path.is_file()):
+        found = "not there" if not path.exists() else ("a file" if folder else "a folder")
+        raise FileNotFoundError(f"{flag}: expected {what}, got {str(value)!r}, which is {found}")
+    return path
+
+
+def _free_bytes(path: Path) -> int:
+    return shutil.disk_usage(next((p for p in (path, *path.parents) if p.exists()), Path("."))).free
+
+
+def _notebook_keys(flag: str, folder: Path, only):
+    """``only`` checked against the notebooks of ``folder`` (the message names ``flag``)."""
+    from .runner import notebook_paths  # lazy: see the module docstring
+    if only is not None and not only.strip(","):
+        raise ValueError(f"{flag}: expected a comma list of notebook keys such as 02,03,a, got {only!r}")
+    try:
+        return notebook_paths(folder, only)
+    except ValueError as e:
+        raise ValueError(str(e).replace("only:", f"{flag}:", 1)) from None
+
+
+def _results_file(flag: str, value) -> dict:
+    """The results dict of a ``results.json`` that ``humous reproduce`` wrote."""
+    what = "a results.json written by `humous reproduce --profile full`"
+    path = _existing(flag, value, what, folder=False)
+    try:
+        results = json.loads(path.read_text())
+    except (UnicodeDecodeError, ValueError) as e:
+        raise ValueError(f"{flag}: expected {what}, got {str(value)!r}, which is not JSON ({e})") from None
+    if not isinstance(results, dict):
+        raise ValueError(f"{flag}: expected {what}, got {str(value)!r}, which holds a {type(results).__name__}, not an object")
+    lacking = [k for k in RESULTS_KEYS if k not in results]
+    if lacking or not isinstance(results["profile"], dict) or "name" not in results["profile"]:
+        raise ValueError(f"{flag}: expected {what}, got {str(value)!r}, which lacks {', '.join(lacking) or 'profile.name'}")
+    if results["profile"]["name"] != "full":
+        raise ValueError(f"{flag}: expected {what} (the README's block holds the full profile), got {str(value)!r}, "
+                         f"the {results['profile']['name']!r} profile's results")
+    from .evaluation import readme_block, results_page  # lazy: see the module docstring
+    try:  # rendered here, so that a malformed file changes neither README.md nor RESULTS.md
+        readme_block(results), results_page(results)
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError, StopIteration) as e:
+        raise ValueError(f"{flag}: expected {what}, got {str(value)!r}, which does not render "
+                         f"({type(e).__name__}: {e})") from None
+    return results
+
+
+_PREFIX = re.compile(r"[A-Za-z_][\w.]*(?:\s*[,/]\s*[A-Za-z_][\w.]*)*(?=:)")
+
+
+def _as_typed(message: str, flags: dict) -> str:
+    """A library message in the words of the command line: its leading argument names as the flags they came from."""
+    m = _PREFIX.match(message)
+    if m:
+        parts = re.split(r"(\s*[,/]\s*)", m[0])
+        if all(p in flags for p in parts[::2]):
+            message = "".join(flags.get(p, p) for p in parts) + message[m.end():]
+    return message.replace("overwrite=True", flags["overwrite"]) if "overwrite" in flags else message
+
+
+def _flags(parser: argparse.ArgumentParser, aliases: dict) -> dict:
+    """Python argument name -> the flag a user types, for one subcommand."""
+    flags = {a.dest: a.option_strings[-1] if a.option_strings else (a.metavar or a.dest)
+             for a in parser._actions if a.dest != "help"}
+    return {**flags, **aliases}
 
 
 def _split_fractions(text: str) -> tuple[float, float, float]:
@@ -39,16 +147,28 @@ def _split_fractions(text: str) -> tuple[float, float, float]:
     return fractions
 
 
+def _train_share(text: str, fractions, num: int):
+    """Refuse a ``--split`` that leaves the train split empty (Mean.npy and Std.npy are computed from it)."""
+    if int(round(fractions[0] * num)) < 1:
+        raise ValueError(f"--split: expected a train fraction that gives --num {num} at least one training motion "
+                         f"(above {0.5 / num:.3g}), got {text!r}")
+
+
 def _data(args):
     from .data.synthetic import build_dataset  # lazy: see the module docstring
     if args.num < 1:
         raise ValueError(f"--num: expected a number of motions >= 1, got {args.num}")
+    _at_least("--seed", args.seed, 0)
     fractions = _split_fractions(args.split)
-    from .data.humanml3d import DatasetTargetError, check_target  # lazy: see the module docstring
-    try:
-        check_target(args.out, args.overwrite)
-    except DatasetTargetError as e:  # the user typed --out, not root
-        raise DatasetTargetError(str(e).replace("root:", "--out:", 1)) from None
+    _train_share(args.split, fractions, args.num)
+    from .data.humanml3d import check_target  # lazy: see the module docstring
+    if str(args.out).strip():  # "" and "." are check_target's: the working directory is never a dataset
+        _out_path("--out", args.out)
+    out = check_target(args.out, args.overwrite)  # its "root:" is --out here (see main)
+    need, free = args.num * (2 if args.mirror else 1) * BYTES_PER_MOTION, _free_bytes(out)
+    if need > free:
+        raise ValueError(f"--num: expected a number of motions that fits the disk ({free / 1e9:.3g} GB free under "
+                         f"{out}, about {BYTES_PER_MOTION / 1e3:.0f} kB a motion), got {args.num} ({need / 1e9:.3g} GB)")
     root = build_dataset(args.out, args.num, seed=args.seed, split_fractions=fractions, overwrite=args.overwrite,
                          mirror=args.mirror)
     print(f"wrote {args.num * (2 if args.mirror else 1)} motions to {root}")
@@ -64,9 +184,12 @@ def _stub(args):
 def _notebooks(args):
     from .doctor import record_timings, speed, update_headers, update_readme_times  # lazy: see the module docstring
     from .full_check import RECORD, fingerprint, record  # lazy: see the module docstring
-    from .runner import run_notebooks  # lazy: see the module docstring
+    from .runner import NOTEBOOKS, run_notebooks  # lazy: see the module docstring
+    _at_least("--timeout", args.timeout, 1)
+    _notebook_keys("--only", NOTEBOOKS, args.only)
+    out = _out_path("--out", args.out).resolve()
     before, measured = fingerprint(), speed()
-    done = run_notebooks(args.profile, Path(args.out).resolve(), args.only, args.timeout, progress=not args.no_progress)
+    done = run_notebooks(args.profile, out, args.only, args.timeout, progress=not args.no_progress)
     print("\nexecuted notebooks:")
     for r in done:
         print(f"  {'FAILED' if r['error'] else 'ok':6s} {r['notebook']}  ({r['seconds']:.1f} s)"
@@ -98,15 +221,20 @@ def _doctor(args):
 
 
 def _readme(args):
-
+    results = _results_file("--results", args.results)
     from .evaluation import update_readme  # lazy: see the module docstring
-    print("updated", update_readme(json.loads(Path(args.results).read_text())), "and RESULTS.md")
+    print("updated", update_readme(results), "and RESULTS.md")
 
 
 def _export_html(args):
     from .html_export import export_html  # lazy: see the module docstring
-    from .runner import notebook_paths  # lazy: see the module docstring
-    pages = export_html(notebook_paths(Path(args.executed), args.only), Path(args.out))
+    executed = _existing("--executed", args.executed, "a folder of executed notebooks (`make` writes build/notebooks)",
+                         folder=True)
+    if not _notebook_keys("--executed", executed, None):
+        raise FileNotFoundError(f"--executed: expected a folder of executed notebooks (`make` writes build/notebooks), "
+                                f"got {args.executed!r}, which holds no notebooks")
+    notebooks = _notebook_keys("--only", executed, args.only)
+    pages = export_html(notebooks, _out_path("--out", args.out))
     print(f"wrote {len(pages)} pages and their widget JavaScript into {args.out}; open {pages[0]} in a browser")
 
 
@@ -132,23 +260,80 @@ def _experiments_page(args):
 
 def _handout(args):
     from .handout import write_handouts  # lazy: see the module docstring
-    written = write_handouts(Path(args.out), args.only)
+    from .runner import NOTEBOOKS  # lazy: see the module docstring
+    out = _out_path("--out", args.out)
+    _notebook_keys("--only", NOTEBOOKS, args.only)
+    written = write_handouts(out, args.only)
     for kind, paths in written.items():
         print(f"{kind:>10}: {len(paths)} notebooks in {Path(args.out) / kind}")
 
 
 def _verify_full(args):
     from .full_check import verify_full  # lazy: see the module docstring
-    return verify_full(Path(args.out).resolve(), args.timeout, every=args.all)
+    _at_least("--timeout", args.timeout, 1)
+    return verify_full(_out_path("--out", args.out).resolve(), args.timeout, every=args.all)
+
+
+def _cluster_flags(args):
+    """--workers / --scheduler / --out / --data of reproduce and budget, checked before any work."""
+    from .evaluation.cluster import check_address  # lazy: see the module docstring
+    if args.workers is not None and args.scheduler is not None:
+        raise ValueError(f"--workers, --scheduler: expected one of them, got --workers {args.workers} and "
+                         f"--scheduler {args.scheduler!r}")
+    if args.workers is not None:
+        _at_least("--workers", args.workers, 1)
+        most = 4 * (os.cpu_count() or 1)
+        if args.workers > most:
+            raise ValueError(f"--workers: expected at most {most} local workers (4 per core of this machine), got {args.workers}")
+    if args.scheduler is not None:
+        check_address(args.scheduler, "--scheduler")
+    if args.out is not None:
+        _out_path("--out", args.out)
+    if args.data is not None:
+        from .data.spec import check_data  # lazy: see the module docstring
+        check_data(args.data, "--data", split="test")
+    if args.workers is not None or args.scheduler is not None:
+        import importlib.util
+        if importlib.util.find_spec("distributed") is None:
+            raise ValueError("--workers / --scheduler: Dask distributed is not installed; pip install 'humous_lite[scale]'")
+
+
+def _increasing_ints(flag: str, text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"{flag}: expected increasing integers >= 1 separated by commas, such as 10,20,40, got {text!r}") from None
+    if any(v < 1 for v in values) or any(b <= a for a, b in zip(values, values[1:])):
+        raise ValueError(f"{flag}: expected increasing integers >= 1 separated by commas, such as 10,20,40, got {text!r}")
+    return values
+
+
+def _budget(args):
+    from .evaluation.budget import CURVE_METHODS  # lazy: see the module docstring
+    iterations = _increasing_ints("--iterations", args.iterations)
+    guided = _increasing_ints("--guided-steps", args.guided_steps)
+    methods = tuple(args.methods.split(","))
+    for m in methods:
+        if m not in CURVE_METHODS:
+            raise ValueError(f"--methods: expected names from {', '.join(CURVE_METHODS)}, got {m!r}")
+    _at_least("--samples-per-cell", args.samples_per_cell, 1)
+    _cluster_flags(args)
+    from .evaluation.budget import budget_table, run_budget
+    from .evaluation.cluster import dask_client
+    out = Path(args.out) if args.out else REPO / "results" / "full"
+    with dask_client(args.workers, args.scheduler) as client:
+        summary = run_budget(out, data=args.data, samples_per_cell=args.samples_per_cell, iterations=iterations,
+                             guided_steps=guided, methods=methods, client=client)
+    print(budget_table(summary))
+    print(f"results: {out / 'budget.json'}, {out / 'budget.png'}")
 
 
 def _reproduce(args):
     if args.update_readme and args.profile != "full":  # refused now, not after the run
         raise ValueError(f"--update-readme: the README's block holds the full profile's results; got --profile {args.profile}")
-    if args.workers is not None or args.scheduler is not None:
-        import importlib.util
-        if importlib.util.find_spec("distributed") is None:
-            raise ValueError("--workers / --scheduler: Dask distributed is not installed; pip install 'humous_lite[scale]'")
+    _cluster_flags(args)
+    if args.device != "cpu":
+        raise ValueError(f"--device: expected 'cpu' (the samplers build their tensors on the CPU), got {args.device!r}")
     from .evaluation import evaluate  # lazy: see the module docstring
     from .evaluation.cluster import dask_client
     with dask_client(args.workers, args.scheduler) as client:
@@ -166,13 +351,19 @@ def _reproduce(args):
 
 def _zoo_train(args):
     from . import recipes, zoo  # lazy: see the module docstring
+    if args.name != "evaluator" and args.name not in recipes.RECIPES:
+        raise ValueError(f"NAME: expected a recipe from {', '.join(sorted(recipes.RECIPES))} or evaluator, got {args.name!r}")
+    if args.name == "evaluator" and (args.out is not None or args.resume):
+        raise ValueError(f"{'--out' if args.out is not None else '--resume'}: expected only for a checkpoint's recipe "
+                         "(the evaluator's run writes no training checkpoint), got it with evaluator")
     if args.name == "evaluator":
         _, payload = recipes.train_evaluator(args.profile)
         print(f"trained the evaluator ({args.profile}): final loss {payload['history'][-1]['loss']:.4f} in {payload['seconds']} s")
         if args.export:
             print("exported", zoo.export_evaluator(payload, where=args.where))
         return
-    out = Path(args.out or REPO / "build" / "zoo" / f"{args.name}-{args.profile}.pt")
+    out = _out_path("--out", args.out, folder=False) if args.out is not None else \
+        REPO / "build" / "zoo" / f"{args.name}-{args.profile}.pt"
     payload = recipes.train_recipe(args.name, args.profile, out=out, resume=out if args.resume and out.is_file() else None)
     print(f"trained {args.name} ({args.profile}): {payload['step']} steps, final loss {payload['history'][-1]['loss']:.4f}; {out}")
     if args.export:
@@ -180,7 +371,7 @@ def _zoo_train(args):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(prog="humous", description="humous_lite: data, stubs and notebooks")
+    parser = _Parser(prog="humous", description="humous_lite: data, stubs and notebooks")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("data", help="build a synthetic HumanML3D folder")
     p.add_argument("--out", default=str(REPO / "data" / "synthetic"))
@@ -189,7 +380,7 @@ def main(argv=None):
     p.add_argument("--split", default="0.8,0.05,0.15", help="train,val,test fractions")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--mirror", action="store_true", help="add HumanML3D's mirrored copies (M-prefixed)")
-    p.set_defaults(func=_data)
+    p.set_defaults(func=_data, aliases={"root": "--out"})
     p = sub.add_parser("stub", help="regenerate data_stubs/humanml3d from its recorded recipe")
     p.set_defaults(func=_stub)
     p = sub.add_parser("notebooks", help="execute notebooks/ with papermill")
@@ -208,7 +399,7 @@ def main(argv=None):
     p.add_argument("--executed", default=str(REPO / "build" / "notebooks"), help="folder of executed notebooks (make writes build/notebooks)")
     p.add_argument("--out", default=str(REPO / "build" / "html"))
     p.add_argument("--only", default=None, help="notebook keys, e.g. 00,05 or a for appendix A (default: all)")
-    p.set_defaults(func=_export_html)
+    p.set_defaults(func=_export_html, aliases={"notebooks": "--executed"})
     p = sub.add_parser("headers", help="write the recorded times (notebooks/params/timings.json) into each notebook's header and the README's table")
     p.set_defaults(func=_headers)
     p = sub.add_parser("experiments-page", help="rewrite docs/experiments.md's measured blocks from the benchmark JSON in docs/records/")
@@ -225,7 +416,7 @@ def main(argv=None):
     p.add_argument("--all", action="store_true", help="every guarded notebook, not only those whose recorded pass no longer holds")
     p.set_defaults(func=_verify_full)
     p = sub.add_parser("zoo-train", help="retrain a zoo checkpoint with its recorded recipe")
-    p.add_argument("name")
+    p.add_argument("name", metavar="NAME", help="a recipe of humous_lite.recipes.RECIPES, or evaluator")
     p.add_argument("--profile", choices=("smoke", "full"), default="full")
     p.add_argument("--out", default=None, help="training checkpoint (default build/zoo/<name>-<profile>.pt)")
     p.add_argument("--resume", action="store_true", help="continue from --out if it exists")
@@ -241,12 +432,31 @@ def main(argv=None):
     p.add_argument("--workers", type=int, default=None, help="generate on a local Dask cluster of N single-thread workers")
     p.add_argument("--scheduler", default=None, help="generate on an existing Dask cluster (its scheduler's address)")
     p.add_argument("--update-readme", action="store_true", help="write the tables into README.md's generated block")
-    p.set_defaults(func=_reproduce)
+    p.set_defaults(func=_reproduce, aliases={"root": "--data"})
+    p = sub.add_parser("budget", help="the anytime curve: each method's quality against its compute, into "
+                       "results/full/budget.json and budget.png; resumable")
+    p.add_argument("--iterations", default="10,20,40,100,200", help="refinement iterations, increasing (default 10,20,40,100,200)")
+    p.add_argument("--guided-steps", default="10,100,1000", help="OmniControl-lite's DDIM steps, increasing (default 10,100,1000)")
+    p.add_argument("--methods", default="ours,no_initialization,no_regularization,dno_lite",
+                   help="the refining methods, comma-separated")
+    p.add_argument("--samples-per-cell", type=int, default=1, help="test motions per (joint, density) cell (1: 35 cases)")
+    p.add_argument("--out", default=None, help="results folder (default results/full)")
+    p.add_argument("--data", default=None, help="a split spec or a HumanML3D folder (default: the checkpoints' own data)")
+    p.add_argument("--workers", type=int, default=None, help="generate on a local Dask cluster of N single-thread workers")
+    p.add_argument("--scheduler", default=None, help="generate on an existing Dask cluster (its scheduler's address)")
+    p.set_defaults(func=_budget, aliases={"root": "--data"})
     args = parser.parse_args(argv)
+    flags = _flags(sub.choices[args.command], getattr(args, "aliases", {}))
     try:
         return args.func(args) or 0
     except USER_ERRORS as e:  # the package's argument checks: the message says what is wrong, no traceback
-        print(f"humous {args.command}: error: {e}", file=sys.stderr)
+        print(f"humous {args.command}: error: {_as_typed(str(e), flags)}", file=sys.stderr)
+        return 2
+    except OSError as e:  # raw, from the machine: which file, and why
+        if e.errno not in MACHINE_ERRNOS:
+            raise
+        text = f"cannot write {e.filename}: {e.strerror}" if e.filename and str(e).startswith("[Errno") else str(e)
+        print(f"humous {args.command}: error: {_as_typed(text, flags)}", file=sys.stderr)
         return 2
 
 

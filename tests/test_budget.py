@@ -64,3 +64,19 @@ def test_a_stopped_run_resumes_without_losing_a_chunk(tmp_path, monkeypatch):
     assert all(r["worker_seconds_per_motion"] > 0 and r["cases"] == 4 for r in summary["points"])
     assert (tmp_path / "budget.png").stat().st_size > 10_000
     assert "| Ours (HuMouS) | 1 iterations | 1 |" in budget.budget_table(summary)
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["--iterations", "20,10"], "--iterations: expected increasing integers"),
+    (["--iterations", "ten"], "--iterations: expected increasing integers"),
+    (["--guided-steps", "0,10"], "--guided-steps: expected increasing integers"),
+    (["--methods", "omnicontrol_lite"], "--methods: expected names from"),
+    (["--samples-per-cell", "0"], "--samples-per-cell"),
+    (["--workers", "0"], "--workers"),
+    (["--data", "synthetic:abc:1"], "--data"),
+])
+def test_budget_cli_refuses_bad_flags_before_any_work(argv, flag, capsys, monkeypatch):
+    from humous_lite import cli
+    monkeypatch.setattr(budget, "run_budget", lambda *a, **k: pytest.fail("work started"))
+    assert cli.main(["budget", *argv]) == 2
+    assert flag in capsys.readouterr().err

@@ -286,9 +286,10 @@ def test_readme_tables_are_generated_from_the_stored_results(tmp_path):
     stored = repo / "results" / "full" / "results.json"
     if not stored.is_file():
         pytest.skip("results/full/results.json not shipped in this checkout")
-    block = ev.readme_block(json.loads(stored.read_text()))
+    budget = ev.reports.load_budget(stored.parent)
+    block = ev.readme_block(json.loads(stored.read_text()), budget)
     assert block in (repo / "README.md").read_text(), "README's tables differ from results/full: run humous readme"
-    assert (repo / "RESULTS.md").read_text() == ev.results_page(json.loads(stored.read_text())), "RESULTS.md is stale: run humous readme"
+    assert (repo / "RESULTS.md").read_text() == ev.results_page(json.loads(stored.read_text()), budget), "RESULTS.md is stale: run humous readme"
     readme = tmp_path / "README.md"
     readme.write_text("intro\n" + ev.README_BEGIN + "\nold\n" + ev.README_END + "\nrest\n")
     ev.update_readme(json.loads(stored.read_text()), readme)

@@ -1,21 +1,67 @@
-"""Data specs: a HumanML3D folder, or "synthetic:<num motions>:<seed>", which is generated once into ``data/``."""
+"""Data specs: a HumanML3D folder, or "synthetic:<num motions>:<seed>", which is generated once into ``data/``.
+
+Each function takes ``name``, the argument the spec was given as ("data" from Python, "--data" on the
+command line), so that a malformed spec is reported in the words the user typed.
+"""
 from __future__ import annotations
 
+import os
+import re
 from pathlib import Path
 
 from ..paths import REPO
 from .synthetic import GENERATOR_VERSION, build_dataset
 
+SYNTHETIC = re.compile(r"synthetic:(\d+):(\d+)")
+FORM = "a HumanML3D folder or 'synthetic:<num motions >= 1>:<seed >= 0>', e.g. 'synthetic:2000:1'"
+NEEDED = ("Mean.npy", "Std.npy", "new_joint_vecs", "texts")  # what a reader opens, besides <split>.txt
 
-def resolve_data(spec: str, cache_root: Path | None = None) -> Path:
+
+def _text(spec, name: str) -> str:
+    if isinstance(spec, os.PathLike):
+        return os.fspath(spec)
+    if not isinstance(spec, str) or not spec.strip():
+        raise ValueError(f"{name}: expected {FORM}, got {spec!r}")
+    return spec
+
+
+def parse_synthetic(spec, name: str = "data") -> tuple[int, int] | None:
+    """``(num motions, seed)`` of a "synthetic:N:S" spec, None for a folder; a malformed one is refused."""
+    spec = _text(spec, name)
+    if not spec.startswith("synthetic:"):
+        return None
+    m = SYNTHETIC.fullmatch(spec)
+    if m is None or int(m[1]) < 1:
+        raise ValueError(f"{name}: expected {FORM}, got {spec!r}")
+    return int(m[1]), int(m[2])
+
+
+def check_data(spec, name: str = "data", split: str | None = None) -> str:
+    """``spec`` unchanged if it names data that can be read: a well-formed synthetic spec, or an existing
+    folder (with the HumanML3D layout and ``<split>.txt`` when ``split`` is given). Nothing is built."""
+    text = _text(spec, name)
+    if parse_synthetic(text, name) is not None:
+        return spec
+    root = Path(text).expanduser()
+    if not root.is_dir():
+        what = "a file" if root.exists() else "not there"
+        raise FileNotFoundError(f"{name}: expected {FORM}, got {text!r}, which is {what}")
+    if split is not None:
+        lacking = [f for f in (*NEEDED, f"{split}.txt") if not (root / f).exists()]
+        if lacking:
+            raise FileNotFoundError(f"{name}: expected a HumanML3D folder with {', '.join(NEEDED)} and {split}.txt, "
+                                    f"got {text!r}, which lacks {', '.join(lacking)}")
+    return spec
+
+
+def resolve_data(spec, cache_root: Path | None = None, name: str = "data") -> Path:
     """A HumanML3D folder for ``spec``; "synthetic:N:S" is generated once into ``data/`` of the checkout."""
-    if spec.startswith("synthetic:"):
-        _, n, seed = spec.split(":")
+    check_data(spec, name)
+    synthetic = parse_synthetic(spec, name)
+    if synthetic is not None:
+        n, seed = synthetic
         root = (cache_root or REPO / "data") / f"synthetic-v{GENERATOR_VERSION}-n{n}-s{seed}"
         if not (root / "all.txt").is_file():
-            build_dataset(root, int(n), seed=int(seed), overwrite=True)
+            build_dataset(root, n, seed=seed, overwrite=True)
         return root
-    root = Path(spec)
-    if not root.is_dir():
-        raise FileNotFoundError(f"data: {spec!r} is neither a folder nor 'synthetic:<num>:<seed>'")
-    return root
+    return Path(_text(spec, name)).expanduser()
