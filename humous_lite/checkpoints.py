@@ -12,6 +12,8 @@ is caught before anything is read.
 from __future__ import annotations
 
 import json
+import pickle
+import re
 from pathlib import Path
 
 import numpy as np
@@ -57,32 +59,67 @@ def save_checkpoint(path, payload: dict) -> Path:
     return path
 
 
+def _sha256_form(text) -> str | None:
+    """``text`` as a lower-case sha256 (64 hex digits, either case), or None."""
+    return text.lower() if isinstance(text, str) and re.fullmatch(r"[0-9a-fA-F]{64}", text) else None
+
+
 def recorded_sha256(path) -> str:
     """The sha256 recorded beside ``path``, or a :class:`CheckpointError` that says how to get one."""
     side = sidecar(path)
     if not side.is_file():
         raise CheckpointError(f"path: expected a checkpoint with its sha256 beside it ({side.name}, written by "
                               f"save_checkpoint), got {path} without one; pass sha256= if you know the file's checksum")
-    return side.read_text().split()[0]
+    with open(side, "rb") as f:
+        words = f.read(4096).decode("utf-8", "replace").split()
+    digest = _sha256_form(words[0]) if words else None
+    if digest is None:
+        got = repr(words[0][:80]) if words else "an empty file"
+        raise CheckpointError(f"path: expected {side} to hold '<64 hex digits>  {Path(path).name}' (as save_checkpoint "
+                              f"writes it), got {got}; pass sha256= if you know the file's checksum")
+    return digest
 
 
 def load_checkpoint(path, sha256: str | None = None) -> dict:
-    """The payload of ``path`` after its sha256 (``sha256``, else the recorded one) is checked."""
+    """The payload of ``path`` after its sha256 (``sha256``, else the recorded one) is checked.
+
+    A commit journal beside it is replayed only if this package signed it there (see ``atomic``)."""
     path = Path(path)
+    if sha256 is not None and _sha256_form(sha256) is None:
+        raise CheckpointError(f"sha256: expected 64 hex digits, got {str(sha256)[:80]!r}")
     recover(path.parent)  # a save killed between the checkpoint's and its checksum's rename is finished first
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint: {path} not found")
-    expected = sha256 or recorded_sha256(path)
+    expected = _sha256_form(sha256) or recorded_sha256(path)
     if file_sha256(path) != expected:
         raise CheckpointError(f"path: {path} has a sha256 that differs from the recorded one ({expected[:12]}...): "
                               "a corrupted or replaced file; refusing to load it")
     try:
         with torch.serialization.safe_globals(NUMPY_ARRAY_GLOBALS):
             payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # torch's UnpicklingError names the refused global
-        raise CheckpointError(f"path: {path} holds more than weights and plain values; refusing to load it "
-                              f"({str(e).splitlines()[-1] if str(e) else type(e).__name__})") from None
+    except pickle.UnpicklingError as e:  # the weights-only unpickler names a refused global
+        refused = [line.strip() for line in str(e).splitlines() if "GLOBAL" in line]
+        if refused:
+            raise CheckpointError(f"path: {path} holds more than weights and plain values; refusing to load it "
+                                  f"({refused[0][:200]})") from None
+        raise CheckpointError(f"path: {path} is truncated or corrupt (not a complete torch checkpoint: "
+                              f"{_last_line(e)}); refusing to load it") from None
+    except Exception as e:  # a zip reader, struct or EOF error: the file ends early or is not torch's
+        raise CheckpointError(f"path: {path} is truncated or corrupt (not a complete torch checkpoint: "
+                              f"{_last_line(e)}); refusing to load it") from None
     return to_plain(payload)
+
+
+def _last_line(e: Exception) -> str:
+    lines = [line.strip() for line in str(e).splitlines() if line.strip() and "Check the documentation" not in line]
+    return lines[0].split(". ")[0][:160] if lines else type(e).__name__
+
+
+def load_error(e: Exception) -> str:
+    """The line of a loading error that says what is wrong (torch's state-dict report starts with a header)."""
+    lines = [line.strip() for line in str(e).splitlines() if line.strip()]
+    said = [line for line in lines if line.startswith(("size mismatch", "Missing key", "Unexpected key"))]
+    return ((said or lines or [type(e).__name__])[0])[:240]
 
 
 def inference_part(payload: dict) -> dict:

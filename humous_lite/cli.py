@@ -318,7 +318,8 @@ def _budget(args):
             raise ValueError(f"--methods: expected names from {', '.join(CURVE_METHODS)}, got {m!r}")
     _at_least("--samples-per-cell", args.samples_per_cell, 1)
     _cluster_flags(args)
-    from .evaluation.budget import budget_table, run_budget
+    from .evaluation.budget import run_budget
+    from .evaluation.reports import budget_table
     from .evaluation.cluster import dask_client
     out = Path(args.out) if args.out else REPO / "results" / "full"
     with dask_client(args.workers, args.scheduler) as client:

@@ -30,7 +30,7 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
-from .checkpoints import load_checkpoint, save_checkpoint
+from .checkpoints import load_checkpoint, load_error, save_checkpoint
 from .data.humanml3d import HumanML3D
 from .data.spec import resolve_data
 from .models.mdm import sinusoidal_table
@@ -195,12 +195,25 @@ def save_evaluator(payload: dict, path: str | os.PathLike) -> Path:
 
 
 def load_evaluator(path: str | os.PathLike, sha256: str | None = None) -> Evaluator:
-    """An evaluator file (weights only, sha256 checked; see ``checkpoints``)."""
+    """An evaluator file (weights only, sha256 checked; see ``checkpoints``); any other payload is refused
+    with one line naming ``path``."""
     ck = load_checkpoint(path, sha256=sha256)
+    expected = "an evaluator checkpoint (kind 'evaluator', with weights, model_config, mean and std)"
+    if not isinstance(ck, dict):
+        raise ValueError(f"path: expected {expected}, got {path} holding a {type(ck).__name__}")
     if ck.get("kind") != "evaluator":
-        raise ValueError(f"{path}: not an evaluator checkpoint (kind {ck.get('kind')!r})")
-    model = Evaluator(EvaluatorConfig(**ck["model_config"]), Normalizer(ck["mean"], ck["std"]))
-    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ck["weights"].items()})
+        raise ValueError(f"path: expected {expected}, got {path} of kind {ck.get('kind')!r}"
+                         + ("; load a model with zoo.load(path=...)" if "model_config" in ck else ""))
+    missing = [k for k in ("weights", "model_config", "mean", "std") if k not in ck]
+    if missing or not isinstance(ck["weights"], dict) or not isinstance(ck["model_config"], dict):
+        raise ValueError(f"path: expected {expected}, got {path} "
+                         + (f"without {missing}" if missing else "whose weights or model_config is not a dict"))
+    try:
+        model = Evaluator(EvaluatorConfig(**ck["model_config"]), Normalizer(ck["mean"], ck["std"]))
+        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ck["weights"].items()})
+    except (TypeError, ValueError, KeyError, RuntimeError, AttributeError) as e:
+        raise ValueError(f"path: expected {path} to describe a loadable evaluator, got weights or settings that do not "
+                         f"fit ({load_error(e)})") from None
     model.eval()
     model.meta = {k: ck[k] for k in ("train_config", "history", "seconds") if k in ck}
     return model

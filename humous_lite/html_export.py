@@ -13,16 +13,21 @@ The two npm packages are fetched once, when exporting, with ``npm pack`` into a 
 fetched when a page is viewed. The html-manager asks require.js for a widget module before it would try a
 CDN, so a ``require.config`` naming the local bundles keeps it offline. Formulas are typeset by MathJax,
 which nbconvert loads from its CDN: offline they show as TeX source.
+
+The export is staged beside ``OUT`` and swapped in whole, under a lock, so a failure leaves what was there.
+``OUT/.humous-html`` lists the files it wrote; a re-export replaces the folder only if it holds nothing else.
 """
 from __future__ import annotations
 
+import json
+import os
 import shutil
 import subprocess
 import sys
 import tarfile
 from pathlib import Path
 
-from .atomic import write_text
+from .atomic import lock, staged, sweep, temp_path
 from .runner import REPO
 
 NPM_PACKAGES = {"requirejs": "2.3.7", "@jupyter-widgets/html-manager": "1.0.15"}
@@ -87,20 +92,93 @@ def to_html(notebook: Path) -> str:
     return body.replace(tag, tag + "\n" + _CONFIG, 1)
 
 
+_LEGACY_WIDGETS = {"require.js", "embed-amd.js", "jupyter-threejs/index.js", "jupyter-threejs/three.js",
+                   "jupyter-datawidgets/index.js"}
+_FONTS = (".woff", ".woff2", ".ttf", ".eot", ".svg")
+
+
+def _tree(out: Path) -> list[str]:
+    """Every entry under ``out`` (files, links and folders), relative, without following links."""
+    found = []
+    for top, dirs, files in os.walk(out):
+        rel = Path(top).relative_to(out)
+        found += [(rel / d).as_posix() + "/" for d in dirs] + [(rel / f).as_posix() for f in files]
+    return sorted(found)
+
+
+def _export_shaped(e: str) -> bool:
+    """True for a relative entry of the kind :func:`export_html` writes: a page, the marker, a vendored file."""
+    widget = e.removeprefix("widgets/")
+    return (e == MARKER or ("/" not in e and e.endswith(".html")) or e in ("widgets/", "widgets/jupyter-threejs/",
+            "widgets/jupyter-datawidgets/") or (e.startswith("widgets/") and (widget in _LEGACY_WIDGETS or
+            ("/" not in widget and widget.endswith(_FONTS)))))
+
+
+def _strangers(out: Path) -> list[str]:
+    """What under an earlier export ``out`` this package did not write: what its marker does not list (an
+    older marker lists nothing) or what export_html never writes, whatever the marker says."""
+    try:
+        recorded = set(json.loads((out / MARKER).read_text())["files"])
+    except (OSError, ValueError, KeyError, TypeError):
+        recorded = None
+    return [e for e in _tree(out) if not (_export_shaped(e) and (recorded is None or e.endswith("/") or e == MARKER
+                                                                  or e in recorded))]
+
+
+def _check_out(out: Path) -> None:
+    if out.is_symlink():
+        raise FileExistsError(f"out: expected a real folder (the export replaces it whole), got {out}, a symbolic link "
+                              f"to {os.readlink(out)}; pass the folder itself, e.g. {out.resolve()}")
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"out: expected a folder for the HTML pages, got the file {out}")
+    above = next((a for a in out.parents if a.exists()), None)
+    if above is not None and not above.is_dir():
+        raise FileExistsError(f"out: expected a folder path, got {out}, below the file {above}")
+    if out.is_dir() and any(out.iterdir()):
+        if not (out / MARKER).is_file():
+            raise FileExistsError(f"out: {out} is not empty and was not written by `humous export-html`; choose another folder")
+        strangers = _strangers(out)
+        if strangers:
+            raise FileExistsError(f"out: {out} is an earlier export that now holds files `humous export-html` did not "
+                                  f"write: {strangers[:5]}; move them away or choose another folder")
+
+
 def export_html(notebooks: list[Path], out: Path, cache: Path = CACHE) -> list[Path]:
     """Write ``out/<name>.html`` for each executed notebook and the vendored ``out/widgets/``.
 
-    ``out`` must be new, empty or an earlier export (marker ``.humous-html``), whose pages are replaced."""
+    ``out`` must be new, empty or an earlier export (marker ``.humous-html``) holding only what it wrote;
+    every check runs before any work, and the folder is replaced whole."""
     out = Path(out)
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / MARKER).is_file())):
-        raise FileExistsError(f"out: {out} is not empty and was not written by `humous export-html`; choose another folder")
+    _check_out(out)
     missing = [str(p) for p in notebooks if not Path(p).is_file()]
     if missing or not notebooks:
         raise FileNotFoundError(f"notebooks: expected executed notebooks (run `make` first), missing {missing or 'all'}")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / MARKER).write_text("written by `humous export-html`\n")
-    vendor_widgets(out / "widgets", cache)
-    pages = []
+    import nbformat  # optional: the notebooks extra (after the checks above: it takes seconds)
     for nb in notebooks:
-        pages.append(write_text(out / (Path(nb).stem + ".html"), to_html(Path(nb))))
-    return pages
+        try:
+            nbformat.read(str(nb), as_version=4)
+        except Exception as e:  # nbformat's JSON and schema errors
+            raise ValueError(f"notebooks: expected executed .ipynb notebooks, got {nb}, which nbformat cannot read "
+                             f"({str(e).splitlines()[0][:200] if str(e) else type(e).__name__})") from None
+    with lock(out, "out"), staged([temp_path(out, folder=True), temp_path(out.with_name(out.name + "-old"), folder=True)],
+                                  what="out") as (tmp, old):
+        _check_out(out)  # again, now that no other writer can change it
+        out.parent.mkdir(parents=True, exist_ok=True)
+        sweep(out.parent)
+        tmp.mkdir()
+        vendor_widgets(tmp / "widgets", cache)
+        names = []
+        for nb in notebooks:
+            try:
+                page = to_html(Path(nb))
+            except Exception as e:
+                raise ValueError(f"notebooks: {nb} could not be converted to HTML "
+                                 f"({str(e).splitlines()[0][:200] if str(e) else type(e).__name__})") from None
+            (tmp / (Path(nb).stem + ".html")).write_text(page)
+            names.append(Path(nb).stem + ".html")
+        files = [e for e in _tree(tmp) if not e.endswith("/")]
+        (tmp / MARKER).write_text(json.dumps({"written_by": "humous export-html", "files": files}, indent=1) + "\n")
+        if out.exists():
+            os.replace(out, old)  # the earlier export goes only once the new one is complete
+        os.replace(tmp, out)
+    return [out / n for n in names]

@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 
 from .atomic import recover
-from .checkpoints import inference_part, load_checkpoint, ship
+from .checkpoints import inference_part, load_checkpoint, load_error, ship
 from .diffusion import GaussianDiffusion
 from .evaluator import load_evaluator as _load_evaluator
 from .models.controlnet import SpatialMDM
@@ -31,25 +31,55 @@ CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 MANIFEST = CHECKPOINTS / "manifest.json"
 
 
-def model_from_checkpoint(ckpt: dict) -> TextToMotion:
-    """The model (EMA weights, in eval mode) of a loaded payload: an exported one (``weights``, float16)
-    or a full training checkpoint (``ema``)."""
+_MODEL_KEYS = ("model_config", "mean", "std", "diffusion", "text_encoder", "train_config", "step", "history", "data",
+               "text_vocab")
+_SPATIAL_KEYS = ("hint_mean", "hint_std", "injection")
+
+
+def _check_model_payload(ckpt, arg: str, value) -> None:
+    """A clear error naming ``arg`` (and its ``value``) unless ``ckpt`` has what a model checkpoint holds."""
+    expected = "a model checkpoint (as zoo.export or training writes it: weights, model_config, mean, std, diffusion, ...)"
+    if not isinstance(ckpt, dict):
+        raise ValueError(f"{arg}: expected {expected}, got {value} holding a {type(ckpt).__name__}")
+    if ckpt.get("kind") == "evaluator":
+        raise ValueError(f"{arg}: expected {expected}, got the evaluator checkpoint {value}; "
+                         "load it with zoo.load_evaluator(path=...)")
+    missing = ([] if "weights" in ckpt or "ema" in ckpt else ["weights"]) + [
+        k for k in _MODEL_KEYS + (_SPATIAL_KEYS if ckpt.get("kind") == "spatial" else ()) if k not in ckpt]
+    if missing:
+        raise ValueError(f"{arg}: expected {expected}, got {value} without {missing}")
     weights = ckpt["weights"] if "weights" in ckpt else ckpt["ema"]
-    model = MDM(MDMConfig(**ckpt["model_config"]))
-    if ckpt.get("kind") == "spatial":
-        model = SpatialMDM(model, ckpt["hint_mean"], ckpt["hint_std"], ckpt["injection"])
-    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in weights.items()})
-    model.eval()
-    diff = ckpt["diffusion"]
-    return TextToMotion(model, Normalizer(ckpt["mean"], ckpt["std"], dim=model.config.feature_dim),
-                        GaussianDiffusion(diff["schedule"], diff["num_train_timesteps"]), ckpt["text_encoder"],
-                        {k: ckpt[k] for k in ("train_config", "step", "history", "data", "text_vocab")},
-                        ckpt.get("text_encoder_state"))
+    if not isinstance(weights, dict) or not all(isinstance(v, torch.Tensor) for v in weights.values()):
+        raise ValueError(f"{arg}: expected the weights of {value} to be a dict of tensors, got {type(weights).__name__}")
+    for key, form in (("model_config", "a dict of MDMConfig fields"), ("diffusion", "a dict with schedule and num_train_timesteps")):
+        if not isinstance(ckpt[key], dict):
+            raise ValueError(f"{arg}: expected the {key} of {value} to be {form}, got {type(ckpt[key]).__name__}")
+
+
+def model_from_checkpoint(ckpt: dict, arg: str = "ckpt", value="the payload") -> TextToMotion:
+    """The model (EMA weights, in eval mode) of a loaded payload: an exported one (``weights``, float16)
+    or a full training checkpoint (``ema``). A payload that is not a model's is refused naming ``arg``."""
+    _check_model_payload(ckpt, arg, value)
+    weights = ckpt["weights"] if "weights" in ckpt else ckpt["ema"]
+    try:
+        model = MDM(MDMConfig(**ckpt["model_config"]))
+        if ckpt.get("kind") == "spatial":
+            model = SpatialMDM(model, ckpt["hint_mean"], ckpt["hint_std"], ckpt["injection"])
+        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in weights.items()})
+        model.eval()
+        diff = ckpt["diffusion"]
+        return TextToMotion(model, Normalizer(ckpt["mean"], ckpt["std"], dim=model.config.feature_dim),
+                            GaussianDiffusion(diff["schedule"], diff["num_train_timesteps"]), ckpt["text_encoder"],
+                            {k: ckpt[k] for k in ("train_config", "step", "history", "data", "text_vocab")},
+                            ckpt.get("text_encoder_state"))
+    except (TypeError, ValueError, KeyError, RuntimeError, IndexError) as e:
+        raise ValueError(f"{arg}: expected {value} to describe a loadable model, got weights or settings that do not fit "
+                         f"({load_error(e)})") from None
 
 
 def load_model(path, sha256: str | None = None) -> TextToMotion:
     """:func:`~humous_lite.checkpoints.load_checkpoint` then :func:`model_from_checkpoint`."""
-    return model_from_checkpoint(load_checkpoint(path, sha256=sha256))
+    return model_from_checkpoint(load_checkpoint(path, sha256=sha256), "path", path)
 
 
 def export(name: str, payload: dict, where: str | None = None) -> Path:

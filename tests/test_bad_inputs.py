@@ -340,17 +340,17 @@ def _dead_pid() -> int:
     return p.pid
 
 
-def test_stale_temporaries_are_swept_at_the_next_write(tmp_path):
+def test_only_registered_temporaries_are_swept(tmp_path):
+    """A name that fits the temporary pattern is the user's (tests/test_hostile_files.py has the sweep's cases)."""
     dead, live = _dead_pid(), os.getppid()
-    stale = [tmp_path / f".c.tmp{dead}.pt", tmp_path / f".ds.tmp{dead}"]
-    stale[0].write_bytes(b"x" * 100)
-    stale[1].mkdir()
-    keep = [tmp_path / f".c.tmp{live}.pt", tmp_path / "thesis.tex", tmp_path / "c.tmp1.pt", tmp_path / ".c.pt.bak"]
+    (tmp_path / f".ds.tmp{dead}").mkdir()
+    keep = [tmp_path / f".c.tmp{dead}.pt", tmp_path / f".c.tmp{live}.pt", tmp_path / "thesis.tex", tmp_path / "c.tmp1.pt",
+            tmp_path / ".c.pt.bak"]
     for k in keep:
         k.write_text("mine")
     with atomic_path(tmp_path / "new.txt") as tmp:
         tmp.write_text("new")
-    assert not any(s.exists() for s in stale) and all(k.exists() for k in keep)
+    assert all(k.read_text() == "mine" for k in keep) and (tmp_path / f".ds.tmp{dead}").is_dir()
     assert sweep(tmp_path) == []
 
 
@@ -418,7 +418,6 @@ def test_cli_refuses_a_folder_it_did_not_write_before_any_work(tmp_path, monkeyp
 def test_cli_replaces_a_dataset_it_wrote(tmp_path, capsys):
     out = tmp_path / "ds"
     assert main(["data", "--out", str(out), "--num", "2"]) == 0
-    (out / ".ds.tmp1.x").write_text("")  # its own temporary name does not block a replace
     assert main(["data", "--out", str(out), "--num", "3", "--overwrite"]) == 0
     assert len((out / "all.txt").read_text().split()) == 3
     (out / "notes.md").write_text("mine")

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from humous_lite.evaluation import budget, generation
+from humous_lite.evaluation import budget, generation, reports
 from humous_lite.evaluation.budget import GUIDED_METHOD, point_profile, points, run_budget, schedule
 from humous_lite.evaluation.protocol import PROFILES
 
@@ -63,7 +63,7 @@ def test_a_stopped_run_resumes_without_losing_a_chunk(tmp_path, monkeypatch):
     assert [(r["method"], r["budget"]) for r in stored["points"]] == [("ours", 1), (GUIDED_METHOD, 2)]
     assert all(r["worker_seconds_per_motion"] > 0 and r["cases"] == 4 for r in summary["points"])
     assert (tmp_path / "budget.png").stat().st_size > 10_000
-    assert "| Ours (HuMouS) | 1 iterations | 1 |" in budget.budget_table(summary)
+    assert "| Ours (HuMouS) | 1 iterations | 1 |" in reports.budget_table(summary)
 
 
 @pytest.mark.parametrize("argv, flag", [

@@ -28,13 +28,13 @@ from ..benchmarking import bootstrap_ci
 from ..checks import as_int
 from .generation import code_version, generate_all
 from .protocol import PROFILES, Profile, load_cases
+from .reports import BUDGET_METRICS as METRICS, LABELS, _color
 from .statistics import per_sample_metrics
 
 CURVE_METHODS = ("ours", "no_initialization", "no_regularization", "dno_lite")
 GUIDED_METHOD = "omnicontrol_lite"
 ITERATIONS = (10, 20, 40, 100, 200)
 GUIDED_STEPS = (10, 100, 1000)
-METRICS = ("avg_err", "r_precision", "foot_skating")
 
 
 def schedule(steps: int) -> int:
@@ -114,7 +114,6 @@ def plot_budget(summary: dict, path) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from .reports import LABELS, _color
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
     methods = list(dict.fromkeys(r["method"] for r in summary["points"]))
     for ax, k, title in zip(axes, METRICS, ("avg. error (m), All", "R-precision (top 3)", "foot skating")):
@@ -140,16 +139,3 @@ def plot_budget(summary: dict, path) -> Path:
         fig.savefig(tmp, dpi=110)
     plt.close(fig)
     return path
-
-
-def budget_table(summary: dict) -> str:
-    """The curve as a markdown table, one row per point."""
-    from .reports import LABELS
-    lines = ["| method | budget | warm-up | worker-s / motion | avg. err. (m) | R-precision | foot skating |",
-             "|---|---|---|---|---|---|---|"]
-    for r in summary["points"]:
-        cell = [f"{r[k]:.3f} [{r[k + '_ci95'][0]:.3f}, {r[k + '_ci95'][1]:.3f}]" for k in METRICS]
-        lines.append(f"| {LABELS.get(r['method'], r['method'])} | {r['budget']} {r['unit']} | "
-                     f"{r['warmup'] if r['warmup'] is not None else '-'} | {r['worker_seconds_per_motion']:.1f} | "
-                     + " | ".join(cell) + " |")
-    return "\n".join(lines)
