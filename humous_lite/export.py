@@ -22,6 +22,8 @@ positions through a BVH hierarchy.
 """
 from __future__ import annotations
 
+import numbers
+import os
 from pathlib import Path
 
 import numpy as np
@@ -40,17 +42,73 @@ SPINE_BASE = len(sk.JOINT_NAMES)
 PARENTS: tuple[int, ...] = tuple(SPINE_BASE if j == 3 else p for j, p in enumerate(sk.PARENTS)) + (0,)
 _REST_DIRECTIONS = np.concatenate([sk.RAW_OFFSETS, np.zeros((1, 3))])
 
+#: the largest coordinate (metres) a motion, a hint or a path may have: 10 km, beyond any scene
+MAX_METRES = 1e4
+MAX_SCALE = 1e6     # file units per metre (1e3: millimetres)
+MAX_FPS = 1000
+_KINDS = {"c": "complex numbers", "b": "booleans", "U": "text", "S": "bytes", "O": "objects", "M": "dates", "m": "time spans"}
+
+
+def short_repr(value, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def real_array(x, name: str, expected: str) -> np.ndarray:
+    """``x`` as a float64 array; complex, boolean, text and object values are refused (a cast would drop or invent)."""
+    if x is None:
+        raise ValueError(f"{name}: expected {expected}, got None")
+    if hasattr(x, "detach"):  # a torch tensor, on any device, with or without grad
+        x = x.detach().cpu()
+        x = x.numpy() if x.is_complex() or not x.is_floating_point() else x.double().numpy()
+    try:
+        a = np.asarray(x)
+    except (ValueError, TypeError):
+        raise ValueError(f"{name}: expected {expected}, got {short_repr(x)}") from None
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"{name}: expected {expected} as real numbers, got {_KINDS.get(a.dtype.kind, 'values')} "
+                         f"(dtype {a.dtype})")
+    return a.astype(np.float64)
+
+
+def check_metres(a: np.ndarray, name: str) -> np.ndarray:
+    """``a`` when every value is finite and within :data:`MAX_METRES` of the origin."""
+    if not np.isfinite(a).all():
+        raise ValueError(f"{name}: contains NaN or infinite values")
+    if a.size and np.abs(a).max() > MAX_METRES:
+        raise ValueError(f"{name}: expected positions in metres within {MAX_METRES:g} m of the origin, got a "
+                         f"coordinate of {np.abs(a).max():.3g} (centimetres or millimetres? divide first)")
+    return a
+
+
+def output_path(path, suffixes: tuple[str, ...], name: str = "path") -> Path:
+    """``path`` as a ``Path`` a file can be written to: one of ``suffixes``, not a folder, no file above it."""
+    want = " or ".join(suffixes)
+    if not isinstance(path, (str, os.PathLike)):
+        raise ValueError(f"{name}: expected a file name ending in {want}, got {type(path).__name__} {short_repr(path)}")
+    p = Path(path)
+    if p.suffix.lower() not in suffixes:
+        raise ValueError(f"{name}: expected a file name ending in {want}, got {str(p)!r}")
+    if p.is_dir():
+        raise ValueError(f"{name}: expected a file name ending in {want}, got {str(p)!r}, which is a folder")
+    for parent in p.parents:
+        if parent.exists() or parent.is_symlink():
+            if not parent.is_dir():
+                raise ValueError(f"{name}: expected a file in a folder, got {str(p)!r}, whose parent {str(parent)!r} "
+                                 f"is a file")
+            break
+    return p
+
 
 def _children() -> list[list[int]]:
     return [[c for c, p in enumerate(PARENTS) if p == j] for j in range(len(NAMES))]
 
 
 def _check(joints) -> np.ndarray:
-    j = np.asarray(joints, dtype=np.float64)
+    j = real_array(joints, "joints", f"global positions (N >= 1, {sk.NUM_JOINTS}, 3) in metres")
     if j.ndim != 3 or j.shape[1:] != (sk.NUM_JOINTS, 3) or len(j) < 1:
-        raise ValueError(f"joints: expected global positions (N >= 1, {sk.NUM_JOINTS}, 3) in metres, got shape {np.shape(joints)}")
-    if not np.isfinite(j).all():
-        raise ValueError("joints: contains NaN or infinite values")
+        raise ValueError(f"joints: expected global positions (N >= 1, {sk.NUM_JOINTS}, 3) in metres, got shape {j.shape}")
+    check_metres(j, "joints")
     bones = np.linalg.norm(j[:, 1:] - j[:, list(sk.PARENTS[1:])], axis=-1)
     if (bones < 1e-6).any():
         raise ValueError("joints: a bone has zero length (a joint sits on its parent): no rotation can be read from it")
@@ -155,9 +213,8 @@ def _solve(joints) -> tuple[np.ndarray, np.ndarray, list[Rotation]]:
 
 def to_bvh(joints, fps: int = sk.FPS, scale: float = 100.0) -> str:
     """The text of a BVH file for global joints ``(N, 22, 3)`` in metres (``scale`` 100: centimetres in the file)."""
-    if not scale > 0 or not np.isfinite(scale):
-        raise ValueError(f"scale: expected a positive number (file units per metre), got {scale!r}")
-    fps = as_int(fps, "fps", minimum=1)
+    _check_scale(scale)
+    fps = _check_fps(fps)
     j, offsets, local = _solve(joints)
     offsets = offsets * scale
     kids = _children()
@@ -190,6 +247,19 @@ def to_bvh(joints, fps: int = sk.FPS, scale: float = 100.0) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _check_scale(scale):
+    if isinstance(scale, (bool, np.bool_)) or not isinstance(scale, numbers.Real) or not 0 < scale <= MAX_SCALE:
+        raise ValueError(f"scale: expected a positive number (file units per metre) of at most {MAX_SCALE:g}, "
+                         f"got {short_repr(scale)}")
+
+
+def _check_fps(fps) -> int:
+    fps = as_int(fps, "fps", minimum=1)
+    if fps > MAX_FPS:
+        raise ValueError(f"fps: expected at most {MAX_FPS} frames per second, got {fps}")
+    return fps
+
+
 def _depth_first(kids: list[list[int]]) -> list[int]:
     """The joints in the order a BVH file lists them (depth first from the root)."""
     order, stack = [], [0]
@@ -202,9 +272,7 @@ def _depth_first(kids: list[list[int]]) -> list[int]:
 
 def save_bvh(joints, path, fps: int = sk.FPS, scale: float = 100.0) -> Path:
     """Write :func:`to_bvh` to ``path`` (through a temporary file and a rename); returns the path."""
-    path = Path(path)
-    if path.suffix.lower() != ".bvh":
-        raise ValueError(f"path: expected a file name ending in .bvh, got {str(path)!r}")
+    path = output_path(path, (".bvh",))
     return write_text(path, to_bvh(joints, fps=fps, scale=scale))
 
 
@@ -216,10 +284,8 @@ def save_glb(joints, path, fps: int = sk.FPS) -> Path:
     one of its translation too, sampled at ``fps`` with linear interpolation."""
     import pygltflib as g  # optional: glTF export only
 
-    path = Path(path)
-    if path.suffix.lower() != ".glb":
-        raise ValueError(f"path: expected a file name ending in .glb, got {str(path)!r}")
-    fps = as_int(fps, "fps", minimum=1)
+    path = output_path(path, (".glb",))
+    fps = _check_fps(fps)
     j, offsets, local = _solve(joints)
     kids, n = _children(), len(j)
     blob, views, accessors = bytearray(), [], []

@@ -28,16 +28,17 @@ from torch.utils.data import Dataset
 
 from ..checks import as_int
 from ..paths import REPO
-from ..atomic import TEMP_NAME, staged, sweep, temp_path
+from ..atomic import lock, staged, sweep, temp_path
 from ..representation import FEATURE_DIM, Normalizer, block_mean_std, features_to_joints_np, joints_to_features
 from ..skeleton import FPS
 
 SPLITS = ("train", "val", "test")
+MAX_SECONDS = 1e6   # an annotation's start/end: far beyond any clip, still a frame index
 
 
 # ------------------------------------------------------------------------------------------ writing
-LAYOUT = frozenset({"new_joint_vecs", "new_joints", "texts", "Mean.npy", "Std.npy", "train.txt", "val.txt", "test.txt",
-                    "all.txt", "config.json"})
+CLIP_FOLDERS = {"new_joint_vecs": ".npy", "new_joints": ".npy", "texts": ".txt"}  # one file per id listed in all.txt
+LAYOUT = frozenset({*CLIP_FOLDERS, "Mean.npy", "Std.npy", "train.txt", "val.txt", "test.txt", "all.txt", "config.json"})
 _PROTECTED_NAMES = ("", ".", "..", "~", "/")
 
 
@@ -68,12 +69,37 @@ def _written_here(root: Path) -> bool:
     return isinstance(config, dict) and ("generator_version" in config or config.get("written_by") == "humous_lite")
 
 
+def _strangers(root: Path, limit: int = 5) -> list[str]:
+    """Up to ``limit`` entries under ``root`` that a dataset of this package does not hold (links are named,
+    never followed): names outside the layout, anything nested in a clip folder, a clip all.txt lacks."""
+    try:
+        ids = set((root / "all.txt").read_text(encoding="utf-8").split())
+    except (OSError, UnicodeDecodeError):
+        ids = set()
+    found = []
+    for top, dirs, files in os.walk(root):
+        rel = Path(top).relative_to(root)
+        where = rel.as_posix()
+        if where != "." and where not in CLIP_FOLDERS and not dirs and not files:
+            found.append(where + "/")  # an empty folder of the user's
+        found += [(rel / d).as_posix() + "/" for d in dirs if (root / rel / d).is_symlink()]
+        for f in files:
+            name, suffix = os.path.splitext(f)
+            ours = (where == "." and f in LAYOUT and f not in CLIP_FOLDERS) or (CLIP_FOLDERS.get(where) == suffix and name in ids)
+            if not ours or (root / rel / f).is_symlink():
+                found.append((rel / f).as_posix())
+        if len(found) >= limit:
+            break
+    return sorted(found)[:limit]
+
+
 def check_target(root, overwrite: bool = False) -> Path:
     """``root`` resolved, if a dataset may be written there; otherwise a :class:`DatasetTargetError`.
 
     A new folder, or an empty one, is always fine. With ``overwrite`` an existing folder is replaced only
-    when this package wrote it (its recorded ``config.json``) and it holds nothing beyond the HumanML3D
-    layout. The working directory, the home folder, the checkout and anything above them are refused.
+    when this package wrote it (its recorded ``config.json``) and nothing anywhere under it lies outside
+    the HumanML3D layout (an unknown file is named: replacing the folder would delete it). The working
+    directory, the home folder, the checkout and anything above them are refused.
     """
     if str(root).strip() in _PROTECTED_NAMES:
         raise DatasetTargetError(f"root: expected a dataset folder such as data/synthetic, got {str(root)!r}")
@@ -87,12 +113,15 @@ def check_target(root, overwrite: bool = False) -> Path:
         raise DatasetTargetError(f"root: {root} already exists (pass overwrite=True to replace it)")
     if not path.is_dir():
         raise DatasetTargetError(f"root: expected a folder to replace, got the file {path}")
-    strangers = sorted(p.name for p in path.iterdir() if p.name not in LAYOUT and not TEMP_NAME.match(p.name))
-    if not _written_here(path) or strangers:
-        why = f"it holds files that are not part of a dataset: {strangers[:5]}" if strangers else \
+    strangers = _strangers(path)
+    if not _written_here(path):
+        why = f"it holds files that are not part of a dataset: {strangers}" if strangers else \
             "it has no config.json recorded by humous_lite"
         raise DatasetTargetError(f"root: {path} was not written by humous_lite ({why}); refusing to replace it. "
                                  "Choose a new folder or remove it yourself")
+    if strangers:
+        raise DatasetTargetError(f"root: {path} holds files humous_lite did not write, which replacing it would delete: "
+                                 f"{strangers}; move them away or choose a new folder")
     return path
 
 
@@ -123,7 +152,8 @@ def write_humanml3d(root, motions, splits: dict, config: dict | None = None, ove
     train split only (HumanML3D's script uses every clip; keeping test clips out of the statistics is
     the safer choice for a benchmark). ``new_joints`` holds T(features), exactly like HumanML3D's
     ``recover_from_ric`` output. The folder is written next to ``root`` under a temporary name and
-    renamed at the end, so an interrupted write never leaves a half-written dataset behind. ``config``
+    renamed at the end, so an interrupted write (or a full or read-only disk) never leaves a half-written
+    dataset behind and keeps the old one. One writer per folder: a second one gets a clear error. ``config``
     is recorded in ``config.json`` (which is how ``overwrite`` recognises a folder this package wrote;
     see :func:`check_target`).
     """
@@ -135,10 +165,11 @@ def write_humanml3d(root, motions, splits: dict, config: dict | None = None, ove
         unknown = set(splits[split]) - names
         if unknown:
             raise ValueError(f"splits[{split!r}]: names not among the motions: {sorted(unknown)[:5]}")
-    root.parent.mkdir(parents=True, exist_ok=True)
-    sweep(root.parent)
-    old = root.with_name(f".{root.name}-old.tmp{os.getpid()}")
-    with staged([temp_path(root, folder=True), old]) as (tmp, old):
+    with lock(root, "root"), staged([temp_path(root, folder=True), temp_path(root.with_name(root.name + "-old"), folder=True)],
+                                    what="root") as (tmp, old):
+        check_target(root, overwrite)  # again, now that no other writer can fill it
+        root.parent.mkdir(parents=True, exist_ok=True)
+        sweep(root.parent)
         tmp.mkdir()
         _fill(tmp, motions, splits, {"written_by": "humous_lite"} if config is None else config)
         if root.exists():
@@ -171,8 +202,8 @@ class Entry:
 
 
 def parse_text_file(path) -> list[Annotation]:
-    """Annotations of a ``texts/<id>.txt`` file; NaN times become 0 (HumanML3D's rule), negative or
-    infinite ones are refused."""
+    """Annotations of a ``texts/<id>.txt`` file; NaN times become 0 (HumanML3D's rule), negative ones and
+    ones beyond :data:`MAX_SECONDS` are refused."""
     path = Path(path)
     out = []
     for lineno, line in enumerate(_read_text(path).splitlines(), 1):
@@ -187,9 +218,9 @@ def parse_text_file(path) -> list[Annotation]:
         except ValueError:
             raise DatasetFormatError(f"{path}:{lineno}: start/end must be numbers, got {start!r} and {end!r}") from None
         s, e = (0.0 if np.isnan(s) else s), (0.0 if np.isnan(e) else e)
-        if not (np.isfinite(s) and np.isfinite(e) and s >= 0 and e >= 0):  # -5#-1 would cut from the end
-            raise DatasetFormatError(f"{path}:{lineno}: start/end: expected seconds >= 0 (0#0 for the whole clip), "
-                                     f"got {start!r} and {end!r}")
+        if not (0 <= s <= MAX_SECONDS and 0 <= e <= MAX_SECONDS):  # -5#-1 would cut from the end
+            raise DatasetFormatError(f"{path}:{lineno}: start/end: expected seconds >= 0 and at most {MAX_SECONDS:.0f} "
+                                     f"(0#0 for the whole clip), got {start!r} and {end!r}")
         out.append(Annotation(caption, tokens.split(" ") if tokens else [], s, e))
     if not out:
         raise DatasetFormatError(f"{path}: no annotation lines")
@@ -308,8 +339,14 @@ class HumanML3D(Dataset):
     def __init__(self, root, split: str = "train", max_motion_length: int = 196, unit_length: int = 4,
                  min_length: int = 40, max_length: int = 200, seed: int = 0, normalize: bool = True,
                  random_crop: bool = True):
+        if not isinstance(root, (str, os.PathLike)):
+            raise ValueError(f"root: expected a HumanML3D folder (a path), got {type(root).__name__}")
         if split not in ("train", "val", "test", "all"):
             raise ValueError(f"split: expected 'train', 'val', 'test' or 'all', got {split!r}")
+        seed = as_int(seed, "seed", minimum=0)
+        for name, flag in (("normalize", normalize), ("random_crop", random_crop)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise ValueError(f"{name}: expected True or False, got {flag!r}")
         unit_length = as_int(unit_length, "unit_length", minimum=1)
         max_motion_length = as_int(max_motion_length, "max_motion_length", minimum=unit_length)
         min_length = as_int(min_length, "min_length", minimum=1)
@@ -321,10 +358,27 @@ class HumanML3D(Dataset):
         mean, std = load_mean_std(self.root)
         self.normalizer = Normalizer(mean, std)
         self.max_motion_length, self.unit_length = max_motion_length, unit_length
-        self.seed, self.epoch, self.normalize, self.random_crop = seed, 0, normalize, random_crop
+        self.seed, self.epoch, self.normalize, self.random_crop = seed, 0, bool(normalize), bool(random_crop)
+        for e in self.entries:  # the extremes of each channel: where (x - mean) / std can overflow float32
+            self._check_finite(e, np.stack([e.features.min(0), e.features.max(0)]))
+
+    def _check_finite(self, entry: Entry, clip: np.ndarray):
+        """Refuse a clip whose values, as the items give them (float32, normalised or not), are not finite."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            out = (self.normalizer.normalize(clip) if self.normalize else clip).astype(np.float32)
+        bad = np.argwhere(~np.isfinite(out))
+        if len(bad):
+            (f, c), path = bad[0], self.root / "new_joint_vecs" / f"{entry.source}.npy"
+            if not self.normalize:
+                raise DatasetFormatError(f"{path}: expected float32 features, got channel {c} = {clip[f, c]:.3g}, "
+                                         f"which float32 cannot hold")
+            raise DatasetFormatError(f"{path}: expected features that stay finite once normalised with "
+                                     f"{self.root / 'Mean.npy'} and {self.root / 'Std.npy'}, got infinite values: "
+                                     f"channel {c}, feature {clip[f, c]:.3g}, mean {self.normalizer.mean[c]:.3g}, "
+                                     f"std {self.normalizer.std[c]:.3g}")
 
     def set_epoch(self, epoch: int):
-        self.epoch = int(epoch)
+        self.epoch = as_int(epoch, "epoch", minimum=0)
 
     def __len__(self):
         return len(self.entries)
@@ -341,10 +395,14 @@ class HumanML3D(Dataset):
         n = units * self.unit_length
         start = int(rng.integers(len(feats) - n + 1)) if self.random_crop else 0
         clip = feats[start:start + n]
-        if self.normalize:
-            clip = self.normalizer.normalize(clip)
-        motion = np.zeros((self.max_motion_length, FEATURE_DIM), dtype=np.float32)
-        motion[:n] = clip
+        raw = clip
+        with np.errstate(over="ignore", invalid="ignore"):
+            if self.normalize:
+                clip = self.normalizer.normalize(clip)
+            motion = np.zeros((self.max_motion_length, FEATURE_DIM), dtype=np.float32)
+            motion[:n] = clip
+        if not np.isfinite(motion[:n]).all():  # the statistics were changed after loading
+            self._check_finite(e, raw)
         mask = np.zeros(self.max_motion_length, dtype=bool)
         mask[:n] = True
         return {"motion": torch.from_numpy(motion), "length": n, "mask": torch.from_numpy(mask),

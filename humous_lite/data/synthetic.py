@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm.auto import tqdm
 
+from ..checks import as_int, finite_number
 from ..representation import canonicalize
 from ..skeleton import mirror_permutation, retarget
 from .builder import FPS, MotionBuilder
@@ -281,6 +282,11 @@ FOLLOWERS = ("turn", "jump", "sit", "wave", "kick", "reach", "crouch", "raise_ar
 # ---------------------------------------------------------------------------------------- generation
 def generate_motion(seed: int, index: int, program: str | None = None, chain_probability: float = 0.3) -> SyntheticMotion:
     """Motion number ``index`` of the dataset with this ``seed`` (deterministic), canonical joints and captions."""
+    seed, index = as_int(seed, "seed", minimum=0), as_int(index, "index", minimum=0)
+    if not 0 <= finite_number(chain_probability, "chain_probability") <= 1:
+        raise ValueError(f"chain_probability: expected a probability from 0 to 1, got {chain_probability!r}")
+    if program is not None and not isinstance(program, str):
+        raise ValueError(f"program: expected one of {list(PROGRAMS)} or None, got {type(program).__name__} {program!r}")
     rng = np.random.default_rng([seed, index])
     names = list(PROGRAMS)
     weights = np.array([PROGRAMS[k][1] for k in names], dtype=np.float64)
@@ -328,8 +334,8 @@ def generate_motion(seed: int, index: int, program: str | None = None, chain_pro
 
 def generate_dataset(num_motions: int, seed: int = 0, start: int = 0, progress: bool = True) -> list[SyntheticMotion]:
     """Motions ``start .. start + num_motions - 1`` of the dataset with this seed."""
-    if num_motions < 1:
-        raise ValueError(f"num_motions: expected a positive integer, got {num_motions}")
+    num_motions = as_int(num_motions, "num_motions", minimum=1)
+    seed, start = as_int(seed, "seed", minimum=0), as_int(start, "start", minimum=0)
     return [generate_motion(seed, i) for i in tqdm(range(start, start + num_motions), desc="synthetic motions",
                                                    disable=not progress)]
 
@@ -341,9 +347,18 @@ GENERATOR_VERSION = 2  # bump whenever the motions or captions change (and rebui
 
 def split_names(names: list[str], fractions, seed: int) -> dict:
     """Deterministic train/val/test split of ``names`` with the given fractions."""
-    fractions = np.asarray(fractions, dtype=np.float64)
-    if fractions.shape != (3,) or np.any(fractions < 0) or abs(fractions.sum() - 1) > 1e-9:
-        raise ValueError(f"split_fractions: expected three non-negative numbers summing to 1, got {list(fractions)}")
+    want = "three non-negative numbers summing to 1"
+    try:
+        given = np.asarray(fractions)
+    except (TypeError, ValueError):
+        raise ValueError(f"split_fractions: expected {want}, got {fractions!r:.60}") from None
+    if given.dtype.kind not in "fiu" or isinstance(fractions, (str, bytes)):
+        raise ValueError(f"split_fractions: expected {want}, got {fractions!r:.60}")
+    fractions = given.astype(np.float64)
+    if fractions.shape != (3,) or not np.isfinite(fractions).all() or np.any(fractions < 0) \
+            or abs(fractions.sum() - 1) > 1e-9:
+        raise ValueError(f"split_fractions: expected {want}, got {fractions.tolist()}")
+    seed = as_int(seed, "seed", minimum=0)
     order = np.random.default_rng([seed, 7]).permutation(len(names))
     n_train = int(round(fractions[0] * len(names)))
     n_val = int(round(fractions[1] * len(names)))
@@ -378,6 +393,11 @@ def build_dataset(root, num_motions: int, seed: int = 0, split_fractions=(0.8, 0
     ``mirror=True`` adds HumanML3D's mirrored copy of every motion (``M``-prefixed, same split).
     """
 
+    num_motions, seed = as_int(num_motions, "num_motions", minimum=1), as_int(seed, "seed", minimum=0)
+    split_names([], split_fractions, seed)  # the fractions' check, before any work
+    for name, flag in (("overwrite", overwrite), ("mirror", mirror)):
+        if not isinstance(flag, (bool, np.bool_)):
+            raise ValueError(f"{name}: expected True or False, got {flag!r}")
     check_target(root, overwrite)  # before minutes of generation, not after
     motions = generate_dataset(num_motions, seed=seed, progress=progress)
     splits = split_names([m.name for m in motions], split_fractions, seed)

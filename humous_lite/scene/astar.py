@@ -19,7 +19,8 @@ import types
 
 import numpy as np
 
-from ..checks import as_int
+from ..checks import as_int, finite_number
+from ..export import real_array
 
 SQRT2 = math.sqrt(2.0)
 
@@ -44,9 +45,7 @@ def astar(blocked: np.ndarray, start, goal) -> tuple[list[tuple[int, int]], floa
 
     Returns the cells (start and goal included) and the cost in cells. Raises :class:`NoPathError`.
     """
-    blocked = np.asarray(blocked, dtype=bool)
-    if blocked.ndim != 2:
-        raise ValueError(f"blocked: expected a 2-D boolean grid, got shape {blocked.shape}")
+    blocked = _grid(blocked)
     s, g = _check(blocked, start, "start"), _check(blocked, goal, "goal")
     nx, nz = blocked.shape
     free = (~blocked).ravel().tolist()  # flat Python lists: much faster than numpy indexing per node
@@ -97,7 +96,10 @@ def astar(blocked: np.ndarray, start, goal) -> tuple[list[tuple[int, int]], floa
 def segment_is_free(blocked: np.ndarray, a, b) -> bool:
     """True when the straight segment between cell-space points ``a`` and ``b`` (cell units, cell (i, j)
     spans [i, i+1) x [j, j+1)) crosses only free cells, corners included (a supercover traversal)."""
-    (x0, y0), (x1, y1) = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return _free(_grid(blocked), *_point(a, "a"), *_point(b, "b"))
+
+
+def _free(blocked: np.ndarray, x0: float, y0: float, x1: float, y1: float) -> bool:
     i, j = int(math.floor(x0)), int(math.floor(y0))
     i1, j1 = int(math.floor(x1)), int(math.floor(y1))
     dx, dy = x1 - x0, y1 - y0
@@ -133,14 +135,18 @@ def smooth_path(blocked: np.ndarray, cells) -> np.ndarray:
     farthest later cell whose centre it sees through free cells. Returns corner points ``(M, 2)`` in cell
     units (cell centres are at i + 0.5). The result is never longer than the grid path and stays in free cells.
     """
-    pts = np.asarray(cells, dtype=float) + 0.5
+    blocked = _grid(blocked)
+    pts = real_array(cells, "cells", "grid cells (M, 2)")
+    if pts.ndim != 2 or pts.shape[1] != 2 or not len(pts) or not np.isfinite(pts).all():
+        raise ValueError(f"cells: expected (M >= 1, 2) finite grid cells, got shape {pts.shape}")
+    pts = pts + 0.5
     if len(pts) <= 2:
         return pts
     out, k = [pts[0]], 0
     while k < len(pts) - 1:
         far = k + 1
         for m in range(len(pts) - 1, k + 1, -1):  # farthest first: few checks on open floors
-            if segment_is_free(blocked, pts[k], pts[m]):
+            if _free(blocked, *pts[k], *pts[m]):
                 far = m
                 break
         out.append(pts[far])
@@ -150,19 +156,43 @@ def smooth_path(blocked: np.ndarray, cells) -> np.ndarray:
 
 def resample(polyline: np.ndarray, spacing: float) -> np.ndarray:
     """Points every ``spacing`` along ``polyline (M, 2)`` from its start; the end point is always included."""
-    pts = np.asarray(polyline, dtype=float)
+    pts = _polyline(polyline)
+    if not finite_number(spacing, "spacing") > 0:
+        raise ValueError(f"spacing: expected a positive length, got {spacing!r}")
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     s = np.concatenate([[0], np.cumsum(seg)])
-    if not spacing > 0:
-        raise ValueError(f"spacing: expected a positive length, got {spacing!r}")
-    where = np.arange(0, s[-1], spacing)
+    if s[-1] / spacing > 10_000_000:
+        raise ValueError(f"spacing: expected at most 1e7 points along the polyline of length {s[-1]:g}, got spacing {spacing!r}")
+    where = np.arange(0, s[-1], spacing) if s[-1] > 0 else np.zeros(1)
     if s[-1] - where[-1] > 1e-9:
         where = np.append(where, s[-1])
     return np.stack([np.interp(where, s, pts[:, d]) for d in range(pts.shape[1])], -1)
 
 
 def path_length(polyline: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(np.asarray(polyline, dtype=float), axis=0), axis=1).sum())
+    return float(np.linalg.norm(np.diff(_polyline(polyline), axis=0), axis=1).sum())
+
+
+def _polyline(polyline) -> np.ndarray:
+    pts = real_array(polyline, "polyline", "points (M, D)")
+    if pts.ndim != 2 or not len(pts) or not np.isfinite(pts).all():
+        raise ValueError(f"polyline: expected (M >= 1, D) finite points, got shape {pts.shape}"
+                         + ("" if pts.ndim != 2 or not len(pts) else " with NaN or infinite values"))
+    return pts
+
+
+def _point(p, name: str) -> np.ndarray:
+    a = real_array(p, name, "a point (x, y) in cell units")
+    if a.shape != (2,) or not np.isfinite(a).all():
+        raise ValueError(f"{name}: expected a point (x, y) of two finite numbers in cell units, got {a.tolist()}")
+    return a
+
+
+def _grid(blocked) -> np.ndarray:
+    g = np.asarray(blocked)
+    if g.ndim != 2 or g.dtype.kind not in "biuf" or (g.dtype.kind != "b" and not np.isin(g, (0, 1)).all()):
+        raise ValueError(f"blocked: expected a 2-D boolean grid (or of 0 and 1), got shape {g.shape} and dtype {g.dtype}")
+    return g.astype(bool)
 
 
 class _CallableModule(types.ModuleType):

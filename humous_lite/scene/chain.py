@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from ..checks import as_int
 from ..data.hints import Hint
 from ..skeleton import CONTROLLABLE_JOINTS
 from ..metrics import foot_skating_ratio
@@ -78,8 +79,16 @@ def _batch_hints(hints: list[Hint], lengths: list[int]) -> Hint:
     return Hint(pos, mask)
 
 
+def _check_plan(plan, config):
+    if not isinstance(plan, ChainPlan):
+        raise ValueError(f"plan: expected a ChainPlan (plan_chain(...)), got {type(plan).__name__}")
+    if not isinstance(config, RefineConfig):
+        raise ValueError(f"config: expected a RefineConfig, got {type(config).__name__}")
+
+
 def synthesize_segments(model, plan: ChainPlan, config: RefineConfig, progress: bool = True):
     """F for every segment at once; returns the segments' joints in scene coordinates and the refine result."""
+    _check_plan(plan, config)
     segs = plan.segments
     lengths = [s.length for s in segs]
     hint = _batch_hints([s.canonical_hint() for s in segs], lengths)
@@ -92,8 +101,12 @@ def chain(model, plan: ChainPlan, config: RefineConfig = RefineConfig(steps=100,
           transition_config: RefineConfig | None = None, transition_caption: str = "a person walks forward",
           progress: bool = True) -> ChainResult:
     """The whole Sec. 3.5: segments with F, then every junction refined with Eq. 10, spliced into one motion."""
-    if q < 1 or j < 0:
-        raise ValueError(f"q, j: expected q >= 1 and j >= 0 frames, got {q}, {j}")
+    _check_plan(plan, config)
+    q, j = as_int(q, "q", minimum=1), as_int(j, "j", minimum=0)
+    if transition_config is not None and not isinstance(transition_config, RefineConfig):
+        raise ValueError(f"transition_config: expected a RefineConfig or None, got {type(transition_config).__name__}")
+    if not isinstance(transition_caption, str) or not transition_caption.strip():
+        raise ValueError(f"transition_caption: expected a caption such as 'a person walks forward', got {transition_caption!r:.60}")
     short = [k for k, s in enumerate(plan.segments) if s.length < 2 * q + 1]
     if short:
         raise ValueError(f"q: segments {short} are shorter than 2q + 1 = {2 * q + 1} frames; use a smaller q")

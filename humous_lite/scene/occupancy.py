@@ -18,7 +18,21 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from .rooms import scene_meshes
+from ..checks import finite_number
+from ..export import real_array
+from .rooms import _check_mesh, check_scene
+
+MAX_CELLS = 4_000_000     # a 2000 x 2000 grid
+MAX_BODY_RADIUS = 2.0     # metres
+
+
+def _xz(xz, name: str = "xz") -> np.ndarray:
+    xz = real_array(xz, name, "floor points (..., 2) (x, z) in metres")
+    if xz.ndim < 1 or xz.shape[-1] != 2:
+        raise ValueError(f"{name}: expected floor points (..., 2) (x, z) in metres, got shape {xz.shape}")
+    if not np.isfinite(xz).all():
+        raise ValueError(f"{name}: expected finite floor points (x, z), got {xz.reshape(-1, 2)[~np.isfinite(xz.reshape(-1, 2)).all(-1)][:3].tolist()}")
+    return xz
 
 
 def _shapely():
@@ -47,7 +61,7 @@ class Occupancy:
 
     def cell_of(self, xz) -> np.ndarray:
         """Integer cells ``(..., 2)`` of floor points ``(..., 2)`` (x, z); points off the grid raise."""
-        xz = np.asarray(xz, dtype=float)
+        xz = _xz(xz)
         ij = np.floor((xz - self.origin) / self.cell).astype(int)
         if (ij < 0).any() or (ij >= np.array(self.shape)).any():
             raise ValueError(f"xz: points outside the grid (x {self.origin[0]:.2f}..{self.origin[0] + self.shape[0] * self.cell:.2f}, "
@@ -59,7 +73,7 @@ class Occupancy:
 
     def is_free(self, xz) -> np.ndarray:
         """True where floor points ``(..., 2)`` lie in free cells (points off the grid are not free)."""
-        xz = np.asarray(xz, dtype=float)
+        xz = _xz(xz)
         ij = np.floor((xz - self.origin) / self.cell).astype(int)
         inside = ((ij >= 0) & (ij < np.array(self.shape))).all(-1)
         out = np.zeros(xz.shape[:-1], dtype=bool)
@@ -69,11 +83,14 @@ class Occupancy:
 
     def nearest_free(self, xz) -> np.ndarray:
         """The centre of the free cell nearest to the floor point ``xz`` (2,)."""
+        xz = _xz(xz)
+        if xz.shape != (2,):
+            raise ValueError(f"xz: expected one floor point (x, z), got shape {xz.shape}")
         free = np.argwhere(~self.blocked)
         if len(free) == 0:
             raise ValueError("occupancy: every cell is blocked")
         centres = self.centre_of(free)
-        return centres[np.argmin(np.linalg.norm(centres - np.asarray(xz, dtype=float), axis=1))]
+        return centres[np.argmin(np.linalg.norm(centres - xz, axis=1))]
 
 
 def _section(mesh: trimesh.Trimesh, h: float) -> list:
@@ -96,6 +113,12 @@ def _section(mesh: trimesh.Trimesh, h: float) -> list:
 def mesh_footprint(mesh: trimesh.Trimesh, low: float, high: float):
     """Shapely geometry (x, z) of the part of ``mesh`` between heights ``low`` and ``high`` (y up)."""
     shapely, ops = _shapely()
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise ValueError(f"mesh: expected a trimesh.Trimesh, got {type(mesh).__name__}")
+    _check_mesh(mesh, "mesh")
+    low, high = finite_number(low, "low"), finite_number(high, "high")
+    if not low < high:
+        raise ValueError(f"low, high: expected heights with low < high, got {low} and {high}")
     ymin, ymax = mesh.bounds[:, 1]
     if ymax <= low or ymin >= high:
         return shapely.Polygon()
@@ -122,27 +145,40 @@ def floor_occupancy(scene: trimesh.Scene, cell: float = 0.1, body_radius: float 
     """The occupancy grid of ``scene`` (y up, floor at y = 0).
 
     ``bounds``: ((xmin, zmin), (xmax, zmax)) of the grid; default: the scene's bounding box. ``exclude``:
-    names of geometries that never block (the floor slab).
+    names of geometries that never block (the floor slab); None: none. Non-finite geometry is refused, by name.
     """
     shapely, _ = _shapely()
     for name, v in (("cell", cell), ("head_height", head_height)):
-        if not v > 0:
+        if not finite_number(v, name) > 0:
             raise ValueError(f"{name}: expected a positive number of metres, got {v!r}")
-    if body_radius < 0 or step_height < 0 or step_height >= head_height:
-        raise ValueError(f"body_radius, step_height: expected body_radius >= 0 and 0 <= step_height < head_height, "
-                         f"got {body_radius}, {step_height}, {head_height}")
-    if not isinstance(scene, trimesh.Scene):
-        raise ValueError(f"scene: expected a trimesh.Scene, got {type(scene).__name__}")
-    meshes = {k: m for k, m in scene_meshes(scene).items() if k not in exclude}
+    if not 0 <= finite_number(body_radius, "body_radius") <= MAX_BODY_RADIUS:
+        raise ValueError(f"body_radius: expected metres from 0 to {MAX_BODY_RADIUS:g}, got {body_radius!r}")
+    if not 0 <= finite_number(step_height, "step_height") < head_height:
+        raise ValueError(f"step_height: expected metres >= 0 and below head_height = {head_height}, got {step_height!r}")
+    if exclude is None:
+        exclude = ()
+    if isinstance(exclude, (str, bytes)) or not isinstance(exclude, (list, tuple, set, frozenset)) \
+            or not all(isinstance(e, str) for e in exclude):
+        raise ValueError(f"exclude: expected a list of geometry names, got {type(exclude).__name__} {exclude!r:.60}"
+                         + (f"; wrap it: ({exclude!r},)" if isinstance(exclude, str) else ""))
+    every = check_scene(scene)
+    meshes = {k: m for k, m in every.items() if k not in exclude}
     if bounds is None:
-        b = scene.bounds
-        if b is None:
+        if not every:
             raise ValueError("scene: expected a scene with at least one mesh (or pass bounds=((xmin, zmin), (xmax, zmax))), "
                              "got an empty scene")
+        b = scene.bounds
         bounds = ((b[0, 0], b[0, 2]), (b[1, 0], b[1, 2]))
-    bounds = np.asarray(bounds, dtype=float)
+        given = "the scene's bounding box"
+    else:
+        given = "bounds"
+    bounds = real_array(bounds, "bounds", "((xmin, zmin), (xmax, zmax))")
     if bounds.shape != (2, 2) or not np.all(np.isfinite(bounds)) or not np.all(bounds[1] > bounds[0]):
         raise ValueError(f"bounds: expected ((xmin, zmin), (xmax, zmax)) with finite max > min, got {bounds.tolist()}")
+    cells = np.prod(np.ceil((bounds[1] - bounds[0]) / cell))
+    if not cells <= MAX_CELLS:
+        raise ValueError(f"cell: expected a cell size giving at most {MAX_CELLS} cells, got {cell} m: "
+                         f"{given} {bounds.tolist()} would need {cells:.3g}")
     (x0, z0), (x1, z1) = bounds
     nx, nz = int(np.ceil((x1 - x0) / cell)), int(np.ceil((z1 - z0) / cell))
     origin = np.array([x0, z0])

@@ -33,14 +33,29 @@ import torch
 from scipy import ndimage
 
 from ..checks import as_int, finite_number
+from ..export import real_array
 from ..data.captions import SUBJECTS
 from ..data.hints import Hint, joint_index
 from ..skeleton import FPS
-from .astar import astar, path_length, smooth_path
+from .astar import NoPathError, astar, path_length, smooth_path
 from .occupancy import Occupancy
 
 #: median pelvis height of the synthetic walking clips (1 000 motions, seed 1): the root's height at waypoints
 WALK_PELVIS_HEIGHT = 0.93
+SPEED_RANGE = (0.1, 10.0)      # m/s, a shuffle to a sprint: slower routes take minutes to cut into segments
+MAX_PELVIS_HEIGHT = 2.0        # metres
+
+
+def _text(value, name: str) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise ValueError(f"{name}: expected a caption such as 'a person sits down', got {type(value).__name__} {value!r:.60}")
+    return value
+
+
+def _frames(value, name: str) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name}: expected a positive number of frames, got {value!r}")
+    return int(value)
 
 
 @dataclass
@@ -56,14 +71,17 @@ class ActionPoint:
 
     def __post_init__(self):
         self.joint_index = joint_index(self.joint)
-        p = np.asarray(self.position, dtype=float)
-        if p.shape != (3,) or not np.isfinite(p).all():
-            raise ValueError(f"position: expected three finite numbers (x, y, z) in metres, got {self.position!r}")
+        want = "three finite numbers (x, y, z) in metres"
+        p = real_array(self.position, "position", want) if not isinstance(self.position, (str, bytes)) else None
+        if p is None or p.shape != (3,) or not np.isfinite(p).all() or np.abs(p).max() > 1e4:
+            raise ValueError(f"position: expected {want}, got {self.position!r}")
         self.position = tuple(p.tolist())
-        if not isinstance(self.frames, int) or self.frames < 1:
-            raise ValueError(f"frames: expected a positive number of frames, got {self.frames!r}")
-        if not isinstance(self.hold, int) or not 1 <= self.hold <= self.frames:
+        self.text = _text(self.text, "text")
+        self.frames = _frames(self.frames, "frames")
+        if isinstance(self.hold, (bool, np.bool_)) or not isinstance(self.hold, (int, np.integer)) \
+                or not 1 <= self.hold <= self.frames:
             raise ValueError(f"hold: expected 1 to frames = {self.frames} frames, got {self.hold!r}")
+        self.hold = int(self.hold)
 
 
 @dataclass
@@ -87,9 +105,19 @@ class Segment:
         return Hint(torch.as_tensor(p, dtype=torch.float32)[None], torch.as_tensor(self.mask)[None])
 
 
+def _frame_args(points, origin_xz, yaw):
+    p = real_array(points, "points", "(..., 3) points in metres")
+    if p.ndim < 1 or p.shape[-1] != 3:
+        raise ValueError(f"points: expected (..., 3) points in metres, got shape {p.shape}")
+    o = real_array(origin_xz, "origin_xz", "a floor point (x, z)")
+    if o.shape != (2,) or not np.isfinite(o).all():
+        raise ValueError(f"origin_xz: expected a floor point (x, z) of two finite numbers, got {o.tolist()}")
+    return p.copy(), o, finite_number(yaw, "yaw")
+
+
 def to_canonical(points: np.ndarray, origin_xz, yaw: float) -> np.ndarray:
     """Scene points ``(..., 3)`` to a segment's canonical frame: R_y(-yaw) (p - origin)."""
-    p = np.asarray(points, dtype=float).copy()
+    p, origin_xz, yaw = _frame_args(points, origin_xz, yaw)
     p[..., 0] -= origin_xz[0]
     p[..., 2] -= origin_xz[1]
     c, s = math.cos(yaw), math.sin(yaw)
@@ -100,7 +128,7 @@ def to_canonical(points: np.ndarray, origin_xz, yaw: float) -> np.ndarray:
 
 def to_scene(points: np.ndarray, origin_xz, yaw: float) -> np.ndarray:
     """The inverse of :func:`to_canonical` (the same map as ``representation.place``)."""
-    p = np.asarray(points, dtype=float).copy()
+    p, origin_xz, yaw = _frame_args(points, origin_xz, yaw)
     c, s = math.cos(yaw), math.sin(yaw)
     x, z = p[..., 0].copy(), p[..., 2].copy()
     p[..., 0], p[..., 2] = c * x + s * z + origin_xz[0], -s * x + c * z + origin_xz[1]
@@ -166,6 +194,37 @@ def _cut(path: np.ndarray, at: float):
     return np.vstack([path[:k], p]), np.vstack([p, path[k:]])
 
 
+def _action_points(points) -> list:
+    want = "a list of ActionPoint"
+    if isinstance(points, ActionPoint):
+        raise ValueError(f"action_points: expected {want}, got one ActionPoint; wrap it: [point]")
+    if isinstance(points, (str, bytes)):
+        raise ValueError(f"action_points: expected {want}, got the string {points!r:.60}")
+    if points is None or isinstance(points, dict) or not isinstance(points, (list, tuple)):
+        raise ValueError(f"action_points: expected {want}, got {type(points).__name__}")
+    if not points:
+        raise ValueError("action_points: expected at least one ActionPoint, got none")
+    for k, a in enumerate(points):
+        if not isinstance(a, ActionPoint):
+            raise ValueError(f"action_points[{k}]: expected an ActionPoint, got {type(a).__name__} {a!r:.60}")
+        try:  # again: a dataclass's fields can be changed after it was made
+            a.__post_init__()
+        except ValueError as e:
+            raise ValueError(f"action_points[{k}].{e}") from None
+    return list(points)
+
+
+def _on_grid(occupancy: Occupancy, xz, name: str, want: str) -> np.ndarray:
+    p = real_array(xz, name, want) if not isinstance(xz, (str, bytes)) else None
+    if p is None or p.shape != (2,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"{name}: expected {want}, got {xz!r:.60}")
+    lo, hi = occupancy.origin, occupancy.origin + np.array(occupancy.shape) * occupancy.cell
+    if (p < lo).any() or (p >= hi).any():
+        raise ValueError(f"{name}: expected a floor point on the grid (x {lo[0]:.2f}..{hi[0]:.2f}, z {lo[1]:.2f}..{hi[1]:.2f}), "
+                         f"got (x, z) = {tuple(p.tolist())}")
+    return p
+
+
 def plan_chain(occupancy: Occupancy, start_xz, action_points: list[ActionPoint], speed: float = 1.0,
                interval_s: float = 2.0, max_frames: int = 196, clearance: float = 0.15,
                walk_text: str = "a person walks forward", pelvis_height: float = WALK_PELVIS_HEIGHT,
@@ -182,40 +241,60 @@ def plan_chain(occupancy: Occupancy, start_xz, action_points: list[ActionPoint],
 
     Raises :class:`~humous_lite.scene.astar.NoPathError` when an action point cannot be reached.
     """
-    if not action_points:
-        raise ValueError("action_points: expected at least one ActionPoint, got none")
-    if not speed > 0 or not interval_s > 0:
-        raise ValueError(f"speed, interval_s: expected positive numbers, got {speed!r}, {interval_s!r}")
-    for name, v in (("speed", speed), ("interval_s", interval_s), ("clearance", clearance)):
-        finite_number(v, name)
-    interval = int(round(interval_s * FPS))
+    if not isinstance(occupancy, Occupancy):
+        raise ValueError(f"occupancy: expected an Occupancy (floor_occupancy(scene)), got {type(occupancy).__name__}")
+    action_points = _action_points(action_points)
+    lo, hi = SPEED_RANGE
+    if not lo <= finite_number(speed, "speed") <= hi:
+        raise ValueError(f"speed: expected a walking speed from {lo:g} to {hi:g} m/s, got {speed!r}")
+    frames = finite_number(interval_s, "interval_s") * FPS
+    interval = int(round(frames))
+    if interval < 1 or abs(frames - interval) > 1e-6:
+        raise ValueError(f"interval_s: expected a whole number of frames at {FPS} fps (a multiple of {1 / FPS:g} s, "
+                         f"at least {1 / FPS:g} s), got {interval_s!r}")
+    if not finite_number(clearance, "clearance") >= 0:
+        raise ValueError(f"clearance: expected metres >= 0, got {clearance!r}")
     max_frames = as_int(max_frames, "max_frames")
     if max_frames <= interval:
         raise ValueError(f"max_frames: expected more than one waypoint interval ({interval} frames = interval_s * "
                          f"{FPS}), got {max_frames}")
-    start_xz = np.asarray(start_xz, dtype=float)
-    if start_xz.shape != (2,) or not np.all(np.isfinite(start_xz)):
-        raise ValueError(f"start_xz: expected a floor point (x, z) of two finite numbers, got {start_xz.tolist()}")
+    walk_text = _text(walk_text, "walk_text")
+    if not 0 < finite_number(pelvis_height, "pelvis_height") <= MAX_PELVIS_HEIGHT:
+        raise ValueError(f"pelvis_height: expected metres above the floor in (0, {MAX_PELVIS_HEIGHT:g}], got {pelvis_height!r}")
+    if not isinstance(split_actions, (bool, np.bool_)):
+        raise ValueError(f"split_actions: expected True or False, got {split_actions!r}")
+    speed, clearance, pelvis_height = float(speed), float(clearance), float(pelvis_height)
+    start = _on_grid(occupancy, start_xz, "start_xz", "a floor point (x, z) of two finite numbers")
     walk_max = (max_frames // interval) * interval          # whole intervals in one walk-only segment
-    for a in action_points:
+    floors = []
+    for k, a in enumerate(action_points):
         if a.frames > max_frames - interval:
-            raise ValueError(f"ActionPoint.frames: expected at most {max_frames - interval} (max_frames minus one "
-                             f"waypoint interval), got {a.frames} for {a.text!r}")
+            raise ValueError(f"action_points[{k}].frames (ActionPoint.frames): expected at most {max_frames - interval} "
+                             f"(max_frames minus one waypoint interval), got {a.frames} for {a.text!r}")
+        floors.append(_on_grid(occupancy, (a.position[0], a.position[2]), f"action_points[{k}].position",
+                               "(x, y, z) whose (x, z) lies on the floor grid"))
+    if occupancy.blocked.all():
+        raise ValueError(f"occupancy: every cell of the {occupancy.shape} grid is blocked (body_radius "
+                         f"{occupancy.body_radius} m): nowhere to walk")
     plan_blocked = planning_grid(occupancy, clearance)
     if plan_blocked.all():
         raise ValueError(f"clearance: expected a clearance that leaves some floor free, got {clearance} m: every cell "
                          f"of the grid is then within it of an obstacle")
-    start = np.asarray(start_xz, dtype=float)
     here_cell = occupancy.cell_of(start)
+    if plan_blocked[tuple(here_cell)]:
+        raise NoPathError(f"start_xz: {tuple(start.tolist())} lies in cell {tuple(here_cell.tolist())}, which is blocked "
+                          f"(within body_radius + clearance = {occupancy.body_radius + clearance:g} m of an obstacle)")
     segments, route, goals = [], [start[None]], []
     here, yaw = start, 0.0
-    for a in action_points:
-        floor = np.array([a.position[0], a.position[2]])
+    for k, (a, floor) in enumerate(zip(action_points, floors)):
         goal_cell = occupancy.cell_of(floor)
         if plan_blocked[tuple(goal_cell)]:
             free = np.argwhere(~plan_blocked)
             goal_cell = free[np.argmin(np.linalg.norm(occupancy.centre_of(free) - floor, axis=1))]
-        cells, _ = astar(plan_blocked, tuple(here_cell), tuple(goal_cell))
+        try:
+            cells, _ = astar(plan_blocked, tuple(here_cell), tuple(goal_cell))
+        except NoPathError as e:
+            raise NoPathError(f"action_points[{k}]: no path to its standing spot ({e})") from None
         corners = occupancy.origin + smooth_path(plan_blocked, cells) * occupancy.cell
         corners[0] = here  # start exactly where the previous segment ended
         goal = corners[-1]

@@ -13,6 +13,11 @@ import numpy as np
 import trimesh
 
 from ..atomic import atomic_path
+from ..checks import as_int, finite_number
+from ..export import MAX_METRES, check_metres, output_path, real_array
+
+MAX_OBJECTS = 100       # random_room: pieces of furniture
+MAX_TRIES = 100_000     # random_room: draws per piece
 
 COLOURS = {"floor": (200, 200, 190), "wall": (230, 228, 220), "table": (150, 100, 60), "chair": (120, 80, 50),
            "sofa": (70, 90, 150), "shelf": (110, 80, 60), "box": (160, 160, 160)}
@@ -30,8 +35,20 @@ def _add(scene: trimesh.Scene, name: str, parts: list[trimesh.Trimesh]):
     scene.add_geometry(mesh, node_name=name, geom_name=name)
 
 
+def _metres(value, name: str, low: float = 0.0, high: float = MAX_METRES, open_low: bool = True) -> float:
+    """A finite number of metres in (low, high] (or [low, high] when not ``open_low``)."""
+    v = finite_number(value, name)
+    if not ((v > low) if open_low else (v >= low)) or v > high:
+        raise ValueError(f"{name}: expected metres in {'(' if open_low else '['}{low:g}, {high:g}], got {value!r}")
+    return float(v)
+
+
 def room_shell(scene: trimesh.Scene, width: float, depth: float, height: float = 2.5, thickness: float = 0.1):
     """Floor (x in [-w/2, w/2], z in [-d/2, d/2], top at y = 0) and four walls around it."""
+    if not isinstance(scene, trimesh.Scene):
+        raise ValueError(f"scene: expected a trimesh.Scene, got {type(scene).__name__}")
+    width, depth, height, thickness = (_metres(v, k) for k, v in
+                                       (("width", width), ("depth", depth), ("height", height), ("thickness", thickness)))
     _add(scene, "floor", [_box([width, 0.05, depth], [0, -0.025, 0], "floor")])
     h, t = height, thickness
     walls = {"wall_north": ([width + 2 * t, h, t], [0, h / 2, depth / 2 + t / 2]),
@@ -98,8 +115,18 @@ def random_room(seed: int, n_objects: int = 4, size=(8.0, 6.0), margin: float = 
     Pieces keep ``margin`` metres of floor between each other and the walls, so the free floor stays
     connected for a body radius below margin / 2 (checked by the tests with the planner).
     """
+    seed = as_int(seed, "seed", minimum=0)
+    n_objects = as_int(n_objects, "n_objects", minimum=0)
+    if n_objects > MAX_OBJECTS:
+        raise ValueError(f"n_objects: expected at most {MAX_OBJECTS} pieces, got {n_objects}")
+    max_tries = as_int(max_tries, "max_tries", minimum=1)
+    if max_tries > MAX_TRIES:
+        raise ValueError(f"max_tries: expected at most {MAX_TRIES} tries per piece, got {max_tries}")
+    if isinstance(size, (str, bytes)) or not hasattr(size, "__len__") or len(size) != 2:
+        raise ValueError(f"size: expected (width, depth) in metres, got {size!r}")
+    w, d = (_metres(v, f"size[{k}]") for k, v in enumerate(size))
+    margin = _metres(margin, "margin", open_low=False)
     rng = np.random.default_rng(seed)
-    w, d = size
     scene = trimesh.Scene()
     room_shell(scene, w, d)
     makers = [("table", table), ("chair", chair), ("sofa", sofa), ("shelf", shelf)]
@@ -131,21 +158,60 @@ def load_scene(path: str | os.PathLike, up: str = "y") -> trimesh.Scene:
     turned by -90 degrees about x so that its z becomes y. Unreadable or empty files raise ``ValueError``
     naming the file.
     """
+    if not isinstance(path, (str, os.PathLike)):
+        raise ValueError(f"path: expected a file name, got {type(path).__name__}")
     path = Path(path)
     if up not in ("y", "z"):
         raise ValueError(f"up: expected 'y' or 'z', got {up!r}")
     if not path.is_file():
         raise ValueError(f"path: {str(path)!r} is not a file")
-    try:
-        scene = trimesh.load(str(path), force="scene")
+    try:  # unprocessed first: processing drops non-finite vertices and their faces without a word
+        scene = trimesh.load(str(path), force="scene", process=False)
     except Exception as e:  # trimesh raises many types for broken files
         raise ValueError(f"path: trimesh could not read {str(path)!r} ({type(e).__name__}: {e})") from e
     meshes = [g for g in scene.geometry.values() if isinstance(g, trimesh.Trimesh) and len(g.faces)]
     if not meshes:
         raise ValueError(f"path: {str(path)!r} holds no triangle geometry")
+    for name, g in scene.geometry.items():
+        if isinstance(g, trimesh.Trimesh):
+            _check_mesh(g, f"path: {str(path)!r}: geometry {name!r}")
+            g.process()
+    check_scene(scene, f"path: {str(path)!r}")
     if up == "z":
         scene.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))
     return scene
+
+
+def _check_mesh(mesh: trimesh.Trimesh, what: str):
+    """Refuse a mesh whose vertices are not finite metres or whose faces name missing vertices."""
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    bad = ~np.isfinite(v).all(-1)
+    if bad.any():
+        raise ValueError(f"{what}: expected finite vertex coordinates (metres), got NaN or infinite ones at "
+                         f"{int(bad.sum())} of {len(v)} vertices, the first vertex {int(np.argmax(bad))}: {v[bad][0].tolist()}")
+    if v.size and np.abs(v).max() > MAX_METRES:
+        raise ValueError(f"{what}: expected vertices within {MAX_METRES:g} m of the origin, got a coordinate of "
+                         f"{np.abs(v).max():.3g} (centimetres or millimetres? scale the mesh first)")
+    if f.size and (f.min() < 0 or f.max() >= len(v)):
+        raise ValueError(f"{what}: expected faces indexing vertices 0..{len(v) - 1}, got index "
+                         f"{int(f.min()) if f.min() < 0 else int(f.max())}")
+
+
+def check_scene(scene, name: str = "scene") -> dict[str, trimesh.Trimesh]:
+    """:func:`scene_meshes` of ``scene``, refusing anything but a ``trimesh.Scene`` of finite geometry (named)."""
+    if not isinstance(scene, trimesh.Scene):
+        raise ValueError(f"{name}: expected a trimesh.Scene, got {type(scene).__name__}")
+    for node in scene.graph.nodes_geometry:
+        transform, geom = scene.graph[node]
+        if not np.isfinite(transform).all():
+            raise ValueError(f"{name}: node {node!r} has a transform with NaN or infinite entries")
+        g = scene.geometry[geom]
+        if isinstance(g, trimesh.Trimesh):
+            _check_mesh(g, f"{name}: geometry {node!r}")
+    meshes = scene_meshes(scene)
+    for node, m in meshes.items():  # a finite mesh can still leave the range once placed
+        _check_mesh(m, f"{name}: geometry {node!r} (placed by its node)")
+    return meshes
 
 
 def scene_meshes(scene: trimesh.Scene) -> dict[str, trimesh.Trimesh]:
@@ -161,10 +227,20 @@ def scene_meshes(scene: trimesh.Scene) -> dict[str, trimesh.Trimesh]:
 
 def export_glb(scene: trimesh.Scene, path: str | os.PathLike, root_path: np.ndarray | None = None,
                radius: float = 0.03) -> Path:
-    """Write ``scene`` (plus the root path ``(M, 3)`` as a red tube, when given) to a .glb, atomically."""
+    """Write ``scene`` (plus the root path ``(M, 3)`` as a red tube, when given) to a .glb, atomically.
+
+    A path of one point draws no tube."""
+    check_scene(scene)
+    path = output_path(path, (".glb",))
+    radius = _metres(radius, "radius", high=1.0)
+    pts = None
+    if root_path is not None:
+        pts = real_array(root_path, "root_path", "(M, 3) points in metres")
+        if pts.ndim != 2 or pts.shape[1] != 3 or not len(pts):
+            raise ValueError(f"root_path: expected (M >= 1, 3) points in metres, got shape {pts.shape}")
+        check_metres(pts, "root_path")
     out = scene.copy()
-    if root_path is not None and len(root_path) > 1:
-        pts = np.asarray(root_path, dtype=float)
+    if pts is not None and len(pts) > 1:
         segs = []
         for a, b in zip(pts[:-1], pts[1:]):
             if np.linalg.norm(b - a) > 1e-6:

@@ -17,28 +17,30 @@ import os
 
 import numpy as np
 
+from ..checks import as_int, finite_number
 from ..skeleton import FPS, KINEMATIC_CHAINS, PARENTS
-from .static import CHAIN_COLORS, plot_frame_strip, plot_trajectory
+from .static import CHAIN_COLORS, _check, check_hints, plot_frame_strip, plot_trajectory
 
 HINT_COLOR = "#e377c2"
 
 
 def _as_list(motions):
+    """The motions as ``(N, 22, 3)`` float64 arrays, and the titles of a dict (else None)."""
+    titles = None
     if isinstance(motions, dict):
-        return list(motions.values()), list(motions.keys())
-    if isinstance(motions, np.ndarray) or hasattr(motions, "detach"):
-        motions = [motions]
-    out = []
-    for k, m in enumerate(motions):
-        arr = np.asarray(m.detach().cpu().numpy() if hasattr(m, "detach") else m, dtype=np.float64)
-        if arr.ndim != 3 or arr.shape[1:] != (22, 3):
-            raise ValueError(f"motions[{k}]: expected global joints of shape (N, 22, 3), got {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"motions[{k}]: contains NaN or infinite values")
-        out.append(arr)
+        titles = [str(t) for t in motions]
+        items = [(f"motions[{t!r}]", m) for t, m in motions.items()]
+    elif isinstance(motions, np.ndarray) or hasattr(motions, "detach"):
+        items = [("motions[0]", motions)]
+    elif isinstance(motions, (list, tuple)):
+        items = [(f"motions[{k}]", m) for k, m in enumerate(motions)]
+    else:
+        raise ValueError(f"motions: expected an (N, 22, 3) array, a list of them or a dict title -> array, "
+                         f"got {type(motions).__name__}")
+    out = [_check(m, name, "global joints of shape (N, 22, 3)") for name, m in items]
     if not out:
         raise ValueError("motions: expected at least one motion")
-    return out, None
+    return out, titles
 
 
 def _bone_color():
@@ -99,11 +101,22 @@ def build_player(motions, titles=None, hints=None, trajectories=True, fps: int =
     import pythreejs as p3  # optional: widgets, in a notebook only
 
     motions, dict_titles = _as_list(motions)
+    if titles is not None and (isinstance(titles, (str, bytes, dict)) or not isinstance(titles, (list, tuple))):
+        raise ValueError(f"titles: expected a list of {len(motions)} titles (one per motion), got {type(titles).__name__} "
+                         f"{titles!r:.60}")
     titles = titles or dict_titles
     if titles is not None and len(titles) != len(motions):
         raise ValueError(f"titles: expected {len(motions)} titles (one per motion), got {len(titles)}")
-    if hints is not None and len(hints) != len(motions):
-        raise ValueError(f"hints: expected {len(motions)} entries (one per motion, None allowed), got {len(hints)}")
+    fps = as_int(fps, "fps", minimum=1)
+    spacing = finite_number(spacing, "spacing")
+    width, height = as_int(width, "width", minimum=1), as_int(height, "height", minimum=1)
+    if extent is not None and not finite_number(extent, "extent") > 0:
+        raise ValueError(f"extent: expected a positive number of metres, got {extent!r}")
+    if hints is not None:
+        if isinstance(hints, (str, bytes, dict)) or not isinstance(hints, (list, tuple)) or len(hints) != len(motions):
+            raise ValueError(f"hints: expected a list of {len(motions)} entries (one per motion, None allowed), got "
+                             f"{len(hints) if isinstance(hints, (list, tuple)) else type(hints).__name__}")
+        hints = [check_hints(h, m.shape, f"hints[{k}]") for k, (h, m) in enumerate(zip(hints, motions))]
     offsets = layout_offsets(motions, spacing) if side_by_side else [np.zeros(3) for _ in motions]
     n_frames = max(len(m) for m in motions)
     times = np.arange(n_frames, dtype=np.float32) / fps
@@ -145,9 +158,7 @@ def build_player(motions, titles=None, hints=None, trajectories=True, fps: int =
             geom = p3.BufferGeometry(attributes={"position": p3.BufferAttribute(path.astype(np.float32), normalized=False)})
             objects.append(p3.Line(geom, p3.LineBasicMaterial(color="#333333")))
         if hints is not None and hints[k] is not None:
-            pos, mask = (np.asarray(x) for x in hints[k])
-            if pos.shape[-2:] != (22, 3) or mask.shape != pos.shape[:-1]:
-                raise ValueError(f"hints[{k}]: expected positions (N, 22, 3) and mask (N, 22), got {pos.shape} and {mask.shape}")
+            pos, mask = hints[k]
             hint_geom = p3.SphereBufferGeometry(radius=0.05, widthSegments=10, heightSegments=8)
             hint_mat = p3.MeshLambertMaterial(color=HINT_COLOR, transparent=True, opacity=0.7)
             for point in pos[mask.astype(bool)] + off:

@@ -8,8 +8,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..scene.rooms import scene_meshes
+from ..export import check_metres, real_array
+from ..scene.occupancy import Occupancy
+from ..scene.rooms import check_scene, scene_meshes
 from .player import build_player
+
+
+def _points(x, name: str, dim: int) -> np.ndarray:
+    p = real_array(x, name, f"(M, {dim}) points in metres")
+    if p.ndim != 2 or p.shape[1] != dim or not len(p):
+        raise ValueError(f"{name}: expected (M >= 1, {dim}) points in metres, got shape {p.shape}")
+    return check_metres(p, name)
 
 
 def mesh_objects(scene, skip=("floor",), opacity: float = 1.0) -> list:
@@ -63,6 +72,11 @@ def scene_view(scene, occupancy=None, path=None, points=None, motion=None, hints
     """The scene in 3D: furniture, optionally the occupancy, a path ``(M, 2)`` on the floor, marker
     ``points (K, 3)``, and a ``motion (N, 22, 3)`` in scene coordinates playing in it (with its hint
     ``(positions, mask)`` drawn as spheres)."""
+    check_scene(scene)
+    if occupancy is not None and not isinstance(occupancy, Occupancy):
+        raise ValueError(f"occupancy: expected an Occupancy or None, got {type(occupancy).__name__}")
+    path = None if path is None else _points(path, "path", 2)
+    points = None if points is None else _points(points, "points", 3)
     import ipywidgets as W  # optional: widgets, in a notebook only
     import pythreejs as p3  # optional: widgets, in a notebook only
 

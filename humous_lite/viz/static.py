@@ -4,18 +4,61 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..checks import as_int, finite_number
+from ..export import short_repr, check_metres, real_array
 from ..representation import facing_direction
 from ..rotations import yaw_matrix
-from ..skeleton import KINEMATIC_CHAINS
+from ..skeleton import JOINT_NAMES, KINEMATIC_CHAINS
 
 CHAIN_COLORS = ("#d62728", "#1f77b4", "#555555", "#ff7f0e", "#2ca02c")  # right leg, left leg, spine, right arm, left arm
 
 
-def _check(joints):
-    j = np.asarray(joints, dtype=np.float64)
-    if j.ndim != 3 or j.shape[1:] != (22, 3):
-        raise ValueError(f"joints: expected (N, 22, 3), got {j.shape}")
-    return j
+def _check(joints, name: str = "joints", what: str = "(N, 22, 3)"):
+    j = real_array(joints, name, f"global joints {what} in metres")
+    if j.ndim != 3 or j.shape[1:] != (22, 3) or not len(j):
+        raise ValueError(f"{name}: expected {what}, got {j.shape}")
+    return check_metres(j, name)
+
+
+def check_hints(hints, shape, name: str = "hints"):
+    """``(positions, mask)`` as float64 ``shape`` and bool ``shape[:2]`` arrays, or None.
+
+    ``hints``: None, a pair ``(positions (N, 22, 3), mask (N, 22))`` or a one-motion ``Hint``. Every position
+    must be finite (NaN off the mask too) and within :data:`~humous_lite.export.MAX_METRES`."""
+    if hints is None:
+        return None
+    want = f"(positions {tuple(shape)}, mask {tuple(shape[:2])})"
+    if hasattr(hints, "positions") and hasattr(hints, "mask"):  # a Hint
+        if hints.positions.ndim == 4:
+            if len(hints.positions) != 1:
+                raise ValueError(f"{name}: expected one motion's hint {want}, got a Hint of {len(hints.positions)} motions")
+            hints = (hints.positions[0], hints.mask[0])
+        else:
+            hints = (hints.positions, hints.mask)
+    if isinstance(hints, (str, bytes, dict)) or not isinstance(hints, (tuple, list)) or len(hints) != 2:
+        raise ValueError(f"{name}: expected {want} or a Hint, got {type(hints).__name__}")
+    pos = real_array(hints[0], f"{name}.positions", f"{tuple(shape)} metres")
+    raw = hints[1].detach().cpu().numpy() if hasattr(hints[1], "detach") else np.asarray(hints[1])
+    if raw.dtype.kind not in "biuf" or (raw.dtype.kind != "b" and not np.isin(raw, (0, 1)).all()):
+        raise ValueError(f"{name}.mask: expected booleans (or 0 and 1), got dtype {raw.dtype}")
+    mask = raw.astype(bool)
+    if pos.shape != tuple(shape) or mask.shape != tuple(shape[:2]):
+        raise ValueError(f"{name}: expected {want}, got {pos.shape} and {mask.shape}")
+    bad = ~np.isfinite(pos).all(-1)
+    if bad.any():
+        f, k = np.argwhere(bad)[0]
+        where = "on" if mask[f, k] else "off"
+        raise ValueError(f"{name}.positions: expected finite metres, got NaN or infinite values at {int(bad.sum())} "
+                         f"entries, the first at frame {f}, joint {k} ({JOINT_NAMES[k]}), {where} the mask")
+    check_metres(pos, f"{name}.positions")
+    return pos, mask
+
+
+def _frames(frames, n: int) -> np.ndarray:
+    f = real_array(frames, "frames", f"frame indices 0..{n - 1}")
+    if f.ndim != 1 or not len(f) or not (f == np.round(f)).all() or f.min() < 0 or f.max() >= n:
+        raise ValueError(f"frames: expected a list of frame indices 0..{n - 1}, got {short_repr(f.tolist())}")
+    return f.astype(int)
 
 
 def plot_frame_strip(joints, frames=None, n=6, ax=None, spacing=None, title=None, hints=None):
@@ -27,10 +70,15 @@ def plot_frame_strip(joints, frames=None, n=6, ax=None, spacing=None, title=None
     import matplotlib.pyplot as plt  # optional: only when a figure is drawn
 
     j = _check(joints)
-    frames = np.linspace(0, len(j) - 1, n).round().astype(int) if frames is None else np.asarray(frames)
+    hints = check_hints(hints, j.shape)
+    if frames is None:
+        n = as_int(n, "n", minimum=1)
+        frames = np.linspace(0, len(j) - 1, n).round().astype(int)
+    else:
+        frames = _frames(frames, len(j))
     if ax is None:
         _, ax = plt.subplots(figsize=(2.0 * len(frames), 3.2))
-    spacing = 0.9 if spacing is None else spacing
+    spacing = 0.9 if spacing is None else finite_number(spacing, "spacing")
 
     for k, f in enumerate(frames):
         # each frame in its own heading frame, so the strip always shows the body's side profile
@@ -44,9 +92,9 @@ def plot_frame_strip(joints, frames=None, n=6, ax=None, spacing=None, title=None
         ax.scatter(pose[:, 2] + k * spacing, pose[:, 1], s=6, color="k", zorder=3)
         if hints is not None:
             pos, mask = hints
-            sel = np.asarray(mask)[f]
+            sel = mask[f]
             if sel.any():
-                hp = (np.asarray(pos)[f][sel] - origin) @ turn
+                hp = (pos[f][sel] - origin) @ turn
                 ax.scatter(hp[:, 2] + k * spacing, hp[:, 1], marker="x", s=60, color="m", zorder=4)
         ax.text(k * spacing, -0.12, f"t={f / 20:.1f}s", ha="center", fontsize=8)
     ax.axhline(0.0, color="0.6", lw=1)
@@ -63,17 +111,20 @@ def plot_trajectory(joints, ax=None, joints_to_plot=(0, 10, 11), title=None, hin
     import matplotlib.pyplot as plt  # optional: only when a figure is drawn
 
     j = _check(joints)
+    hints = check_hints(hints, j.shape)
+    if isinstance(joints_to_plot, (str, bytes)) or not all(
+            isinstance(i, (int, np.integer)) and not isinstance(i, bool) and 0 <= i < 22 for i in np.atleast_1d(joints_to_plot)):
+        raise ValueError(f"joints_to_plot: expected joint indices 0..21, got {joints_to_plot!r}")
     if ax is None:
         _, ax = plt.subplots(figsize=(4, 4))
     styles = {0: dict(color="k", lw=2), 10: dict(color="#1f77b4", lw=0.8), 11: dict(color="#d62728", lw=0.8),
               15: dict(color="0.4", lw=1), 20: dict(color="#2ca02c", lw=1), 21: dict(color="#ff7f0e", lw=1)}
-    for idx in joints_to_plot:
+    for idx in np.atleast_1d(joints_to_plot).tolist():
         ax.plot(j[:, idx, 0], j[:, idx, 2], label=label if idx == 0 and label else None, **styles.get(idx, {}))
     ax.plot(j[0, 0, 0], j[0, 0, 2], "o", color="g")
     if hints is not None:
-        pos, mask = hints
-        sel = np.asarray(mask)
-        ax.scatter(np.asarray(pos)[..., 0][sel], np.asarray(pos)[..., 2][sel], marker="x", color="m", s=40)
+        pos, sel = hints
+        ax.scatter(pos[..., 0][sel], pos[..., 2][sel], marker="x", color="m", s=40)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m, left)")
     ax.set_ylabel("z (m, forward)")

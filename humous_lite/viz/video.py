@@ -12,35 +12,43 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_path
-from ..checks import as_int
+from ..checks import as_int, finite_number
+from ..export import output_path
 from ..skeleton import FPS, KINEMATIC_CHAINS
-from .static import CHAIN_COLORS, _check
+from .static import CHAIN_COLORS, _check, check_hints
+
+MAX_PIXELS = 4096  # the side of a frame, size * dpi
+MAX_FPS = 100      # a GIF stores frame times in hundredths of a second
 
 
 def save_animation(joints, path, fps: int = FPS, hints=None, elev: float = 15.0, azim: float = -60.0,
                    size: float = 4.0, dpi: int = 80) -> Path:
     """Write global joints ``(N, 22, 3)`` (metres, y up) as ``path`` (``.gif``, or ``.mp4`` when ffmpeg is installed).
 
-    ``hints``: optional ``(positions (N, 22, 3), mask (N, 22))``. Written to a temporary file, then renamed."""
+    ``hints``: optional ``(positions (N, 22, 3), mask (N, 22))`` or a one-motion ``Hint``, finite everywhere.
+    Written to a temporary file, then renamed."""
     from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter  # optional: only when a figure is drawn
     from matplotlib.backends.backend_agg import FigureCanvasAgg  # optional: only when a figure is drawn
     from matplotlib.figure import Figure  # optional: only when a figure is drawn
 
 
     j = _check(joints)
-    if not np.isfinite(j).all():
-        raise ValueError("joints: contains NaN or infinite values")
-    path = Path(path)
+    path = output_path(path, (".gif", ".mp4"))
     suffix = path.suffix.lower()
-    if suffix not in (".gif", ".mp4"):
-        raise ValueError(f"path: expected a file name ending in .gif or .mp4, got {str(path)!r}")
     if suffix == ".mp4" and shutil.which("ffmpeg") is None:
         raise ValueError("path: an .mp4 needs ffmpeg on the PATH, which is not installed here; write a .gif instead")
     fps = as_int(fps, "fps", minimum=1)
+    if fps > MAX_FPS:
+        raise ValueError(f"fps: expected at most {MAX_FPS} frames per second (a GIF counts in hundredths of a second), got {fps}")
+    hints = check_hints(hints, j.shape)
     if hints is not None:
-        pos, mask = np.asarray(hints[0], dtype=np.float64), np.asarray(hints[1], dtype=bool)
-        if pos.shape != j.shape or mask.shape != j.shape[:2]:
-            raise ValueError(f"hints: expected (positions {j.shape}, mask {j.shape[:2]}), got {pos.shape} and {mask.shape}")
+        pos, mask = hints
+    elev, azim = finite_number(elev, "elev"), finite_number(azim, "azim")
+    dpi = as_int(dpi, "dpi", minimum=1)
+    size = finite_number(size, "size")
+    if not 0 < size * dpi <= MAX_PIXELS:
+        raise ValueError(f"size: expected inches > 0 with size * dpi at most {MAX_PIXELS} pixels, got {size} "
+                         f"(at dpi {dpi}: {size * dpi:g} pixels)")
 
     # a Figure of its own (not pyplot): nothing is shown in a notebook, no global backend is touched
     fig = Figure(figsize=(size, size), dpi=dpi)
