@@ -319,3 +319,12 @@ def test_code_version_follows_the_generating_code(tmp_path):
     assert before == ev.code_version() and len(before) == 16
     (root / "refine.py").write_text((root / "refine.py").read_text() + "\n# changed\n")
     assert ev.code_version(root) != before
+
+
+@pytest.mark.parametrize("data, match", [("", r"data: expected"), ("synthetic:abc:1", r"data: expected"),
+                                         ("/nonexistent/HumanML3D", r"data: expected .* not there")])
+def test_evaluate_refuses_bad_data_before_making_its_folder(tmp_path, data, match):
+    out = tmp_path / "results"
+    with pytest.raises((ValueError, FileNotFoundError), match=match):
+        ev.evaluate("smoke", out=out, data=data, progress=False)
+    assert not out.exists()

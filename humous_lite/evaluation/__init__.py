@@ -59,7 +59,7 @@ from tqdm.auto import tqdm
 
 from .. import zoo
 from ..baselines import METHODS
-from ..data.spec import resolve_data
+from ..data.spec import check_data, resolve_data
 from ..metrics import frechet_distance, multimodal_distance, r_precision_per_sample  # noqa: F401 (re-exported)
 from .generation import GENERATING_CODE, PACKAGE, code_version, cost_estimate, generate_all, pending  # noqa: F401
 from .protocol import (ALL_METHODS, CLAIMS, COLUMNS, DENSITIES, EXTRA, JOINT_SETTINGS, LEARNING,  # noqa: F401
@@ -140,10 +140,12 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
         raise ValueError(f"profile.joints: expected at least one single joint besides 'all', got {profile.joints}")
     t0 = time.time()
     out = Path(out) if out is not None else REPO / "results" / profile.name
-    out.mkdir(parents=True, exist_ok=True)
     evaluator = zoo.load_evaluator()
-    data = data or evaluator.meta["train_config"]["data"]
+    if data is not None:
+        check_data(data, "data", split="test")  # "" or a malformed spec is refused, never replaced by the default
+    data = evaluator.meta["train_config"]["data"] if data is None else data
     check_statistics(data, sorted({METHODS[m][0] for m in profile.methods}) + ["evaluator"])
+    out.mkdir(parents=True, exist_ok=True)  # only once the inputs are known good
     cases = load_cases(profile, data)
     with torch.no_grad():
         cases["text_emb"] = evaluator.embed_text(cases["caption"]).numpy()
