@@ -183,11 +183,12 @@ def _checks(measured: dict) -> list[tuple[str, str, str]]:
                               ("papermill", "make / humous notebooks", None), ("trimesh", "notebook 05", None),
                               ("networkx", "notebook 05", None), ("nbgrader", "humous handout", None)]:
         try:
-            version = getattr(importlib.import_module(module), "__version__", "?")
+            importlib.import_module(module)
+            version = _installed_version(module)
         except ImportError:
             out.append((FAIL, f"{module} is missing", f"needed by {why}: run `make install`"))
             continue
-        old = want is not None and _version(version) < _version(want)
+        old = want is not None and (version == "?" or _version(version) < _version(want))
         out.append((WARN if old else OK, f"{module} {version}", f"{why} needs {want} or later" if old else ""))
     out.append(_text_encoder_check())
     out.append(_player_check())
@@ -209,6 +210,19 @@ def _checks(measured: dict) -> list[tuple[str, str, str]]:
     out.append((OK if free > 1e9 else WARN, f"{free / 1e9:.1f} GB free on the disk of the checkout",
                 "" if free > 1e9 else "keep at least 1 GB free (data, executed notebooks, results)"))
     return out
+
+
+def _installed_version(module: str) -> str:
+    """The installed distribution's version from its metadata (a module's ``__version__`` can lag or be
+    missing: pythreejs 2.4.2 reports none); "?" when the metadata is not there."""
+    import importlib.metadata
+    try:
+        return importlib.metadata.version(module.replace("_", "-"))
+    except importlib.metadata.PackageNotFoundError:
+        try:
+            return importlib.metadata.version(module)
+        except importlib.metadata.PackageNotFoundError:
+            return "?"
 
 
 def _version(v: str) -> tuple:

@@ -105,3 +105,13 @@ def test_the_readme_time_column_is_written_from_the_record(monkeypatch, tmp_path
 def test_the_shipped_readme_shows_the_recorded_times():
     readme = doctor.REPO / "README.md"
     assert doctor.readme_times(readme.read_text()) == readme.read_text(), "run `humous headers` and commit README.md"
+
+
+def test_no_package_warning_on_the_project_environment():
+    """Every version comes from the installed metadata, so nothing the project pins is reported as old or unknown."""
+    text, _ = doctor.report(SPEED)
+    package_lines = [line for line in text.splitlines() if any(m in line for m in ("ipywidgets", "pythreejs", "papermill",
+                                                                                   "trimesh", "networkx", "nbgrader"))]
+    assert len(package_lines) >= 6, text
+    assert not [line for line in package_lines if "⚠" in line or " ?" in line], text
+    assert doctor._installed_version("pythreejs") != "?"
