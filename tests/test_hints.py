@@ -141,3 +141,13 @@ def test_synthetic_hint_statistics_resemble_real_humanml3d(conformance_dir):
     # people walk forwards from a start at the origin facing +Z in both
     assert mean[0, 2] > 0.1 and real_mean[0, 2] > 0.1
     assert (std > 0).all() and (real_std > 0).all()
+
+
+def test_hint_repr_is_short_and_says_what_it_holds():
+    import torch
+    from humous_lite.data.hints import make_hints
+    gt = torch.randn(20, 96, 22, 3)
+    h = make_hints(gt, torch.full((20,), 96), joint="left_wrist", density=100, generator=torch.Generator().manual_seed(0))
+    text = repr(h)
+    assert len(text) < 200 and "20 samples x 96 frames" in text and "left_wrist" in text and "96, 96" in text
+    assert "tensor" not in text

@@ -54,6 +54,16 @@ class Hint:
     def __getitem__(self, index) -> "Hint":
         return Hint(self.positions[index], self.mask[index])
 
+    def __repr__(self) -> str:
+        """Shapes, the constrained joints and each sample's keyframe count, not the tensors' values."""
+        if self.mask.dim() != 3:
+            return f"Hint(positions {tuple(self.positions.shape)}, mask {tuple(self.mask.shape)})"
+        joints = [JOINT_NAMES[j] for j in self.mask.any(1).any(0).nonzero().flatten().tolist()]
+        keyframes = self.mask.any(-1).sum(1).tolist()
+        shown = keyframes if len(keyframes) <= 8 else keyframes[:8] + ["..."]
+        return (f"Hint({len(self)} samples x {self.positions.shape[1]} frames; joints {joints or 'none'}; "
+                f"keyframes per sample {shown})")
+
 
 def num_keyframes(length: int, density: int) -> int:
     """OmniControl's rule: ``density`` keyframes for 1, 2, 5; ``int(L * density / 100)`` for 25 and 100."""
