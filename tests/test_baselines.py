@@ -1,4 +1,4 @@
-"""Every method of Tables 1 and 2 runs from a hint to motions (issue 7); cheap budgets, shapes and effects."""
+"""Every method of Tables 1 and 2 runs from a hint to motions; cheap budgets, shapes and effects."""
 import numpy as np
 import pytest
 import torch

@@ -1,4 +1,4 @@
-"""Chaining through a scene with the shipped spatial model (issue 6): the mechanics, on a cheap budget.
+"""Chaining through a scene with the shipped spatial model: the mechanics, on a cheap budget.
 
 The quality checks of the issue (actions within 10 cm, no pops, skating) need the full refinement budget;
 ``benchmarks/bench_scene.py`` measures them and the issue note reports the figures.

@@ -1,4 +1,4 @@
-"""R-precision, multimodal distance, diversity and FID (issue 7), checked on cases with known answers."""
+"""R-precision, multimodal distance, diversity and FID, checked on cases with known answers."""
 import numpy as np
 import pytest
 from scipy import linalg

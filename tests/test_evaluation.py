@@ -1,4 +1,4 @@
-"""The evaluation protocol and the reproduce run (issue 7): statistics, verdicts, the smoke profile, resuming."""
+"""The evaluation protocol and the reproduce run: statistics, verdicts, the smoke profile, resuming."""
 import json
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""The shipped evaluator behind R-precision, multimodal distance, diversity and FID (issue 7): sanity."""
+"""The shipped evaluator behind R-precision, multimodal distance, diversity and FID: sanity."""
 import numpy as np
 import pytest
 import torch

@@ -1,4 +1,4 @@
-"""Scenes, occupancy, A* and planning (issue 6). The model-dependent chain is in test_chain.py."""
+"""Scenes, occupancy, A* and planning. The model-dependent chain is in test_chain.py."""
 import math
 
 import networkx as nx
