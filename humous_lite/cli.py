@@ -308,6 +308,14 @@ def _increasing_ints(flag: str, text: str) -> tuple[int, ...]:
     return values
 
 
+def _budget_command(args) -> str:
+    """The command line that reproduces this run, for its record."""
+    parts = ["humous budget", f"--iterations {args.iterations}", f"--guided-steps {args.guided_steps}",
+             f"--methods {args.methods}", f"--samples-per-cell {args.samples_per_cell}"]
+    parts += [f"--{k} {getattr(args, k)}" for k in ("workers", "scheduler", "data", "out") if getattr(args, k) is not None]
+    return " ".join(parts)
+
+
 def _budget(args):
     from .evaluation.budget import CURVE_METHODS  # lazy: see the module docstring
     iterations = _increasing_ints("--iterations", args.iterations)
@@ -324,7 +332,8 @@ def _budget(args):
     out = Path(args.out) if args.out else REPO / "results" / "full"
     with dask_client(args.workers, args.scheduler) as client:
         summary = run_budget(out, data=args.data, samples_per_cell=args.samples_per_cell, iterations=iterations,
-                             guided_steps=guided, methods=methods, client=client)
+                             guided_steps=guided, methods=methods, client=client,
+                             command=_budget_command(args))
     print(budget_table(summary))
     print(f"results: {out / 'budget.json'}, {out / 'budget.png'}")
 

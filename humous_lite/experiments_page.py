@@ -89,9 +89,17 @@ def _refine_start(r: dict) -> str:
                       "R-precision", "foot skating", "|grad reward|", "|grad gamma L_reg|", "step cosine"], rows))
 
 
+def _budget(r: dict) -> str:
+    from .evaluation.reports import budget_table  # lazy: the page's other renderers need no evaluation
+    return (f"The budget curve on {r['points'][0]['cases']} cases (one per joint and density cell), "
+            f"{r['workers'] or 'no'} Dask workers, code version {r['code_version']}; values are the single-joint cases' "
+            "means with bootstrap 95 % intervals, cost the chunks' worker-seconds per motion:\n\n" + budget_table(r))
+
+
 #: benchmark script -> how its JSON becomes markdown
 RENDERERS = {"bench_mdm.py": _mdm, "bench_control.py": _control, "bench_scene.py": _scene,
-             "bench_omnicontrol_scale.py": _guidance_scale, "bench_refine_start.py": _refine_start}
+             "bench_omnicontrol_scale.py": _guidance_scale, "bench_refine_start.py": _refine_start,
+             "budget": _budget}
 
 
 def render(record: dict) -> str:

@@ -14,6 +14,7 @@ cosine decay depends on the total. Chunks are cached and resumed as the evaluati
 """
 from __future__ import annotations
 
+import datetime
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -24,7 +25,7 @@ import torch
 from .. import zoo
 from ..atomic import atomic_path, write_text
 from ..baselines import METHODS
-from ..benchmarking import bootstrap_ci
+from ..benchmarking import bootstrap_ci, machine
 from ..checks import as_int
 from .generation import code_version, generate_all
 from .protocol import PROFILES, Profile, load_cases
@@ -70,7 +71,7 @@ def point_profile(method: str, budget: int, samples_per_cell: int = 1, base: Pro
 
 def run_budget(out, data: str | None = None, samples_per_cell: int = 1, iterations=ITERATIONS,
                guided_steps=GUIDED_STEPS, methods=CURVE_METHODS, client=None, progress: bool = True,
-               base: Profile = PROFILES["full"]) -> dict:
+               base: Profile = PROFILES["full"], command: str | None = None) -> dict:
     """Generate every point (cached under ``out/budget/<method>-<budget>/partial``) and summarise it into
     ``out/budget.json`` and ``out/budget.png``; returns the summary."""
     todo = points(iterations, guided_steps, methods)
@@ -102,11 +103,16 @@ def run_budget(out, data: str | None = None, samples_per_cell: int = 1, iteratio
         for k in METRICS:
             row[k], row[k + "_ci95"] = bootstrap_ci(per[k][single])
         rows.append(row)
-    summary = {"code_version": code_version(), "data": data, "samples_per_cell": samples_per_cell,
-               "base_profile": base.name, "points": rows}
+    summary = {"command": command or "humous budget", "date": datetime.date.today().isoformat(),
+               "code_version": code_version(), "data": data, "samples_per_cell": samples_per_cell,
+               "base_profile": base.name, "workers": _workers(client), "points": rows, "machine": machine()}
     write_text(out / "budget.json", json.dumps(summary, indent=1))
     plot_budget(summary, out / "budget.png")
     return summary
+
+
+def _workers(client) -> int:
+    return len(client.scheduler_info()["workers"]) if client is not None else 0
 
 
 def plot_budget(summary: dict, path) -> Path:
