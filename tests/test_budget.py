@@ -83,3 +83,9 @@ def test_budget_cli_refuses_bad_flags_before_any_work(argv, flag, capsys, monkey
     monkeypatch.setattr(budget, "run_budget", lambda *a, **k: pytest.fail("work started"))
     assert cli.main(["budget", *argv]) == 2
     assert flag in capsys.readouterr().err
+
+
+def test_only_takes_points_of_the_curve_in_order():
+    with pytest.raises(ValueError, match=r"only: expected \(method, budget\) pairs"):
+        run_budget("/nonexistent", iterations=(1,), guided_steps=(2,), methods=("ours",), only=[("ours", 3)],
+                   base=PROFILES["smoke"], progress=False)

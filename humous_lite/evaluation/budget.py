@@ -71,10 +71,16 @@ def point_profile(method: str, budget: int, samples_per_cell: int = 1, base: Pro
 
 def run_budget(out, data: str | None = None, samples_per_cell: int = 1, iterations=ITERATIONS,
                guided_steps=GUIDED_STEPS, methods=CURVE_METHODS, client=None, progress: bool = True,
-               base: Profile = PROFILES["full"], command: str | None = None) -> dict:
+               base: Profile = PROFILES["full"], command: str | None = None, only: list | None = None) -> dict:
     """Generate every point (cached under ``out/budget/<method>-<budget>/partial``) and summarise it into
-    ``out/budget.json`` and ``out/budget.png``; returns the summary."""
+    ``out/budget.json`` and ``out/budget.png``; returns the summary. ``only``: a list of (method, budget)
+    pairs from those points, generated and summarised in that order (a run cut short keeps what is done)."""
     todo = points(iterations, guided_steps, methods)
+    if only is not None:
+        unknown = [p for p in only if tuple(p) not in todo]
+        if unknown:
+            raise ValueError(f"only: expected (method, budget) pairs of the curve's points, got {unknown}")
+        todo = [tuple(p) for p in only]
     out = Path(out)
     data = data or zoo.load("spatial_cycle").meta["train_config"]["data"]
     evaluator = zoo.load_evaluator()
@@ -89,9 +95,9 @@ def run_budget(out, data: str | None = None, samples_per_cell: int = 1, iteratio
 
     if client is None:
         made = [one(p) for p in todo]
-    else:  # every point's chunks in flight at once, so that no worker waits for a point's last chunk
+    else:  # as many points in flight as workers: no worker waits for a point's last chunk, and points finish in order
         from concurrent.futures import ThreadPoolExecutor
-        with ThreadPoolExecutor(len(todo)) as pool:
+        with ThreadPoolExecutor(min(len(todo), max(_workers(client), 1))) as pool:  # points finish in order
             made = list(pool.map(one, todo))
     rows = []
     for (method, budget), (profile, cases, gen) in zip(todo, made):
