@@ -38,19 +38,45 @@ def finite_number(value, name: str) -> float:
 
 
 def as_captions(captions, name: str = "captions") -> list[str]:
-    """A non-empty list of strings; a single string is refused (it would be read as one caption per letter)."""
+    """A non-empty list (or tuple, or 1-D array) of strings. Refused: a single string (it would be read as
+    one caption per letter), a dict or a set (their keys would be taken as captions, a set's in no order),
+    an iterator and a tensor."""
     if isinstance(captions, str):
         raise ValueError(f"{name}: expected a list of captions, got the string {_short(captions)}; wrap it: [{_short(captions)}]")
-    try:
-        captions = list(captions)
-    except TypeError:
-        raise ValueError(f"{name}: expected a list of captions, got {type(captions).__name__}") from None
+    if isinstance(captions, np.ndarray) and captions.ndim == 1:
+        captions = captions.tolist()
+    if not isinstance(captions, (list, tuple)):
+        raise ValueError(f"{name}: expected a list of strings (one caption per sample), got {type(captions).__name__} "
+                         f"{_short(captions)}")
+    captions = list(captions)
     if not captions:
         raise ValueError(f"{name}: expected at least one caption, got an empty list")
     bad = [c for c in captions if not isinstance(c, str)]
     if bad:
         raise ValueError(f"{name}: expected strings, got {type(bad[0]).__name__} {_short(bad[0])}")
     return captions
+
+
+def as_bool(value, name: str) -> bool:
+    """True or False (a numpy bool too); 0, 1, "no" and None are refused: "no" would be read as True."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name}: expected True or False, got {_short(value)}")
+    return bool(value)
+
+
+#: the largest |scale| of classifier-free guidance. Published settings are 1 to 10 (MDM and OmniControl 2.5);
+#: at 1e3 the shipped models' joints leave the scene by tens of metres, at 1e6 by kilometres, and at 1e30
+#: the features overflow.
+MAX_GUIDANCE_SCALE = 100.0
+
+
+def guidance_scale(value, name: str) -> float:
+    """A classifier-free guidance scale: a finite number in [-MAX_GUIDANCE_SCALE, MAX_GUIDANCE_SCALE]."""
+    finite_number(value, name)
+    if abs(value) > MAX_GUIDANCE_SCALE:
+        raise ValueError(f"{name}: expected a guidance scale in [-{MAX_GUIDANCE_SCALE:g}, {MAX_GUIDANCE_SCALE:g}] "
+                         f"(1: the conditional model, 2.5: MDM's), got {_short(value)}")
+    return value
 
 
 def as_lengths(lengths, name: str = "lengths") -> torch.Tensor:
@@ -72,9 +98,10 @@ def as_lengths(lengths, name: str = "lengths") -> torch.Tensor:
     return t
 
 
-def float_tensor(x, name: str, expected: str, keep_dtype: bool = False) -> torch.Tensor:
-    """A torch tensor of real floats with finite values; float64 comes back as float32 (the models' dtype)
-    unless ``keep_dtype``.
+def float_tensor(x, name: str, expected: str, keep_dtype: bool = False, bound: float | None = None) -> torch.Tensor:
+    """A torch tensor of real floats with finite values. Unless ``keep_dtype`` it comes back as float32,
+    the models' dtype: float16 and bfloat16 exactly, float64 rounded (a value beyond float32's range is
+    refused rather than made infinite). ``bound``: the largest |value| allowed.
 
     ``expected`` describes the shape for the message, e.g. "(B, N, 22, 3) metres".
     """
@@ -86,4 +113,33 @@ def float_tensor(x, name: str, expected: str, keep_dtype: bool = False) -> torch
         bad = int((~torch.isfinite(x)).sum())
         raise ValueError(f"{name}: contains NaN or infinite values (expected finite ones; {bad} of {x.numel()}, "
                          f"first at {tuple(int(v) for v in (~torch.isfinite(x)).nonzero()[0])})")
-    return x.float() if x.dtype == torch.float64 and not keep_dtype else x
+    convert = not keep_dtype and x.dtype != torch.float32
+    if bound is None and not convert:
+        return x
+    top = float(x.detach().abs().max()) if x.numel() else 0.0
+    if bound is not None and top > bound:
+        raise ValueError(f"{name}: expected values within +-{bound:g} for {expected}, got one of {top:.3g}")
+    if not convert:
+        return x
+    if top > torch.finfo(torch.float32).max:
+        raise ValueError(f"{name}: expected values within float32's range (+-3.4e38) for {expected}, got one of {top:.3g}")
+    return x.float()
+
+
+#: the largest |x_T| accepted: the starting noise is a standard normal draw, which never comes near 1000
+#: (1e30 overflows the features)
+MAX_NOISE = 1e3
+#: the largest |hint position| accepted, metres from the motion's start: a motion of at most 196 frames
+#: covers under 100 m, and positions near float32's range overflow the hint's normalisation
+MAX_HINT_METRES = 1e3
+
+
+def check_hint_range(hint, name: str = "hint.positions") -> None:
+    """Refuse a hint's positions ``(B, N, 22, 3)`` (on or off the mask) beyond ``MAX_HINT_METRES``: the
+    spatial branch normalises every entry before masking, so a huge one off the mask still turns into
+    inf * 0 = NaN."""
+    top = float(hint.positions.abs().max()) if hint.positions.numel() else 0.0
+    if top > MAX_HINT_METRES:
+        b, f, j = (int(v) for v in (hint.positions.abs() > MAX_HINT_METRES).any(-1).nonzero()[0])
+        raise ValueError(f"{name}: expected metres within +-{MAX_HINT_METRES:g} of the motion's start, got {top:.3g} "
+                         f"(first at motion {b}, frame {f}, joint {j})")

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import torch
 from tqdm.auto import tqdm
 
+from .checks import as_bool, as_lengths, finite_number, float_tensor, guidance_scale
 from .seeding import randn_tensor
 
 NUM_TRAIN_TIMESTEPS = 1000
@@ -172,6 +173,7 @@ class DDIMScheduler:
 
     def step(self, model_output, timestep: int, sample, eta: float = 0.0, generator=None,
              variance_noise: torch.Tensor | None = None) -> SchedulerOutput:
+        check_eta(eta)
         ac = self.diffusion.alphas_cumprod
         t, prev = int(timestep), self.previous_timestep(int(timestep))
         ab = ac[t].item()
@@ -227,6 +229,27 @@ class DDIMInverseScheduler:
         return SchedulerOutput(ab_next ** 0.5 * x0 + (1 - ab_next) ** 0.5 * eps, x0)
 
 
+def check_eta(eta, name: str = "eta") -> float:
+    """DDIM's eta: a finite number in [0, 1]. Above 1 the noise's variance exceeds what the step leaves
+    (1 - abar_prev - sigma^2 < 0) and the update has no real value."""
+    finite_number(eta, name)
+    if not 0 <= eta <= 1:
+        raise ValueError(f"{name}: expected a number >= 0 and <= 1 (0: deterministic DDIM, 1: DDPM's variance), got {eta!r}")
+    return eta
+
+
+def _check_loop(x_T, lengths, progress, name: str = "x_T"):
+    """The arguments the sampling loops share: the starting state (any float dtype), ``lengths`` and ``progress``."""
+    x_T = float_tensor(x_T, name, "(B, N, ...) (the starting state)", keep_dtype=True)
+    if lengths is not None:
+        lengths = as_lengths(lengths)
+        if len(lengths) != len(x_T) or (lengths > x_T.shape[1]).any():
+            raise ValueError(f"lengths: expected {len(x_T)} lengths in 1..{x_T.shape[1]} (one per sample of x_T), "
+                             f"got {lengths.tolist()}")
+    as_bool(progress, "progress")
+    return x_T, lengths
+
+
 def _check_steps(k, T):
     if not isinstance(k, int) or not 1 <= k <= T:
         raise ValueError(f"num_inference_steps: expected an integer in 1..{T} (the training steps), got {k!r}")
@@ -248,6 +271,7 @@ def guided(denoise, scale: float):
     separate: one call on the batch stacked twice measured slower on a 2-core CPU (a refinement
     iteration at batch 32: 26.2 s against 22.9 s).
     """
+    guidance_scale(scale, "scale")
     if scale == 1.0:
         return lambda x, t: denoise(x, t, False)
 
@@ -270,6 +294,8 @@ def dual_guided(denoise, text_scale: float, hint_scale: float):
     scales 1 and 1), any other pair three. The weights sum to 1, so on x0 this equals the same guidance on
     the predicted noise.
     """
+    guidance_scale(text_scale, "text_scale")
+    guidance_scale(hint_scale, "hint_scale")
     if hint_scale == 1.0:
         return guided(lambda x, t, uncond: denoise(x, t, uncond, False), text_scale)
     if hint_scale == text_scale:
@@ -295,7 +321,9 @@ def ddim_sample(denoise, x_T: torch.Tensor, scheduler: DDIMScheduler, eta: float
 
     ``generator``: one generator, or a list with one per sample (:mod:`humous_lite.seeding`; with
     ``lengths``, each sample's step noise covers its own frames only). ``return_states``: also return
-    the list of K + 1 states, x_T first and the clean sample last."""
+    the list of K + 1 states, x_T first and the clean sample last. ``eta`` in [0, 1] (:func:`check_eta`)."""
+    check_eta(eta)
+    x_T, lengths = _check_loop(x_T, lengths, progress)
     x, states = x_T, [x_T]
     for t in tqdm(scheduler.timesteps.tolist(), desc=f"DDIM-{scheduler.num_inference_steps}", disable=not progress, leave=False):
         tt = torch.full((x.shape[0],), t, dtype=torch.long, device=x.device)
@@ -309,6 +337,7 @@ def ddpm_sample(denoise, x_T: torch.Tensor, scheduler: DDPMScheduler, generator=
                 progress: bool = True, lengths=None) -> torch.Tensor:
     """Ancestral sampling down every level of the scheduler (1000 model calls by default);
     ``generator`` and ``lengths`` as in :func:`ddim_sample`."""
+    x_T, lengths = _check_loop(x_T, lengths, progress)
     x = x_T
     for t in tqdm(scheduler.timesteps.tolist(), desc="DDPM", disable=not progress, leave=False):
         tt = torch.full((x.shape[0],), t, dtype=torch.long, device=x.device)
@@ -337,6 +366,7 @@ def ddim_invert(denoise, x0: torch.Tensor, scheduler: DDIMInverseScheduler, prog
     """
     if first_step not in ("zero_eps", "model", "skip"):
         raise ValueError(f"first_step: expected 'zero_eps', 'model' or 'skip', got {first_step!r}")
+    x0, _ = _check_loop(x0, None, progress, "x0")
     x = x0
     for i, t in enumerate(tqdm(scheduler.timesteps.tolist(), desc=f"DDIM inversion-{scheduler.num_inference_steps}",
                                disable=not progress, leave=False)):

@@ -17,13 +17,25 @@ sampling time:
     c_t = the estimate's contact channels 259..262 clamped to [0, 1] and held constant (detached: otherwise
           the cheapest way down is to switch the labels off).
 
-``iterations`` gradient steps x <- x - eta * g~, where g~ is the gradient low-passed along time (Gaussian,
-``sigma`` frames) with the root channels 0..3 zeroed, and eta is Polyak's step for the linearised
-objective, eta = ``strength`` * S / <grad S, g~>: each iteration aims to remove that fraction of what is
-left, whatever the scale of the gradient. Each of the three choices is measured (docs/experiments.md):
+``iterations`` gradient steps x <- x - eta * g~ + 0.8 (x - x_previous), where g~ is the gradient
+low-passed along time (Gaussian, ``sigma`` frames, over each sample's own frames) with the root channels
+0..3 zeroed, and eta is Polyak's step for the linearised objective, eta = ``strength`` * S / <grad S, g~>:
+each iteration aims to remove that fraction of what is left, whatever the scale of the gradient. Each of
+the choices is measured (docs/experiments.md and below):
 - Polyak's step, because a fixed-length step overshoots;
 - the low-pass, because without it the correction makes the feet shake instead of plant;
-- the root held, because with it free the cheapest way to stop a sliding foot is to stop the body.
+- the root held, because with it free the cheapest way to stop a sliding foot is to stop the body;
+- eta at most 1 / lambda, lambda the largest eigenvalue of the low-passed Hessian of S (power iteration,
+  :func:`~humous_lite.guidance.largest_curvature`). As S flattens, Polyak's step grows past 2 / lambda (up
+  to 8 times on the shipped model's walks), where each iteration multiplies the stiffest components by
+  |1 - eta lambda| > 1: a 1e-6 change of the starting noise then moved the joints of a DDIM-10 walk by
+  9 cm, so a caption's motion depended on the round-off of its batch. With the cap it moves them by microns;
+- heavy-ball momentum (0.8) on the capped steps, because the cap alone is slow along the flat directions
+  (locomotion skating 0.10 instead of 0.03, 64 held-out captions, DDIM-50, CFG 3.0); with it 0.011, the
+  probes unchanged (0.766).
+
+Every quantity is per sample: S, its gradient, eta, lambda, and the low-pass, which holds a clip's last
+real frame into its padding, so that a caption sampled alone gets the correction it gets in any batch.
 
 ``t2m.sample(captions, lengths, cfg_scale=3.0, foot_guidance=FootGuidance())`` is the setting that meets
 both text-to-motion targets (probes >= 0.80, locomotion skating < 0.08) in ``bench_t2m_quality.py``; planted
@@ -32,16 +44,28 @@ feet and walking speed trade against each other at every setting tried.
 from __future__ import annotations
 
 import ast
+import math
+import numbers
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
+from .checks import float_tensor
 from .guidance import gradient_steps, with_guidance
 from .losses import foot_contact_loss, planted_labels
 from .representation import FEATURE_BLOCKS, features_to_joints
 
 # yaw velocity, ground velocity (2), height: the first three blocks of the features
 ROOT_CHANNELS = slice(FEATURE_BLOCKS["root_yaw_velocity"].start, FEATURE_BLOCKS["root_height"].stop)
+# bounds of the settings: beyond 1000 iterations a denoising step takes minutes; a low-pass wider than
+# 100 frames (half the longest clip) makes the correction one constant
+MAX_ITERATIONS, MAX_SIGMA = 1000, 100.0
+# power iterations for the step's cap (guidance.largest_curvature): on the shipped model's walks 10 came
+# within 3 % of 20's estimate
+STABLE_ITERATIONS = 10
+# heavy-ball momentum of the capped steps (stable for any value below 1)
+MOMENTUM = 0.8
 
 
 @dataclass(frozen=True)
@@ -54,14 +78,18 @@ class FootGuidance:
     move_root: bool = False    # True: the root channels are corrected too (the body then stops instead)
 
     def __post_init__(self):
-        if not 0.0 < self.strength <= 1.0:
+        real = lambda v: isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) and math.isfinite(v)
+        count = lambda v: isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_))
+        if not (real(self.strength) and 0.0 < self.strength <= 1.0):
             raise ValueError(f"strength: expected a fraction in (0, 1], got {self.strength!r}")
-        if not (isinstance(self.iterations, int) and self.iterations >= 1):
-            raise ValueError(f"iterations: expected an integer >= 1, got {self.iterations!r}")
-        if not self.sigma >= 0.0:
-            raise ValueError(f"sigma: expected frames >= 0 (0: no low-pass), got {self.sigma!r}")
-        if not (isinstance(self.t_max, int) and 0 <= self.t_max):
+        if not (count(self.iterations) and 1 <= self.iterations <= MAX_ITERATIONS):
+            raise ValueError(f"iterations: expected an integer in 1..{MAX_ITERATIONS}, got {self.iterations!r}")
+        if not (real(self.sigma) and 0.0 <= self.sigma <= MAX_SIGMA):
+            raise ValueError(f"sigma: expected frames in [0, {MAX_SIGMA:g}] (0: no low-pass), got {self.sigma!r}")
+        if not (count(self.t_max) and 0 <= self.t_max):
             raise ValueError(f"t_max: expected an integer timestep >= 0, got {self.t_max!r}")
+        if not isinstance(self.move_root, (bool, np.bool_)):
+            raise ValueError(f"move_root: expected True or False, got {self.move_root!r}")
 
     @classmethod
     def from_spec(cls, spec: str) -> "FootGuidance":
@@ -93,14 +121,21 @@ def _objective(normalizer, mask):
 
 
 def _direction(mask: torch.Tensor, config: FootGuidance):
-    """The gradient low-passed along time (scipy's Gaussian, edges held: unfiltered, the fix makes the feet
-    shake), zero on padding and, unless ``move_root``, on the root channels."""
+    """The gradient low-passed along time over each sample's own frames (scipy's Gaussian, the clip's edges
+    held: unfiltered, the fix makes the feet shake), zero on padding and, unless ``move_root``, on the root
+    channels. The padding is filled with the clip's last real frame before filtering, so the filter sees
+    at a clip's end what it sees when the clip is sampled alone, whatever the batch's longest length."""
     from scipy.ndimage import gaussian_filter1d  # scipy is imported only when foot guidance is used
+    last = (mask.sum(1) - 1).clamp_min(0)                                   # (B,) last real frame
+    held = torch.minimum(torch.arange(mask.shape[1])[None], last[:, None])   # (B, N) frame to read
     def d(g):
         gs = g
-        if config.sigma > 0:
-            gs = torch.as_tensor(gaussian_filter1d(g.cpu().numpy(), config.sigma, axis=1, mode="nearest"),
-                                 dtype=g.dtype, device=g.device)
+        if config.sigma > 0:  # only the channels with a gradient (a dozen of 263) are filtered, each on its own
+            live = (g != 0).flatten(0, 1).any(0).nonzero().flatten()
+            edge = g[..., live].gather(1, held.to(g.device)[..., None].expand(-1, -1, len(live)))
+            gs = torch.zeros_like(g)
+            gs[..., live] = torch.as_tensor(gaussian_filter1d(edge.cpu().numpy(), config.sigma, axis=1, mode="nearest"),
+                                            dtype=g.dtype, device=g.device)
         gs = gs * mask[..., None].to(g.dtype)
         if not config.move_root:
             gs[..., ROOT_CHANNELS] = 0.0
@@ -117,17 +152,34 @@ def _polyak(strength: float):
     return eta
 
 
+def _check(mask, config, x0=None):
+    """The arguments of :func:`plant_feet` and :func:`with_foot_guidance`, checked before any work."""
+    if not isinstance(config, FootGuidance):
+        raise ValueError(f"config: expected a FootGuidance, got {type(config).__name__}")
+    if not isinstance(mask, torch.Tensor) or mask.dtype != torch.bool or mask.ndim != 2:
+        what = f"{mask.dtype} {tuple(mask.shape)}" if isinstance(mask, torch.Tensor) else type(mask).__name__
+        raise ValueError(f"mask: expected a bool tensor (B, N) of real frames, got {what}")
+    if (mask[:, 1:] & ~mask[:, :-1]).any():
+        raise ValueError("mask: expected each sample's real frames first (True, ..., True, False, ...), got a gap")
+    if x0 is not None:
+        float_tensor(x0, "x0", "(B, N, 263) normalised features", keep_dtype=True)
+        if x0.ndim != 3 or x0.shape[:2] != mask.shape:
+            raise ValueError(f"x0: expected shape ({mask.shape[0]}, {mask.shape[1]}, 263) like mask, got {tuple(x0.shape)}")
+
+
 def plant_feet(x0: torch.Tensor, normalizer, mask: torch.Tensor, config: FootGuidance = FootGuidance()) -> torch.Tensor:
-    """The corrected estimate: ``x0 (B, N, 263)`` normalised features, ``mask (B, N)`` real frames."""
+    """The corrected estimate: ``x0 (B, N, 263)`` normalised features, ``mask (B, N)`` real frames (first)."""
+    _check(mask, config, x0)
     return gradient_steps(x0, _objective(normalizer, mask), config.iterations, _polyak(config.strength),
-                          _direction(mask, config))
+                          _direction(mask, config), stable=STABLE_ITERATIONS, momentum=MOMENTUM)
 
 
 def with_foot_guidance(denoise, normalizer, mask: torch.Tensor, config: FootGuidance = FootGuidance()):
     """Wrap ``denoise(x_t, t (B,)) -> x0_hat`` (after classifier-free guidance) so that its estimate is
     corrected by :func:`plant_feet` at the steps with t <= ``config.t_max``: :func:`~humous_lite.guidance.with_guidance`
-    with S, the low-passed direction and Polyak's step."""
+    with S, the low-passed direction and Polyak's step, capped."""
+    _check(mask, config)
     step = _polyak(config.strength)
     return with_guidance(denoise, _objective(normalizer, mask), lambda t, s, g, d: step(s, g, d),
                          iterations=config.iterations, direction=_direction(mask, config),
-                         active=lambda t: int(t.max()) <= config.t_max)
+                         active=lambda t: int(t.max()) <= config.t_max, stable=STABLE_ITERATIONS, momentum=MOMENTUM)

@@ -18,13 +18,20 @@ from __future__ import annotations
 import torch
 from tqdm.auto import tqdm
 
-from .checks import as_captions, as_lengths
+from .checks import (MAX_NOISE, as_bool, as_captions, as_int, as_lengths, check_hint_range, finite_number, float_tensor,
+                     guidance_scale)
 from .data.hints import Hint, validate_hint
 from .diffusion import DDIMScheduler, guided
 from .guidance import gradient_steps, with_guidance
 from .losses import safe_sqrt
+from .pipeline import TextToMotion
 from .representation import features_to_joints
 from .seeding import generators, randn_tensor
+
+#: the largest guidance ``scale`` accepted: OmniControl's is 20 / keyframes, at most 20
+MAX_SCALE = 1e3
+#: the most guidance iterations per step accepted: OmniControl's are 10 and 500
+MAX_ITERATIONS = 10_000
 
 
 def guidance_objective(mu: torch.Tensor, hint: Hint, normalizer) -> torch.Tensor:
@@ -54,13 +61,40 @@ def guided_ddim_sample(model, captions, lengths, hint: Hint, steps: int = 10, cf
     """DDIM sampling of ``model`` (a spatial model: the hint also goes through its branch, as in
     OmniControl) with spatial guidance after every step. Returns features ``(B, N, 263)`` and joints.
 
-    ``scale``: None gives each sample OmniControl's 20 / (its largest keyframe count of one joint).
-    ``seed``: per-sample noise as in :meth:`~humous_lite.pipeline.TextToMotion.sample`."""
+    ``scale``: None gives each sample OmniControl's 20 / (its largest keyframe count of one joint), else a
+    number in (0, 1000]. ``iterations``: (K_g, K_g near the end), integers in 0..10000; ``floor``: the variance
+    floor, in [0, 1]; ``x_T``: finite floats within +-1000 of shape ``(B, max_len, D)``; ``cfg_scale``
+    within +-100. ``seed``: per-sample noise as in :meth:`~humous_lite.pipeline.TextToMotion.sample`.
+    Every argument is checked before any work."""
+    if not isinstance(model, TextToMotion):
+        raise ValueError(f"model: expected a TextToMotion (zoo.load('spatial_cycle')), got {type(model).__name__}")
     captions, lengths = as_captions(captions), as_lengths(lengths)
+    if len(lengths) != len(captions):
+        raise ValueError(f"lengths: expected one length per caption ({len(captions)}), got {lengths.tolist()}")
+    if (lengths > model.model.config.max_frames).any():
+        raise ValueError(f"lengths: expected frames in 1..{model.model.config.max_frames}, got {lengths.tolist()}")
+    as_int(steps, "steps", minimum=1)
+    guidance_scale(cfg_scale, "cfg_scale")
+    if isinstance(iterations, (str, bytes)) or not hasattr(iterations, "__len__") or len(iterations) != 2:
+        raise ValueError(f"iterations: expected two counts (per step, and near the end), got {iterations!r}")
+    iterations = tuple(as_int(k, f"iterations[{i}]", minimum=0) for i, k in enumerate(iterations))
+    if max(iterations) > MAX_ITERATIONS:
+        raise ValueError(f"iterations: expected at most {MAX_ITERATIONS} per step (OmniControl's: 10 and 500), got {iterations}")
+    if scale is not None and not 0 < finite_number(scale, "scale") <= MAX_SCALE:
+        raise ValueError(f"scale: expected a step scale in (0, {MAX_SCALE:g}] or None (OmniControl's 20 / keyframes), got {scale!r}")
+    if not 0 <= finite_number(floor, "floor") <= 1:
+        raise ValueError(f"floor: expected a variance floor in [0, 1], got {floor!r}")
+    as_bool(progress, "progress")
     g = generators(seed, len(captions))
     n = int(lengths.max())
-    validate_hint(hint, lengths)
-    hint = hint[:, :n]
+    shape = (len(captions), n, model.model.config.feature_dim)
+    if x_T is not None:
+        x_T = float_tensor(x_T, "x_T", f"{shape} (the starting noise)", bound=MAX_NOISE)
+        if tuple(x_T.shape) != shape:
+            raise ValueError(f"x_T: expected shape {shape} (captions, longest length, features), got {tuple(x_T.shape)}")
+    hint = validate_hint(hint, lengths)[:, :n]
+    check_hint_range(hint)
+    model.check_weights()
     mask = torch.arange(n)[None] < lengths[:, None]
     if scale is None:
         per_joint = hint.mask.sum(1).amax(1).clamp_min(1)  # (B,): each sample's most constrained joint
@@ -71,7 +105,7 @@ def guided_ddim_sample(model, captions, lengths, hint: Hint, steps: int = 10, cf
     sched.set_timesteps(steps)
     ac = model.diffusion.alphas_cumprod
     if x_T is None:
-        x_T = randn_tensor((len(captions), n, model.model.config.feature_dim), g, lengths)
+        x_T = randn_tensor(shape, g, lengths)
     frame_mask = mask[..., None].to(x_T.dtype)
 
     def ddim_step(x, tt):  # x_t -> mu = x_{t-1}: the guidance acts on the step's output, as in OmniControl

@@ -15,9 +15,10 @@ from dataclasses import dataclass
 
 import torch
 
-from .checks import as_captions, as_int, as_lengths, finite_number, float_tensor
+from .checks import MAX_NOISE, as_bool, as_captions, as_int, as_lengths, check_hint_range, float_tensor, guidance_scale
 from .data.hints import Hint, validate_hint
-from .diffusion import DDIMScheduler, DDPMScheduler, GaussianDiffusion, ddim_sample, ddpm_sample, dual_guided, guided
+from .diffusion import (DDIMScheduler, DDPMScheduler, GaussianDiffusion, check_eta, ddim_sample, ddpm_sample, dual_guided,
+                        guided)
 from .foot_guidance import FootGuidance, with_foot_guidance
 from .models.controlnet import SpatialMDM
 from .models.mdm import MDM
@@ -84,13 +85,28 @@ class TextToMotion:
                           "(no constrained joint), i.e. text only", stacklevel=3)
             self._warned_no_hint = True
 
+    def check_weights(self) -> None:
+        """Refuse a model whose weights or normaliser hold NaN or infinite values (a damaged checkpoint),
+        naming the first such tensor, before any sampling: otherwise the NaN surfaces as bad features."""
+        tensors = [(f"normalizer.{k}", torch.as_tensor(getattr(self.normalizer, k))) for k in ("mean", "std")]
+        tensors += [(f"model.{k}", v) for k, v in self.model.state_dict().items() if v.is_floating_point()]
+        for name, v in tensors:
+            if not torch.isfinite(v).all():
+                raise ValueError(f"model: the checkpoint's {name} holds {int((~torch.isfinite(v)).sum())} NaN or infinite "
+                                 f"values of {v.numel()} (checkpoint trained on {self.meta.get('data')!r}, step "
+                                 f"{self.meta.get('step')}): it is damaged; load a good copy (zoo.load) or retrain it")
+
     @staticmethod
-    def _check_sampling(steps, cfg_scale, eta, hint_cfg_scale=1.0):
+    def _check_sampling(steps, cfg_scale, eta, hint_cfg_scale=1.0, sampler="ddim", progress=False):
         as_int(steps, "steps", minimum=1)
-        finite_number(cfg_scale, "cfg_scale")
-        finite_number(hint_cfg_scale, "hint_cfg_scale")
-        if finite_number(eta, "eta") < 0:
-            raise ValueError(f"eta: expected a number >= 0 (0: deterministic DDIM), got {eta}")
+        guidance_scale(cfg_scale, "cfg_scale")
+        guidance_scale(hint_cfg_scale, "hint_cfg_scale")
+        check_eta(eta)
+        if sampler not in ("ddim", "ddpm"):
+            raise ValueError(f"sampler: expected 'ddim' or 'ddpm', got {sampler!r}")
+        if sampler == "ddpm" and eta != 0:
+            raise ValueError(f"eta: applies to sampler='ddim' only (DDPM's noise is fixed), got eta={eta!r} with sampler='ddpm'")
+        as_bool(progress, "progress")
 
     @torch.no_grad()
     def sample(self, captions: list[str], lengths, steps: int = 50, cfg_scale: float = 2.5, seed: int | list[int] = 0,
@@ -112,13 +128,17 @@ class TextToMotion:
         :func:`~humous_lite.data.hints.validate_hint`; frames past ``max_len`` must be unconstrained. A spatial
         model given no hint samples with an empty one (text only) and warns once.
 
-        ``seed``: an integer >= 0 (caption i draws its noise from (seed, i), see :mod:`~humous_lite.seeding`:
-        a caption's motion does not depend on the rest of the batch) or a list of one seed per caption.
+        ``seed``: an integer >= 0 or a 0-d integer tensor (caption i draws its noise from (seed, i), see
+        :mod:`~humous_lite.seeding`: a caption's motion does not depend on the rest of the batch, with foot
+        guidance too) or a list of one seed per caption.
 
-        ``captions`` must be a list (a single string is refused), ``lengths`` integers, ``steps`` >= 1,
-        ``cfg_scale`` and ``eta`` finite, ``x_T`` finite floats of shape ``(B, max_len, 263)``."""
+        ``captions`` must be a list of strings (a single string, a dict or a set is refused), ``lengths``
+        integers, ``steps`` >= 1, ``cfg_scale`` and ``hint_cfg_scale`` within +-100
+        (:data:`~humous_lite.checks.MAX_GUIDANCE_SCALE`), ``eta`` in [0, 1] (DDIM only), ``x_T`` finite
+        floats within +-1000 of shape ``(B, max_len, D)`` (float16, bfloat16 and float64 are taken as
+        float32), hint positions within +-1000 m. Every check runs before any work."""
         captions, lengths = as_captions(captions), as_lengths(lengths)
-        self._check_sampling(steps, cfg_scale, eta, hint_cfg_scale)
+        self._check_sampling(steps, cfg_scale, eta, hint_cfg_scale, sampler, progress)
         g = generators(seed, len(captions))
         if hint_cfg_scale != 1.0 and not self.spatial:
             raise ValueError(f"hint_cfg_scale: expected 1.0 for a text-only model (it has no hint to guide with), got {hint_cfg_scale}")
@@ -126,7 +146,14 @@ class TextToMotion:
             raise ValueError(f"lengths: expected one length per caption ({len(captions)}), got {lengths.tolist()}")
         if (lengths < 1).any() or (lengths > self.model.config.max_frames).any():
             raise ValueError(f"lengths: expected frames in 1..{self.model.config.max_frames}, got {lengths.tolist()}")
+        if foot_guidance is not None and not isinstance(foot_guidance, FootGuidance):
+            raise ValueError(f"foot_guidance: expected a FootGuidance or None, got {type(foot_guidance).__name__}")
         n = int(lengths.max())
+        shape = (len(captions), n, self.model.config.feature_dim)
+        if x_T is not None:
+            x_T = float_tensor(x_T, "x_T", f"{shape} (the starting noise)", bound=MAX_NOISE)
+            if tuple(x_T.shape) != shape:
+                raise ValueError(f"x_T: expected shape {shape} (captions, longest length, features), got {tuple(x_T.shape)}")
         mask = torch.arange(n)[None] < lengths[:, None]
         if hint is not None:
             if not self.spatial:
@@ -135,32 +162,26 @@ class TextToMotion:
             hint = hint[:, :n] if hint.positions.shape[1] >= n else hint
             if hint.positions.shape[:2] != (len(captions), n):
                 raise ValueError(f"hint.positions: expected ({len(captions)}, >= {n}, 22, 3), got {tuple(hint.positions.shape)}")
+            check_hint_range(hint)
         elif self.spatial:
             self._warn_no_hint()
             hint = Hint(torch.zeros(len(captions), n, 22, 3), torch.zeros(len(captions), n, 22, dtype=torch.bool))
+        self.check_weights()
         text = self.encoder().encode(list(captions))
-        shape = (len(captions), n, self.model.config.feature_dim)
         if x_T is None:
             x_T = randn_tensor(shape, g, lengths)
-        x_T = float_tensor(x_T, "x_T", f"{shape} (the starting noise)")
-        if tuple(x_T.shape) != shape:
-            raise ValueError(f"x_T: expected shape {shape} (captions, longest length, features), got {tuple(x_T.shape)}")
         den = dual_guided(self.denoiser(text, mask, hint), cfg_scale, hint_cfg_scale) if self.spatial \
             else guided(self.denoiser(text, mask, hint), cfg_scale)
         if foot_guidance is not None:
-            if not isinstance(foot_guidance, FootGuidance):
-                raise ValueError(f"foot_guidance: expected a FootGuidance or None, got {type(foot_guidance).__name__}")
             den = with_foot_guidance(den, self.normalizer, mask, foot_guidance)
         if sampler == "ddim":
             sch = DDIMScheduler(self.diffusion)
             sch.set_timesteps(steps)
             x0 = ddim_sample(den, x_T, sch, eta=eta, generator=g, progress=progress, lengths=lengths)
-        elif sampler == "ddpm":
+        else:
             sch = DDPMScheduler(self.diffusion)
             sch.set_timesteps(steps)
             x0 = ddpm_sample(den, x_T, sch, generator=g, progress=progress, lengths=lengths)
-        else:
-            raise ValueError(f"sampler: expected 'ddim' or 'ddpm', got {sampler!r}")
         x0 = x0 * mask[..., None]
         joints = to_joints(self.representation)(self.normalizer.denormalize(x0))
         return x0, joints

@@ -43,7 +43,7 @@ import torch
 from torch.utils.checkpoint import checkpoint
 from tqdm.auto import tqdm
 
-from .checks import as_captions, as_int, as_lengths, finite_number, float_tensor
+from .checks import MAX_NOISE, as_captions, as_int, as_lengths, check_hint_range, finite_number, float_tensor, guidance_scale
 from .data.hints import Hint, validate_hint
 from .diffusion import DDIMInverseScheduler, DDIMScheduler, ddim_invert, ddim_sample, guided
 from .losses import foot_contact_loss, planted_labels, safe_sqrt
@@ -292,8 +292,9 @@ def _check_config(config: RefineConfig):
         raise ValueError(f"config.init: expected one of {INITS}, got {config.init!r}")
     if config.init_text not in INIT_TEXTS:
         raise ValueError(f"config.init_text: expected one of {INIT_TEXTS}, got {config.init_text!r}")
+    guidance_scale(config.cfg_scale, "config.cfg_scale")
     if config.init_cfg_scale is not None:
-        finite_number(config.init_cfg_scale, "config.init_cfg_scale")
+        guidance_scale(config.init_cfg_scale, "config.init_cfg_scale")
     for name in ("reward", "regularizer", "inversion_first_step"):
         allowed = {"reward": REWARDS, "regularizer": REGULARIZERS, "inversion_first_step": FIRST_STEPS}[name]
         if getattr(config, name) not in allowed:
@@ -395,6 +396,10 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
         raise ValueError("hint: expected a Hint(positions, mask) with the targets to refine towards, got None")
     hint = validate_hint(hint, lengths)[:, :n]
     goal = hint if target is None else validate_hint(target, lengths, controllable=None)[:, :n]
+    check_hint_range(hint, "hint.positions")
+    if target is not None:
+        check_hint_range(goal, "target.positions")
+    model.check_weights()
     if (goal.mask.flatten(1).sum(1) == 0).any():
         raise ValueError(f"hint.mask: samples {(goal.mask.flatten(1).sum(1) == 0).nonzero()[:, 0].tolist()} have no "
                          "constrained entry; refinement needs at least one target per sample")
@@ -403,7 +408,7 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
     if z_init is None:
         z_init = initial_noise(model, captions, lengths, hint, config, spatial, progress=False)
     shape = (len(captions), n, model.model.config.feature_dim)
-    z_init = float_tensor(z_init, "z_init", f"{shape} (the initial noise)")
+    z_init = float_tensor(z_init, "z_init", f"{shape} (the initial noise)", bound=MAX_NOISE)
     if z_init.shape != shape:
         raise ValueError(f"z_init: expected shape {shape}, got {tuple(z_init.shape)}")
     mask = torch.arange(n)[None] < lengths[:, None]

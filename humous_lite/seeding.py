@@ -34,15 +34,31 @@ def sample_seeds(seed: int, n: int) -> list[int]:
     return [int(np.random.SeedSequence([seed, i]).generate_state(1, dtype=np.uint64)[0]) for i in range(n)]
 
 
+#: a per-sample seed seeds a ``torch.Generator``, which takes 64 bits
+MAX_SEED = 2 ** 64 - 1
+
+
 def as_seeds(seed, n: int, name: str = "seed") -> list[int]:
-    """``seed`` as one seed per sample: an int expands with :func:`sample_seeds`, a list is taken as it is."""
+    """``seed`` as one seed per sample: an int (or a 0-d integer tensor or array) expands with
+    :func:`sample_seeds`, a list (or a 1-D integer tensor or array) of ``n`` seeds in 0..2^64 - 1 is taken
+    as it is."""
+    if isinstance(seed, (torch.Tensor, np.ndarray)):
+        integral = seed.dtype.kind in "iu" if isinstance(seed, np.ndarray) else \
+            not (seed.dtype == torch.bool or seed.is_floating_point() or seed.is_complex())
+        if not integral or seed.ndim > 1:
+            raise ValueError(f"{name}: expected an integer >= 0 or a list of {n} of them (one per sample), got "
+                             f"{_short(seed)} (dtype {seed.dtype}, shape {tuple(seed.shape)})")
+        seed = seed.tolist()  # a 0-d one gives a Python int, a 1-D one a list
     if isinstance(seed, (numbers.Number, np.bool_)):
         return sample_seeds(as_int(seed, name, minimum=0), n)  # as_int refuses bools and 2.5
-    if isinstance(seed, (str, bytes)) or not hasattr(seed, "__len__"):
+    if isinstance(seed, (str, bytes, dict, set, frozenset)) or not hasattr(seed, "__len__"):
         raise ValueError(f"{name}: expected an integer >= 0 or a list of {n} of them (one per sample), got {_short(seed)}")
     seeds = [as_int(s, f"{name}[{i}]", minimum=0) for i, s in enumerate(seed)]
     if len(seeds) != n:
         raise ValueError(f"{name}: expected {n} seeds (one per sample), got {len(seeds)}")
+    big = [i for i, s in enumerate(seeds) if s > MAX_SEED]
+    if big:
+        raise ValueError(f"{name}[{big[0]}]: expected a seed in 0..2^64 - 1 (a torch.Generator's), got {seeds[big[0]]}")
     return seeds
 
 

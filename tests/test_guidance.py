@@ -51,7 +51,7 @@ def test_the_two_instances_are_the_loops_they_replaced():
 
     from humous_lite import zoo
     from humous_lite.data.hints import Hint
-    from humous_lite.foot_guidance import FootGuidance, foot_sliding, plant_feet
+    from humous_lite.foot_guidance import MOMENTUM, STABLE_ITERATIONS, FootGuidance, foot_sliding, plant_feet
     from humous_lite.omnicontrol import guidance_objective, guidance_step
     from humous_lite.representation import features_to_joints
 
@@ -73,15 +73,36 @@ def test_the_two_instances_are_the_loops_they_replaced():
 
     frames = torch.arange(16)[None] < torch.tensor([16, 11])[:, None]
     cfg = FootGuidance(iterations=3)
-    x = mu.detach()
-    for _ in range(cfg.iterations):                      # foot guidance: Polyak's step on the low-passed gradient
-        x = x.detach().requires_grad_(True)
-        f = norm.denormalize(x)
-        s = foot_sliding(f, features_to_joints(f), frames)
-        grad, = torch.autograd.grad(s.sum(), x)
-        d = torch.as_tensor(gaussian_filter1d(grad.numpy(), cfg.sigma, axis=1, mode="nearest")) * frames[..., None]
+    held = torch.minimum(torch.arange(16)[None], (frames.sum(1) - 1)[:, None])  # a clip's last frame, held into its padding
+
+    def low_pass(grad):
+        d = grad.gather(1, held[..., None].expand_as(grad))
+        d = torch.as_tensor(gaussian_filter1d(d.numpy(), cfg.sigma, axis=1, mode="nearest")) * frames[..., None]
         d[..., 0:4] = 0.0
+        return d
+
+    def sliding(x):
+        f = norm.denormalize(x)
+        return foot_sliding(f, features_to_joints(f), frames)
+
+    x = mu.detach().requires_grad_(True)                 # the cap: 1 / the largest eigenvalue of low_pass(Hessian)
+    grad, = torch.autograd.grad(sliding(x).sum(), x, create_graph=True)
+    v = low_pass(grad.detach())
+    for _ in range(STABLE_ITERATIONS):
+        v = v / v.flatten(1).norm(dim=1)[:, None, None]
+        hv, = torch.autograd.grad(grad, x, grad_outputs=v, retain_graph=True)
+        v = low_pass(hv)
+    cap = 1 / v.flatten(1).norm(dim=1)
+    x = previous = mu.detach()
+    for k in range(cfg.iterations):                      # foot guidance: Polyak's step on the low-passed gradient,
+        x = x.detach().requires_grad_(True)              # capped, with heavy-ball momentum
+        s = sliding(x)
+        grad, = torch.autograd.grad(s.sum(), x)
+        d = low_pass(grad)
         slope = (grad * d).flatten(1).sum(1)
         eta = torch.where(slope > 0, cfg.strength * s.detach() / slope.clamp_min(1e-12), torch.zeros_like(slope))
-        x = x.detach() - eta[:, None, None] * d
+        moved = x.detach() - torch.minimum(eta, cap)[:, None, None] * d
+        if k:
+            moved = moved + MOMENTUM * (x.detach() - previous)
+        x, previous = moved, x.detach()
     assert torch.equal(plant_feet(mu, norm, frames, cfg), x.detach())
