@@ -64,6 +64,9 @@ def test_a_stopped_run_resumes_without_losing_a_chunk(tmp_path, monkeypatch):
     assert all(r["worker_seconds_per_motion"] > 0 and r["cases"] == 4 for r in summary["points"])
     assert (tmp_path / "budget.png").stat().st_size > 10_000
     assert "| Ours (HuMouS) | 1 iterations | 1 |" in reports.budget_table(summary)
+    readme, page = "\n".join(reports._budget_section(summary, False)), "\n".join(reports._budget_section(summary, True))
+    assert "![The budget curve](results/smoke/budget.png)" in readme and "| Ours (HuMouS) |" not in readme
+    assert "| Ours (HuMouS) | 1 iterations |" in page and reports._budget_section(None, True) == []
     from humous_lite.experiments_page import render
     page = render(summary)  # the record docs/experiments.md renders
     assert "The budget curve on 4 cases" in page and "Command: `humous budget`" in page
