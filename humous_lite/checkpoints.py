@@ -87,7 +87,7 @@ def load_checkpoint(path, sha256: str | None = None) -> dict:
     path = Path(path)
     if sha256 is not None and _sha256_form(sha256) is None:
         raise CheckpointError(f"sha256: expected 64 hex digits, got {str(sha256)[:80]!r}")
-    recover(path.parent)  # a save killed between the checkpoint's and its checksum's rename is finished first
+    recover(path.parent, on_foreign="warn")  # a save killed between the checkpoint's and its checksum's rename is finished first
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint: {path} not found")
     expected = _sha256_form(sha256) or recorded_sha256(path)

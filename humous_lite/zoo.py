@@ -113,7 +113,7 @@ def _this_machine() -> str:
 
 
 def manifest() -> dict:
-    recover(CHECKPOINTS)
+    recover(CHECKPOINTS, on_foreign="warn")  # a read: a journal of another state folder is named, not fatal
     if not MANIFEST.is_file():
         raise FileNotFoundError(f"{MANIFEST} not found: no shipped checkpoints in this installation")
     return json.loads(MANIFEST.read_text())

@@ -42,3 +42,16 @@ def execute_smoke(nb: Path) -> Path:
 def executed_notebooks():
     """Smoke runs of every notebook, executed once per test session."""
     return {nb.stem: execute_smoke(nb) for nb in notebook_paths()}
+
+
+@pytest.fixture(scope="session", autouse=True)
+def private_state_dir(tmp_path_factory):
+    """The package's private state (journal key, temporaries' registry, locks) in a folder of this session,
+    never in the user's ~/.local/state; subprocesses inherit it."""
+    before = os.environ.get("HUMOUS_STATE_DIR")
+    os.environ["HUMOUS_STATE_DIR"] = str(tmp_path_factory.mktemp("humous-state"))
+    yield Path(os.environ["HUMOUS_STATE_DIR"])
+    if before is None:
+        os.environ.pop("HUMOUS_STATE_DIR", None)
+    else:
+        os.environ["HUMOUS_STATE_DIR"] = before

@@ -7,9 +7,11 @@ import json
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 import tarfile
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -19,7 +21,8 @@ import pytest
 import torch
 
 from humous_lite import atomic, zoo
-from humous_lite.atomic import JOURNAL, BusyError, JournalError, atomic_path, recover, sweep, write_text
+from humous_lite.atomic import (JOURNAL, JOURNAL_NAME, SMALL_BYTES, BusyError, JournalError, JournalWarning, StateError,
+                                StateWarning, atomic_path, recover, state_dir, sweep, write_text)
 from humous_lite.checkpoints import CheckpointError, load_checkpoint, save_checkpoint, sidecar
 from humous_lite.cli import main
 from humous_lite.data import humanml3d
@@ -35,6 +38,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:Animation was deleted")  # save_
 MINE = b"mine\n"
 STUB = Path(__file__).resolve().parents[1] / "data_stubs" / "humanml3d"
 TOKEN = "0123456789abcdef"
+GONE = 4194305  # above Linux's largest pid_max: the pid of a writer that is not running
 
 
 @pytest.fixture(autouse=True)
@@ -60,9 +64,28 @@ def _joints(n=4) -> np.ndarray:
     return np.load(sorted((STUB / "new_joints").glob("*.npy"))[0])[:n].astype(np.float64)
 
 
-def _sign(share: Path, renames) -> str:
-    body = {"version": 1, "folder": str(share.resolve()), "renames": renames}
-    return json.dumps({**body, "mac": atomic._sign(atomic._key(create=True), body)})
+def _sign(share: Path, renames, pid: int = GONE) -> str:
+    """A journal as this package writes it (its writer, ``pid`` on this host, gone unless told otherwise)."""
+    body = {"version": 2, "folder": str(share.resolve()), "host": atomic._HOST, "pid": pid, "renames": renames}
+    return json.dumps({**body, "mac": atomic._sign(atomic._key(create=True), body),
+                       "hint": {"state": str(state_dir()), "host": atomic._HOST, "pid": pid}})
+
+
+class Blocked(BaseException):
+    """Raised in a call that blocked (not an OSError: no ``except OSError`` in the package may swallow it)."""
+
+
+def _promptly(fn, seconds: float = 5.0):
+    """``fn()``, or :class:`Blocked` if it blocks (on a FIFO, say) for ``seconds``."""
+    def alarm(*_):
+        raise Blocked(f"blocked for {seconds} s")
+    before = signal.signal(signal.SIGALRM, alarm)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        return fn()
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, before)
 
 
 # ------------------------------------------------------------------------------------------ journals
@@ -94,7 +117,22 @@ def plant(share: Path, kind: str) -> Path:
         journal.write_text(_sign(share, [["README", "model.pt", file_sha256(share / "README")]]))
     elif kind == "copied":  # a genuine journal, signed for another folder
         journal.write_text(_sign(share.parent / "home", [[f".bashrc.tmp1-{TOKEN}", ".bashrc", "0" * 64]]))
+    elif kind == "signed-hardlink":  # ... whose temporary is a hard link to a file elsewhere, with its checksum
+        os.link(victim(share), share / f".README.tmp1-{TOKEN}")
+        journal.write_text(_sign(share, [[f".README.tmp1-{TOKEN}", "README", file_sha256(victim(share))]]))
+    elif kind.startswith("signed-"):  # the path cases above, signed with this user's key: the path checks refuse them
+        (share / f"..bashrc.tmp1-{TOKEN}").write_text("evil\n")
+        if kind == "signed-symlink":
+            (share / "out").symlink_to(victim(share).parent, target_is_directory=True)
+        target = {"signed-absolute": str(victim(share)), "signed-relative": "../home/.bashrc",
+                  "signed-symlink": "out/.bashrc"}[kind]
+        journal.write_text(_sign(share, [[f"..bashrc.tmp1-{TOKEN}", target, file_sha256(share / "README")]]))
     return journal
+
+
+REASONS = {"signed-absolute": "is not a temporary of a file in this folder", "signed-relative": "is not a temporary of",
+           "signed-symlink": "is not a temporary of", "signed-hardlink": "is not the file this package wrote",
+           "absolute": "malformed", "relative": "malformed", "symlink": "malformed", "malformed": "unreadable"}
 
 
 def _model_file(share: Path) -> Path:
@@ -133,22 +171,46 @@ def _refused(share, monkeypatch, kind, entry):
         ENTRIES[entry](share, monkeypatch)
     message = str(e.value)
     assert "\n" not in message and message.startswith(f"{journal}: refusing to replay this commit journal")
+    assert REASONS.get(kind, "") in message, message
     assert victim(share).read_bytes() == MINE
     assert (share / "README").read_text() == "evil\n" and os.path.lexists(journal)  # nothing was changed
     assert sorted(p.name for p in share.iterdir()) == before and (share / "model.pt").read_bytes() == model
 
 
 @pytest.mark.parametrize("entry", ENTRIES)
-@pytest.mark.parametrize("kind", ["absolute", "relative", "symlink", "malformed"])
+@pytest.mark.parametrize("kind", ["absolute", "relative", "symlink", "malformed", "signed-absolute", "signed-relative",
+                                  "signed-symlink"])
 def test_a_planted_journal_is_refused_by_every_loader_and_writer(share, monkeypatch, kind, entry):
     _refused(share, monkeypatch, kind, entry)
 
 
 @pytest.mark.parametrize("entry", ["load_checkpoint", "write_text"])
-@pytest.mark.parametrize("kind", ["journal-link", "forged", "signed-escape", "signed-link", "signed-not-temp", "copied"])
+@pytest.mark.parametrize("kind", ["journal-link", "forged", "signed-escape", "signed-link", "signed-not-temp", "copied",
+                                  "signed-hardlink"])
 def test_no_journal_is_replayed_unless_this_package_signed_it_for_its_folder(share, monkeypatch, kind, entry):
     _refused(share, monkeypatch, kind, entry)
-    assert os.path.lexists(share / f".README.tmp1-{TOKEN}") == (kind == "signed-link")
+    assert os.path.lexists(share / f".README.tmp1-{TOKEN}") == (kind in ("signed-link", "signed-hardlink"))
+
+
+def test_a_signed_journal_replaces_a_link_in_its_folder_not_what_it_points_to(share):
+    (share / "model.pt").symlink_to(victim(share))
+    tmp = share / f".model.tmp1-{TOKEN}.pt"
+    tmp.write_bytes(b"new")
+    (share / JOURNAL).write_text(_sign(share, [[tmp.name, "model.pt", file_sha256(tmp)]]))
+    assert recover(share) == [share / "model.pt"]
+    assert not (share / "model.pt").is_symlink() and (share / "model.pt").read_bytes() == b"new"
+    assert victim(share).read_bytes() == MINE and sorted(p.name for p in share.iterdir()) == ["model.pt"]
+
+
+def test_recover_leaves_a_live_writers_journal_to_it(share):
+    tmp = share / f".a.tmp1-{TOKEN}.txt"
+    tmp.write_text("new")
+    journal = share / JOURNAL
+    journal.write_text(_sign(share, [[tmp.name, "a.txt", file_sha256(tmp)]], pid=os.getppid()))  # running, not us
+    assert recover(share) == [] and write_text(share / "b.txt", "b") and tmp.read_text() == "new" and journal.is_file()
+    long_ago = time.time() - 3600  # far longer than a commit takes: its writer is gone (the pid was reused) or stuck
+    os.utime(journal, (long_ago, long_ago))
+    assert recover(share) == [share / "a.txt"] and (share / "a.txt").read_text() == "new" and not journal.exists()
 
 
 def test_the_dataset_writer_never_replays_a_journal(share):
@@ -169,10 +231,10 @@ with atomic.atomic_paths(sys.argv[1] + '/a.txt', sys.argv[1] + '/b.txt') as (a, 
 """
 
 
-def _killed_mid_commit(folder: Path):
+def _killed_mid_commit(folder: Path, env: dict | None = None):
     for name in ("a.txt", "b.txt"):
         (folder / name).write_text("old")
-    p = subprocess.run([sys.executable, "-c", _GROUP_KILLED, str(folder)], capture_output=True, timeout=60)
+    p = subprocess.run([sys.executable, "-c", _GROUP_KILLED, str(folder)], capture_output=True, timeout=60, env=env)
     assert p.returncode == -signal.SIGKILL, p.stderr
     assert (folder / "a.txt").read_text() == "new a" and (folder / "b.txt").read_text() == "old"  # torn
 
@@ -273,6 +335,192 @@ def test_a_live_writers_temporary_is_not_swept(tmp_path):
                            capture_output=True, text=True, timeout=60)
         assert p.stdout.strip() == "[]" and tmp.read_text() == "mine"
     assert (tmp_path / "a.txt").read_text() == "mine"
+
+
+# ------------------------------------------------------------------------------------------ two writers, one folder
+@pytest.mark.parametrize("other", ["write_text", "group"])
+def test_a_write_during_another_group_commit_leaves_it_alone(tmp_path, monkeypatch, other):
+    """Right after the first writer's commit point, a second write in its folder (here: the same process)."""
+    d = tmp_path / "d"
+    d.mkdir()
+    real, seen = os.replace, []
+
+    def replace(src, dst):
+        real(src, dst)
+        if JOURNAL_NAME.match(Path(dst).name) and not seen:
+            seen.append(Path(dst))
+            if other == "write_text":
+                write_text(d / "other.txt", "other")
+            else:
+                with atomic.atomic_paths(d / "x.txt", d / "y.txt") as (x, y):
+                    x.write_text("x")
+                    y.write_text("y")
+    monkeypatch.setattr(atomic.os, "replace", replace)
+    with atomic.atomic_paths(d / "a.pt", d / "a.pt.sha256") as (a, s):
+        a.write_text("weights")
+        s.write_text("sum")
+    assert seen == [d / JOURNAL] and (d / "a.pt").read_text() == "weights" and (d / "a.pt.sha256").read_text() == "sum"
+    others = {"write_text": {"other.txt": "other"}, "group": {"x.txt": "x", "y.txt": "y"}}[other]
+    assert {p.name: p.read_text() for p in d.iterdir() if p.name not in ("a.pt", "a.pt.sha256")} == others
+
+
+_SLOW_COMMIT = """import os, sys, time
+from humous_lite import atomic
+real = os.replace
+def replace(a, b):
+    real(a, b)
+    if atomic.JOURNAL_NAME.match(os.path.basename(b)):
+        print("committed", flush=True); time.sleep(0.5)  # the journal is in place, the files not yet renamed
+atomic.os.replace = replace
+with atomic.atomic_paths(sys.argv[1] + '/a.pt', sys.argv[1] + '/a.pt.sha256') as (a, s):
+    a.write_text('weights'); s.write_text('sum')
+"""
+
+
+def test_a_second_process_waits_for_a_group_commit_in_progress(tmp_path):
+    d = tmp_path / "d"
+    d.mkdir()
+    p = subprocess.Popen([sys.executable, "-c", _SLOW_COMMIT, str(d)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "committed"
+    write_text(d / "other.txt", "other")
+    save_checkpoint(d / "b.pt", {"w": torch.ones(1)})
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 0, err
+    assert (d / "a.pt").read_text() == "weights" and (d / "a.pt.sha256").read_text() == "sum"
+    assert sorted(p.name for p in d.iterdir()) == ["a.pt", "a.pt.sha256", "b.pt", "b.pt.sha256", "other.txt"]
+    assert load_checkpoint(d / "b.pt")["w"].tolist() == [1.0]
+
+
+# ------------------------------------------------------------------------------------------ the state folder
+def test_a_journal_signed_under_another_state_folder_names_it_and_does_not_block_loads(tmp_path, monkeypatch):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    save_checkpoint(folder / "c.pt", {"w": torch.ones(2)})
+    (folder / "manifest.json").write_text("{}")
+    other = tmp_path / "other-state"
+    _killed_mid_commit(folder, env={**os.environ, "HUMOUS_STATE_DIR": str(other)})
+    journal = folder / JOURNAL
+    with pytest.raises(JournalError) as e:
+        write_text(folder / "new.txt", "new")
+    message = str(e.value)
+    assert "\n" not in message and message.startswith(f"{journal}: refusing to replay this commit journal (signed under "
+                                                      f"another state folder, {other}")
+    assert f"Run with HUMOUS_STATE_DIR={other} to finish it" in message and "'.b.tmp" in message, message
+    assert not (folder / "new.txt").exists()
+    with pytest.warns(JournalWarning, match=f"HUMOUS_STATE_DIR={other} to finish it"):  # a load reads: it goes on
+        assert load_checkpoint(folder / "c.pt")["w"].tolist() == [1.0, 1.0]
+    monkeypatch.setattr(zoo, "CHECKPOINTS", folder)
+    monkeypatch.setattr(zoo, "MANIFEST", folder / "manifest.json")
+    with pytest.warns(JournalWarning, match="not replayed"):
+        assert zoo.manifest() == {}
+    assert journal.is_file() and (folder / "b.txt").read_text() == "old"  # nothing was replayed
+    monkeypatch.setenv("HUMOUS_STATE_DIR", str(other))
+    assert recover(folder) == [folder / "b.txt"] and (folder / "b.txt").read_text() == "new b"
+
+
+def test_a_relative_state_folder_is_refused_by_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("HUMOUS_STATE_DIR", "state-here")
+    with pytest.raises(StateError, match="HUMOUS_STATE_DIR='state-here' is a relative path"):
+        write_text(tmp_path / "a.txt", "a")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+@pytest.fixture
+def no_home(tmp_path, monkeypatch):
+    """No HUMOUS_STATE_DIR and no usable home: the state folder falls back to the temporary folder."""
+    monkeypatch.delenv("HUMOUS_STATE_DIR")
+    monkeypatch.delenv("XDG_STATE_HOME", raising=False)
+    (tmp_path / "file").write_text("not a folder")
+    monkeypatch.setenv("HOME", str(tmp_path / "file" / "home"))
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    monkeypatch.setattr(atomic, "_WARNED", set())
+    return tmp_path / "tmp" / f"humous_lite-state-{os.getuid()}"
+
+
+def test_the_temporary_state_folder_is_private_and_named_once(no_home):
+    with pytest.warns(StateWarning, match=f"keeps its private state in {no_home}") as warned:
+        assert state_dir() == no_home and state_dir() == no_home
+    assert len(warned) == 1 and stat.S_IMODE(no_home.lstat().st_mode) == 0o700 and not no_home.is_symlink()
+
+
+@pytest.mark.parametrize("planted", ["link", "open mode", "someone else's", "file"])
+def test_a_planted_temporary_state_folder_is_refused(tmp_path, no_home, planted):
+    theirs = tmp_path / "theirs"
+    theirs.mkdir(mode=0o700)
+    if planted == "link":  # a link to a folder of the user's own, mode 0700: still not the folder it made
+        no_home.symlink_to(theirs, target_is_directory=True)
+    elif planted == "open mode":
+        no_home.mkdir()
+        os.chmod(no_home, 0o755)
+    elif planted == "someone else's":
+        if os.getuid() != 0:
+            pytest.skip("needs root to give a folder to another user")
+        no_home.mkdir(mode=0o700)
+        os.chown(no_home, 12345, 12345)
+    else:
+        no_home.write_text("x")
+    why = {"link": "is a symbolic link", "open mode": "has mode 0755, expected 0700",
+           "someone else's": "belongs to another user", "file": "is not a plain file, not a folder"}[planted]
+    with pytest.raises(StateError, match=f"HUMOUS_STATE_DIR: .*{no_home} {why}"):
+        write_text(tmp_path / "a.txt", "a")
+    assert list(theirs.iterdir()) == [] and not (tmp_path / "a.txt").exists()
+
+
+def test_a_state_folder_failure_names_the_state_folder_not_the_target(tmp_path, monkeypatch, capsys):
+    state, real = tmp_path / "state", os.rename
+
+    def rename(src, dst, *a, **k):  # the state folder refuses (a full or read-only disk; root ignores modes)
+        if str(src).startswith(str(state)):
+            raise PermissionError(errno.EACCES, "Permission denied", str(src))
+        return real(src, dst, *a, **k)
+    monkeypatch.setattr(atomic.os, "rename", rename)
+    with pytest.raises(StateError) as e:
+        write_text(tmp_path / "out" / "a.txt", "a")
+    assert str(e.value).startswith(f"HUMOUS_STATE_DIR: humous_lite's private state folder cannot be used ({state}: ")
+    assert "Permission denied" in str(e.value) and "cannot write" not in str(e.value)
+    assert main(["data", "--out", str(tmp_path / "ds"), "--num", "2"]) == 2
+    assert _error_line(capsys).startswith("humous data: error: HUMOUS_STATE_DIR: humous_lite's private state folder")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "state"] and list((tmp_path / "out").iterdir()) == []
+
+
+# ------------------------------------------------------------------------------------------ files that are not small plain files
+def _unsafe(path: Path, kind: str):
+    """Make ``path`` a FIFO (a read would wait forever), a link to /dev/zero (it never ends) or a 2 MiB file."""
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "zero":
+        path.symlink_to("/dev/zero")
+    else:
+        with open(path, "wb") as f:
+            f.truncate(2 * SMALL_BYTES)
+
+
+@pytest.mark.parametrize("kind", ["fifo", "zero", "huge"])
+def test_a_journal_that_is_not_a_small_plain_file_is_refused_at_once(share, kind):
+    journal = share / JOURNAL
+    _unsafe(journal, kind)
+    with pytest.warns(JournalWarning, match=f"{journal}: expected a plain file of at most {SMALL_BYTES} bytes"):
+        assert _promptly(lambda: sweep(share)) == []
+    with pytest.raises(JournalError, match=f"{journal}: refusing to replay this commit journal"):
+        _promptly(lambda: write_text(share / "a.txt", "a"))
+    with pytest.warns(JournalWarning):  # the dataset writer never reads it as a journal: it goes on
+        _promptly(lambda: build_dataset(share / "ds", 2, seed=0, progress=False))
+    assert (share / "ds" / "all.txt").is_file() and os.path.lexists(journal) and not (share / "a.txt").exists()
+
+
+@pytest.mark.parametrize("kind", ["fifo", "zero", "huge"])
+@pytest.mark.parametrize("name", ["all.txt", "config.json"])
+def test_overwrite_refuses_a_layout_file_that_is_not_a_small_plain_file_at_once(tmp_path, capsys, name, kind):
+    out = tmp_path / "ds"
+    assert main(["data", "--out", str(out), "--num", "2"]) == 0
+    (out / name).unlink()
+    _unsafe(out / name, kind)
+    assert _promptly(lambda: main(["data", "--out", str(out), "--num", "2", "--overwrite"])) == 2
+    err = _error_line(capsys)
+    assert err.startswith(f"humous data: error: --out: refusing to replace {out}: {out / name}: expected a plain file"), err
+    assert os.path.lexists(out / name) and len(list((out / "texts").iterdir())) == 2
 
 
 # ------------------------------------------------------------------------------------------ checkpoints
@@ -416,6 +664,97 @@ def test_a_full_or_read_only_disk_is_one_line_and_keeps_the_old_dataset(tmp_path
     assert message.startswith(f"humous data: error: --out: cannot write {tmp_path}") and os.strerror(err) in message
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "state"]
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture
+def old_dataset(tmp_path):
+    """A dataset this package wrote, its files, and the motions of a new one."""
+    out = tmp_path / "ds"
+    humanml3d.write_humanml3d(out, *_motions(2))
+    return out, _tree(out), _motions(3)
+
+
+def test_overwrite_keeps_a_file_saved_while_the_new_dataset_is_written(tmp_path, monkeypatch, old_dataset):
+    out, before, (motions, splits) = old_dataset
+    fill = humanml3d._fill
+
+    def fill_then_save(*a):  # the user saves a file into the dataset during the (long) fill
+        fill(*a)
+        (out / "notes.md").write_bytes(MINE)
+    monkeypatch.setattr(humanml3d, "_fill", fill_then_save)
+    with pytest.raises(humanml3d.DatasetTargetError, match=r"holds files humous_lite did not write.*\['notes.md'\]"):
+        humanml3d.write_humanml3d(out, motions, splits, overwrite=True)
+    assert _tree(out) == {**before, "notes.md": MINE} and sorted(p.name for p in tmp_path.iterdir()) == ["ds", "state"]
+
+
+@pytest.mark.parametrize("then", ["nothing", "makes the folder again"])
+def test_overwrite_keeps_a_file_saved_during_the_first_rename(tmp_path, monkeypatch, old_dataset, then):
+    out, before, (motions, splits) = old_dataset
+    real, moved = os.replace, []
+
+    def replace(src, dst):
+        if Path(src) == out.resolve() and "-old.tmp" in Path(dst).name:
+            (out / "texts" / "diary.txt").write_bytes(MINE)  # after the last check, before the rename
+            real(src, dst)
+            moved.append(Path(dst))
+            if then == "makes the folder again":
+                out.mkdir()
+                (out / "mine.txt").write_bytes(MINE)
+            return
+        real(src, dst)
+    monkeypatch.setattr(humanml3d.os, "replace", replace)
+    with pytest.raises(humanml3d.DatasetTargetError) as e:
+        humanml3d.write_humanml3d(out, motions, splits, overwrite=True)
+    message, (old,) = str(e.value), moved
+    assert "while it was being replaced: ['texts/diary.txt']; nothing was replaced or deleted" in message
+    if then == "nothing":  # the old folder went back
+        assert f"(they are in {out.resolve()})" in message and _tree(out) == {**before, "texts/diary.txt": MINE}
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "state"]
+    else:  # it could not go back: it is kept, and named
+        assert f"(they are in {old})" in message and _tree(old) == {**before, "texts/diary.txt": MINE}
+        assert _tree(out) == {"mine.txt": MINE} and sweep(tmp_path) == [] and old.is_dir()
+
+
+def test_a_failing_second_rename_puts_the_old_dataset_back(tmp_path, monkeypatch, old_dataset):
+    out, before, (motions, splits) = old_dataset
+    real = os.replace
+
+    def replace(src, dst):
+        if Path(dst) == out.resolve():
+            raise OSError(errno.EIO, "Input/output error", str(dst))
+        real(src, dst)
+    monkeypatch.setattr(humanml3d.os, "replace", replace)
+    with pytest.raises(OSError, match="Input/output error"):
+        humanml3d.write_humanml3d(out, motions, splits, overwrite=True)
+    assert _tree(out) == before and sorted(p.name for p in tmp_path.iterdir()) == ["ds", "state"]
+
+
+_STOPPED = """import os, signal, sys
+from humous_lite.data import humanml3d
+from humous_lite.data.synthetic import generate_dataset
+real = os.replace
+def replace(a, b):
+    real(a, b)
+    if "-old.tmp" in os.path.basename(b): os.kill(os.getpid(), getattr(signal, sys.argv[2]))  # between the renames
+os.replace = replace
+motions = generate_dataset(3, seed=0, progress=False)
+humanml3d.write_humanml3d(sys.argv[1], motions, {"train": [m.name for m in motions], "val": [], "test": []}, overwrite=True)
+"""
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_a_writer_stopped_between_its_renames_keeps_the_old_dataset(tmp_path, old_dataset, sig):
+    out, before, _ = old_dataset
+    p = subprocess.run([sys.executable, "-c", _STOPPED, str(out), sig], capture_output=True, timeout=120)
+    assert p.returncode == -getattr(signal, sig), p.stderr
+    if sig == "SIGKILL":  # no handler ran: the old dataset is aside, and the next sweep puts it back
+        assert not out.exists()
+        assert [p.name.startswith(".ds.tmp") for p in sweep(tmp_path)] == [True]
+    assert _tree(out) == before and sorted(p.name for p in tmp_path.iterdir()) == ["ds", "state"]
 
 
 # ------------------------------------------------------------------------------------------ handouts

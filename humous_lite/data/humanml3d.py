@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +29,8 @@ from torch.utils.data import Dataset
 
 from ..checks import as_int
 from ..paths import REPO
-from ..atomic import lock, staged, sweep, temp_path
+from ..atomic import (UnsafeFileError, hold_previous, lock, previous_superseded, read_small, restore_previous, staged, sweep,
+                      temp_path)
 from ..representation import FEATURE_DIM, Normalizer, block_mean_std, features_to_joints_np, joints_to_features
 from ..skeleton import FPS
 
@@ -60,22 +62,39 @@ def _protected() -> set[Path]:
     return out
 
 
+def _small_text(path: Path) -> str | None:
+    """``path`` as text if it is a plain file of at most 1 MiB (None if missing or not UTF-8); a FIFO, a device,
+    a link or a huge file is an :class:`~humous_lite.atomic.UnsafeFileError` naming it (nothing blocks)."""
+    try:
+        return read_small(path).decode("utf-8")
+    except UnsafeFileError:
+        raise
+    except (OSError, UnicodeDecodeError):
+        return None
+
+
 def _written_here(root: Path) -> bool:
     """True for a folder this package wrote: its ``config.json`` is the one :func:`write_humanml3d` records."""
+    text = _small_text(root / "config.json")  # an unsafe one raises: refused by name, not called "missing"
     try:
-        config = json.loads((root / "config.json").read_text())
-    except (OSError, ValueError):
+        config = json.loads(text or "null")
+    except ValueError:
         return False
     return isinstance(config, dict) and ("generator_version" in config or config.get("written_by") == "humous_lite")
 
 
+def _plain_file(path: Path) -> bool:
+    try:
+        return stat.S_ISREG(os.lstat(path).st_mode)
+    except OSError:
+        return False
+
+
 def _strangers(root: Path, limit: int = 5) -> list[str]:
     """Up to ``limit`` entries under ``root`` that a dataset of this package does not hold (links are named,
-    never followed): names outside the layout, anything nested in a clip folder, a clip all.txt lacks."""
-    try:
-        ids = set((root / "all.txt").read_text(encoding="utf-8").split())
-    except (OSError, UnicodeDecodeError):
-        ids = set()
+    never followed): names outside the layout, anything nested in a clip folder, a clip all.txt lacks, anything
+    that is not a plain file. An unsafe all.txt is an :class:`~humous_lite.atomic.UnsafeFileError`."""
+    ids = set((_small_text(root / "all.txt") or "").split())
     found = []
     for top, dirs, files in os.walk(root):
         rel = Path(top).relative_to(root)
@@ -86,7 +105,7 @@ def _strangers(root: Path, limit: int = 5) -> list[str]:
         for f in files:
             name, suffix = os.path.splitext(f)
             ours = (where == "." and f in LAYOUT and f not in CLIP_FOLDERS) or (CLIP_FOLDERS.get(where) == suffix and name in ids)
-            if not ours or (root / rel / f).is_symlink():
+            if not ours or not _plain_file(root / rel / f):  # a link, a FIFO: never a file of ours
                 found.append((rel / f).as_posix())
         if len(found) >= limit:
             break
@@ -113,8 +132,11 @@ def check_target(root, overwrite: bool = False) -> Path:
         raise DatasetTargetError(f"root: {root} already exists (pass overwrite=True to replace it)")
     if not path.is_dir():
         raise DatasetTargetError(f"root: expected a folder to replace, got the file {path}")
-    strangers = _strangers(path)
-    if not _written_here(path):
+    try:
+        strangers, written_here = _strangers(path), _written_here(path)
+    except UnsafeFileError as e:
+        raise DatasetTargetError(f"root: refusing to replace {path}: {e}") from None
+    if not written_here:
         why = f"it holds files that are not part of a dataset: {strangers}" if strangers else \
             "it has no config.json recorded by humous_lite"
         raise DatasetTargetError(f"root: {path} was not written by humous_lite ({why}); refusing to replace it. "
@@ -167,15 +189,38 @@ def write_humanml3d(root, motions, splits: dict, config: dict | None = None, ove
             raise ValueError(f"splits[{split!r}]: names not among the motions: {sorted(unknown)[:5]}")
     with lock(root, "root"), staged([temp_path(root, folder=True), temp_path(root.with_name(root.name + "-old"), folder=True)],
                                     what="root") as (tmp, old):
-        check_target(root, overwrite)  # again, now that no other writer can fill it
         root.parent.mkdir(parents=True, exist_ok=True)
-        sweep(root.parent)
+        sweep(root.parent)  # first: it puts back a dataset whose writer stopped between its renames
+        check_target(root, overwrite)  # again, now that no other writer can fill it
         tmp.mkdir()
         _fill(tmp, motions, splits, {"written_by": "humous_lite"} if config is None else config)
-        if root.exists():
-            os.replace(root, old)  # the old folder goes only once the new one is complete
-        os.replace(tmp, root)
+        _replace(root, tmp, old, overwrite)
     return root
+
+
+def _replace(root: Path, tmp: Path, old: Path, overwrite: bool):
+    """Rename the complete ``tmp`` onto ``root``; the old folder goes to ``old`` (removed by the staging).
+
+    A file the user saved in ``root`` during the fill is found by the check right before the first rename,
+    or, saved during it, in ``old`` right after it: then ``old`` goes back (or, if ``root`` is there again, is
+    kept and named) and nothing is deleted. Until ``tmp`` is in place, an error, SIGTERM or (after a kill) the
+    next sweep puts ``old`` back onto ``root`` (see :func:`~humous_lite.atomic.hold_previous`)."""
+    if os.path.lexists(root):
+        check_target(root, overwrite)  # again: the fill takes long, and whatever is added meanwhile is the user's
+        hold_previous(old, root)
+        os.replace(root, old)  # the old folder goes only once the new one is complete
+        try:
+            foreign = _strangers(old)
+        except UnsafeFileError as e:
+            foreign = [e.path.relative_to(old).as_posix()]
+        if foreign:
+            where = root if restore_previous(old) else old
+            raise DatasetTargetError(f"root: {root} got files humous_lite did not write while it was being replaced: "
+                                     f"{foreign}; nothing was replaced or deleted (they are in {where}); move them "
+                                     "away or choose a new folder")
+    os.replace(tmp, root)  # if this fails, the staging puts the old folder back
+    if os.path.lexists(old):
+        previous_superseded(old)
 
 
 # ------------------------------------------------------------------------------------------ reading
