@@ -3,6 +3,8 @@ from pathlib import Path
 
 import pytest
 
+from humous_lite import zoo
+
 ROOT = Path(__file__).resolve().parents[1]
 CONFORMANCE = Path(os.environ.get("HUMOUS_CONFORMANCE", ROOT.parent / "shared" / "conformance" / "humanml3d"))
 
@@ -55,3 +57,14 @@ def private_state_dir(tmp_path_factory):
         os.environ.pop("HUMOUS_STATE_DIR", None)
     else:
         os.environ["HUMOUS_STATE_DIR"] = before
+
+
+# the shipped models, one instance per test module (a module may change its copy's flags)
+@pytest.fixture(scope="module")
+def t2m():
+    return zoo.load("mdm_t2m")
+
+
+@pytest.fixture(scope="module")
+def spatial():
+    return zoo.load("spatial_cycle")

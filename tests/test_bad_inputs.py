@@ -39,16 +39,6 @@ HERE = os.getpid()
 
 # ------------------------------------------------------------------------------------------ fixtures
 @pytest.fixture(scope="module")
-def t2m():
-    return zoo.load("mdm_t2m")
-
-
-@pytest.fixture(scope="module")
-def spatial():
-    return zoo.load("spatial_cycle")
-
-
-@pytest.fixture(scope="module")
 def room():
     return floor_occupancy(furnished_room())
 

@@ -10,7 +10,6 @@ import re
 import pytest
 import torch
 
-from humous_lite import zoo
 from humous_lite.data.hints import Hint
 from humous_lite.diffusion import DDIMScheduler, DDPMScheduler, GaussianDiffusion, ddim_sample, ddpm_sample, dual_guided, guided
 from humous_lite.foot_guidance import FootGuidance, plant_feet, with_foot_guidance
@@ -23,16 +22,6 @@ from humous_lite.seeding import generators, randn_tensor, sample_seeds
 CAPTIONS = ["a person walks forward", "a person jumps", "a person waves with the right hand"]
 LENGTHS = [24, 40, 16]  # unequal: a sample alone has no padding, in the batch it has some
 ATOL = 1e-5             # metres
-
-
-@pytest.fixture(scope="module")
-def t2m():
-    return zoo.load("mdm_t2m")
-
-
-@pytest.fixture(scope="module")
-def spatial():
-    return zoo.load("spatial_cycle")
 
 
 def _hint(lengths, n=None):

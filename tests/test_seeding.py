@@ -15,16 +15,6 @@ ATOL = 1e-4             # metres: batched matmuls may sum in another order (meas
                         # over every method of both tables)
 
 
-@pytest.fixture(scope="module")
-def t2m():
-    return zoo.load("mdm_t2m")
-
-
-@pytest.fixture(scope="module")
-def spatial():
-    return zoo.load("spatial_cycle")
-
-
 def _hints(lengths, densities):
     """A hint per sample from a straight walk, sample i at keyframe density ``densities[i]``."""
     n = max(lengths)
