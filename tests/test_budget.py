@@ -92,3 +92,12 @@ def test_only_takes_points_of_the_curve_in_order():
     with pytest.raises(ValueError, match=r"only: expected \(method, budget\) pairs"):
         run_budget("/nonexistent", iterations=(1,), guided_steps=(2,), methods=("ours",), only=[("ours", 3)],
                    base=PROFILES["smoke"], progress=False)
+
+
+def test_convergence_says_what_the_last_two_budgets_show():
+    pts = [{"method": "ours", "budget": b, "unit": "iterations", "avg_err": e} for b, e in ((10, 0.2), (20, 0.1))]
+    pts += [{"method": "dno_lite", "budget": b, "unit": "iterations", "avg_err": e} for b, e in ((10, 0.05), (20, 0.046))]
+    pts += [{"method": "omnicontrol_lite", "budget": 10, "unit": "DDIM steps", "avg_err": 0.03}]
+    states = reports.convergence({"points": pts})
+    assert states == ["Ours (HuMouS): 0.200 m at 10, 0.100 m at 20 (still falling at 20 iterations)",
+                      "DNO-lite: 0.050 m at 10, 0.046 m at 20 (levelled off by 20 iterations)"]

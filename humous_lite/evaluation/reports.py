@@ -223,6 +223,22 @@ def budget_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def convergence(budget: dict) -> list[str]:
+    """One sentence per method: its error at its two largest budgets, and whether it still falls (by more
+    than a centimetre) or has levelled off."""
+    out = []
+    for m in dict.fromkeys(r["method"] for r in budget["points"]):
+        rs = sorted((r for r in budget["points"] if r["method"] == m), key=lambda r: r["budget"])
+        if len(rs) < 2:
+            continue
+        a, b = rs[-2], rs[-1]
+        drop = a["avg_err"] - b["avg_err"]
+        state = (f"still falling at {b['budget']} {b['unit']}" if drop > 0.01 else
+                 f"levelled off by {b['budget']} {b['unit']}" if abs(drop) <= 0.01 else f"rising again at {b['budget']} {b['unit']}")
+        out.append(f"{LABELS.get(m, m)}: {a['avg_err']:.3f} m at {a['budget']}, {b['avg_err']:.3f} m at {b['budget']} ({state})")
+    return out
+
+
 def _budget_section(budget: dict | None, table: bool) -> list[str]:
     """The budget curve's figure, with its table on RESULTS.md (``table``), or nothing when it has not run."""
     if not budget:
@@ -235,6 +251,10 @@ def _budget_section(budget: dict | None, table: bool) -> list[str]:
              f"then cosine decay. {len(budget['points'])} points of {len(methods)} methods; values are the single-joint "
              "cases' means with bootstrap 95 % intervals" + ("." if table else "; the table is in RESULTS.md."), "",
              f"![The budget curve](results/{budget['base_profile']}/budget.png)"]
+    states = convergence(budget)
+    if states:
+        lines += ["", "Has the refinement converged? Average error at each method's two largest budgets: "
+                  + "; ".join(states) + "."]
     return lines + (["", budget_table(budget)] if table else [])
 
 
