@@ -126,6 +126,7 @@ def plot_budget(summary: dict, path) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib import ticker
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
     methods = list(dict.fromkeys(r["method"] for r in summary["points"]))
     for ax, k, title in zip(axes, METRICS, ("avg. error (m), All", "R-precision (top 3)", "foot skating")):
@@ -139,6 +140,8 @@ def plot_budget(summary: dict, path) -> Path:
             for r, xi, yi in zip(rs, x, y):
                 ax.annotate(str(r["budget"]), (xi, yi), textcoords="offset points", xytext=(3, 3), fontsize=7)
         ax.set_xscale("log")
+        ax.xaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(ticker.NullFormatter())  # the 2x, 3x, ... labels overlap
         ax.set_xlabel("worker-seconds per motion")
         ax.set_title(title)
         ax.grid(alpha=0.3)
