@@ -3,7 +3,7 @@
 Table 1 (Sec. 4), in lite form on the same data and model sizes:
 
 - ``ours``: HuMouS. The cross-attention spatial branch trained with the cycle loss (``spatial_cycle``),
-  refined with F: inversion from "", the probability regulariser, and this package's foot-contact term
+  refined with F: inversion with the text off (``RefineConfig.init_text``), the probability regulariser, and this package's foot-contact term
   (``ours_paper_loss`` drops the foot term: the paper's loss exactly).
 - ``omnicontrol_lite``: OmniControl. The additive (zero-linear) branch without cycle loss
   (``spatial_additive``) with OmniControl's spatial guidance inside DDIM (:mod:`humous_lite.omnicontrol`).
@@ -13,7 +13,7 @@ Table 1 (Sec. 4), in lite form on the same data and model sizes:
   caption (motion DNO optimises with ""), because the tables measure text adherence.
 
 Table 2 (Sec. 4.1), every row the full method with one part removed: ``no_cycle`` (``spatial_nocycle``),
-``no_spatial`` (the text-only MDM refined with F, inversion from ""), ``no_initialization`` (random
+``no_spatial`` (the text-only MDM refined with F from the same inversion), ``no_initialization`` (random
 start), ``no_regularization`` (gamma = 0); ``full`` is ``ours``. ``unrefined_*`` are the models' plain
 DDIM-10 samples (``unrefined_spatial`` with the cycle loss, ``unrefined_nocycle`` without: the learning
 part alone, as Sec. 4.1 describes its first ablations).
