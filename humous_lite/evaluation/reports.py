@@ -313,7 +313,7 @@ def update_readme(results: dict, readme: str | os.PathLike = REPO / "README.md")
         raise ValueError(f"results: expected the full profile's results for {path}'s block and RESULTS.md, "
                          f"got the {results['profile']['name']!r} profile's")
     a, b = text.index(README_BEGIN), text.index(README_END) + len(README_END)
-    budget = load_budget(path.parent / "results" / "full")
+    budget = load_budget(REPO / "results" / "full")  # the package's stored curve, wherever the README is
     write_text(path.parent / "RESULTS.md", results_page(results, budget))
     write_text(path, text[:a] + readme_block(results, budget) + text[b:])
     return path
