@@ -23,6 +23,7 @@ from tqdm.auto import tqdm
 from humous_lite import zoo
 from humous_lite.baselines import METHODS
 from humous_lite.benchmarking import emit
+from humous_lite.evaluation.budget import increasing
 from humous_lite.evaluation.protocol import PROFILES, chunks, load_cases
 from humous_lite.evaluation.statistics import per_sample_metrics
 from humous_lite.refine_start import start_config, start_grid, start_stats
@@ -46,21 +47,18 @@ def positive_int(text: str) -> int:
     return v
 
 
-def increasing(text: str) -> list[int]:
+def increasing_steps(text: str) -> tuple[int, ...]:
     try:
-        vals = [int(v) for v in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers such as 10,20,50, got {text!r}")
-    if any(v < 1 for v in vals) or any(b <= a for a, b in zip(vals, vals[1:])):
-        raise argparse.ArgumentTypeError(f"expected increasing integers >= 1 such as 10,20,50, got {text!r}")
-    return vals
+        return increasing([int(v) for v in text.split(",")], "--inversion-steps")
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e).replace("--inversion-steps: ", "")) from None
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="full", choices=sorted(PROFILES))
     ap.add_argument("--cases", type=positive_int, default=35, help="the profile's first N cases (35: one per cell)")
-    ap.add_argument("--inversion-steps", type=increasing, default=[10, 20, 50], help="K of the inversion, e.g. 10,20,50")
+    ap.add_argument("--inversion-steps", type=increasing_steps, default=(10, 20, 50), help="K of the inversion, e.g. 10,20,50")
     ap.add_argument("--cache", type=Path, default=None, help="a JSON file keeping each finished start (resume)")
     ap.add_argument("--data", default=None, help="default: the checkpoints' own data")
     args = ap.parse_args()

@@ -43,7 +43,8 @@ def schedule(steps: int) -> int:
     return min(50, max(1, round(steps / 4)))
 
 
-def _increasing(values, name: str) -> tuple[int, ...]:
+def increasing(values, name: str) -> tuple[int, ...]:
+    """``values`` as a tuple of strictly increasing integers >= 1, or a clear error naming ``name``."""
     values = tuple(as_int(v, name, minimum=1) for v in values)
     if not values or any(b <= a for a, b in zip(values, values[1:])):
         raise ValueError(f"{name}: expected increasing integers >= 1 such as 10,20,40, got {list(values)}")
@@ -52,7 +53,7 @@ def _increasing(values, name: str) -> tuple[int, ...]:
 
 def points(iterations=ITERATIONS, guided_steps=GUIDED_STEPS, methods=CURVE_METHODS) -> list[tuple[str, int]]:
     """(method, budget) pairs: refinement iterations for ``methods``, DDIM steps for OmniControl-lite."""
-    iterations, guided_steps = _increasing(iterations, "iterations"), _increasing(guided_steps, "guided_steps")
+    iterations, guided_steps = increasing(iterations, "iterations"), increasing(guided_steps, "guided_steps")
     for m in methods:
         if m not in METHODS or METHODS[m][1] != "refine":
             raise ValueError(f"methods: expected refining methods of {sorted(k for k, v in METHODS.items() if v[1] == 'refine')}, got {m!r}")
