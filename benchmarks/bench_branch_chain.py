@@ -28,10 +28,10 @@ import time
 
 import torch
 
-from humous_lite import zoo
-from humous_lite.benchmarking import emit, test_batch
+from humous_lite.weights import zoo
+from benchlib import emit, test_batch
 from humous_lite.data.hints import make_hints
-from humous_lite.diagnostics import measure
+from branch_chain_diagnostics import measure
 
 
 def main():

@@ -11,7 +11,7 @@ bootstrap 95 % interval, and the per-step training-time overhead of the cycle lo
     python benchmarks/bench_control.py [--models mdm_t2m spatial_nocycle spatial_cycle] [--samples 32] [--steps 20]
 
 ``--spatial-guidance`` samples every model with OmniControl's spatial guidance
-(:func:`humous_lite.omnicontrol.guided_ddim_sample`), the text-only model included (the hint then reaches it
+(:func:`humous_lite.sampling.omnicontrol.guided_ddim_sample`), the text-only model included (the hint then reaches it
 through the guidance only), which says how much of a guided model's accuracy is the branch's.
 """
 import argparse
@@ -22,12 +22,12 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from humous_lite import zoo
-from humous_lite.benchmarking import bootstrap_relative_gain, emit, test_batch
+from humous_lite.weights import zoo
+from benchlib import bootstrap_relative_gain, emit, test_batch
 from humous_lite.data.hints import DENSITIES, make_hints
 from humous_lite.data.humanml3d import HumanML3D, collate
-from humous_lite.foot_guidance import FootGuidance
-from humous_lite.omnicontrol import guided_ddim_sample
+from humous_lite.sampling.foot_guidance import FootGuidance
+from humous_lite.sampling.omnicontrol import guided_ddim_sample
 from humous_lite.metrics import control_errors, foot_skating_ratio
 from humous_lite.representation import features_to_joints
 from humous_lite.skeleton import CONTROLLABLE_JOINTS, JOINT_NAMES
@@ -89,7 +89,7 @@ def main():
     ap.add_argument("--seed", type=int, default=10)
     ap.add_argument("--no-overhead", action="store_true")
     ap.add_argument("--foot-guidance", default=None, metavar="K=V,...",
-                    help="sample with humous_lite.foot_guidance.FootGuidance ('default' or e.g. strength=0.3,t_max=400)")
+                    help="sample with humous_lite.sampling.foot_guidance.FootGuidance ('default' or e.g. strength=0.3,t_max=400)")
     ap.add_argument("--spatial-guidance", action="store_true",
                     help="sample with OmniControl's spatial guidance (every model, the text-only one too)")
     args = ap.parse_args()

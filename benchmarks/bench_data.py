@@ -11,9 +11,9 @@ import time
 
 import torch
 
-from humous_lite.benchmarking import emit
+from benchlib import emit
 from humous_lite.data.synthetic import generate_motion
-from humous_lite.doctor import matmul_gflops
+from humous_lite.workshop.doctor import matmul_gflops
 from humous_lite.representation import features_to_joints, joints_to_features
 
 

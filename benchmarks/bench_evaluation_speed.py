@@ -25,12 +25,12 @@ import time
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from humous_lite import zoo
-from humous_lite.benchmarking import emit, test_batch
+from humous_lite.weights import zoo
+from benchlib import emit, test_batch
 from humous_lite.data.hints import make_hints
-from humous_lite.doctor import matmul_gflops
+from humous_lite.workshop.doctor import matmul_gflops
 from humous_lite.evaluation.protocol import PROFILES
-from humous_lite.refine import initial_noise, refine
+from humous_lite.sampling.refine import initial_noise, refine
 
 
 def cases(model, frames: int, batch: int):

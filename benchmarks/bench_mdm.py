@@ -5,8 +5,8 @@ import time
 
 import torch
 
-from humous_lite.benchmarking import emit
-from humous_lite.doctor import matmul_gflops
+from benchlib import emit
+from humous_lite.workshop.doctor import matmul_gflops
 from humous_lite.diffusion import DDIMScheduler, GaussianDiffusion, ddim_sample, guided
 from humous_lite.models.mdm import MDM, MDMConfig
 

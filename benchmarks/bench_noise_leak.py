@@ -17,14 +17,14 @@ with the filter; see models/mdm.py):
 - ``chain``: the flicker of the x0 estimate along a DDIM-50 chain with CFG 2.5 from seeded noise.
 
     python benchmarks/bench_noise_leak.py [--checkpoint PATH] [--n 32]
-    python benchmarks/bench_noise_leak.py --checkpoint humous_lite/checkpoints/mdm_t2m_base.pt   # stage 1
+    python benchmarks/bench_noise_leak.py --checkpoint humous_lite/weights/checkpoints/mdm_t2m_base.pt   # stage 1
 """
 import argparse
 import time
 
 import torch
 
-from humous_lite.benchmarking import add_model_argument, emit, model_from_args, model_label, test_batch
+from benchlib import add_model_argument, emit, model_from_args, model_label, test_batch
 from humous_lite.diffusion import DDIMScheduler, ddim_sample, guided
 
 LEG_JOINTS = (4, 5, 7, 8, 10, 11)  # knees, ankles, toes

@@ -17,12 +17,12 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from humous_lite import zoo
-from humous_lite.baselines import METHODS
-from humous_lite.benchmarking import emit
+from humous_lite.weights import zoo
+from humous_lite.evaluation.methods import METHODS
+from benchlib import emit
 from humous_lite.evaluation.protocol import PROFILES, chunks, load_cases
 from humous_lite.metrics import control_errors
-from humous_lite.omnicontrol import guided_ddim_sample
+from humous_lite.sampling.omnicontrol import guided_ddim_sample
 from humous_lite.seeding import generators, randn_tensor
 
 

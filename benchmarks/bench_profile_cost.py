@@ -16,9 +16,9 @@ import time
 import numpy as np
 import torch
 
-from humous_lite import zoo
-from humous_lite.baselines import generate
-from humous_lite.benchmarking import emit
+from humous_lite.weights import zoo
+from humous_lite.evaluation.methods import generate
+from benchlib import emit
 from humous_lite.evaluation.protocol import PROFILES, load_cases
 
 

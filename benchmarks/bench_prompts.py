@@ -2,7 +2,7 @@
 
 ``benchmarks/heldout_prompts.json`` holds prompts written independently of the synthetic generator's
 templates (other verbs, sentence shapes and word orders), each with the probe family that judges it
-(``humous_lite.probes``). Every held-out prompt is sampled ``--repeats`` times at its family's median
+(``humous_lite.evaluation.probes``). Every held-out prompt is sampled ``--repeats`` times at its family's median
 template length; the template side is the single-action test captions of the checkpoint's own data
 (``probes.probe_cases``), each at its real length. Pass rates are averaged per family first, so every family
 weighs the same on both sides; ``ratio`` is the held-out rate over the template rate (the workshop target:
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from humous_lite.benchmarking import add_model_argument, emit, model_from_args, model_label
-from humous_lite.probes import probe, probe_cases
+from benchlib import add_model_argument, emit, model_from_args, model_label
+from humous_lite.evaluation.probes import probe, probe_cases
 
 PROMPTS = Path(__file__).with_name("heldout_prompts.json")
 

@@ -1,7 +1,7 @@
 """Runtime refinement: control error, text adherence and foot skating before and after, and its speed (JSON).
 
 Quality (``--mode quality``): single-action test motions of the synthetic split (so that the action probes
-of ``humous_lite.probes`` can judge text adherence), each with a hint from its ground truth for one of the
+of ``humous_lite.evaluation.probes`` can judge text adherence), each with a hint from its ground truth for one of the
 30 (joint, density) settings of the protocol (six controllable joints x densities 1, 2, 5, 25 %, 100 %),
 all refined in one batch; the unrefined spatial sample against refinement variants (``variants``):
 ``ours`` (the library's defaults), ``random_noreg`` (the naive refinement), ``paper`` (400 iterations)...
@@ -24,18 +24,18 @@ import time
 import numpy as np
 import torch
 
-from humous_lite import zoo
-from humous_lite.benchmarking import bootstrap_ci, emit
+from humous_lite.weights import zoo
+from benchlib import bootstrap_ci, emit
 from humous_lite.data.hints import Hint, make_hints
-from humous_lite.doctor import matmul_gflops
+from humous_lite.workshop.doctor import matmul_gflops
 from humous_lite.metrics import control_errors, foot_skating_ratio
-from humous_lite.probes import probe
-from humous_lite.probes import probe_cases as library_probe_cases
-from humous_lite.refine import PAPER, RefineConfig, refine
+from humous_lite.evaluation.probes import probe
+from humous_lite.evaluation.probes import probe_cases as library_probe_cases
+from humous_lite.sampling.refine import PAPER, RefineConfig, refine
 
 
 def probe_cases(spec: str, limit: int, max_frames: int):
-    """(family, caption, labels, length, joints) tuples of :func:`humous_lite.probes.probe_cases`."""
+    """(family, caption, labels, length, joints) tuples of :func:`humous_lite.evaluation.probes.probe_cases`."""
     return [(c["family"], c["caption"], c["labels"], c["length"], torch.as_tensor(c["joints"], dtype=torch.float32))
             for c in library_probe_cases(spec, "test", limit, max_frames)]
 

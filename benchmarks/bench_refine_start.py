@@ -3,7 +3,7 @@
     python benchmarks/bench_refine_start.py --profile full --cases 35
 
 For x_T and DDIM inversion with {null condition, "", real caption} x {no guidance, the sampler's CFG} x
-{10, 20, 50} inversion steps (:func:`humous_lite.refine_start.start_grid`), through Ours' model
+{10, 20, 50} inversion steps (:func:`humous_lite.sampling.refine_start.start_grid`), through Ours' model
 (``spatial_cycle``) with the profile's refinement settings: the hint error of G(z_init), its distance to
 the unrefined motion, L_reg (floor 4 ln 2 = 2.77), z_init's std and correlation with x_T, R-precision and
 foot skating of G(z_init), and the first iteration's gradient norms and step cosine. The cases are the
@@ -20,13 +20,13 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from humous_lite import zoo
-from humous_lite.baselines import METHODS
-from humous_lite.benchmarking import emit
+from humous_lite.weights import zoo
+from humous_lite.evaluation.methods import METHODS
+from benchlib import emit
 from humous_lite.evaluation.budget import increasing
 from humous_lite.evaluation.protocol import PROFILES, chunks, load_cases
 from humous_lite.evaluation.statistics import per_sample_metrics
-from humous_lite.refine_start import start_config, start_grid, start_stats
+from humous_lite.sampling.refine_start import start_config, start_grid, start_stats
 from humous_lite.seeding import generators, randn_tensor
 
 FIGURES = ("hint_error", "distance_to_unrefined", "l_reg", "z_std", "z_corr_x_T", "grad_reward_norm", "grad_reg_norm",

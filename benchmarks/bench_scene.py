@@ -10,9 +10,9 @@ import time
 import numpy as np
 import torch
 
-from humous_lite import zoo
-from humous_lite.benchmarking import emit
-from humous_lite.refine import RefineConfig
+from humous_lite.weights import zoo
+from benchlib import emit
+from humous_lite.sampling.refine import RefineConfig
 from humous_lite.scene import astar, chain, default_action_points, floor_occupancy, furnished_room, plan_chain
 
 

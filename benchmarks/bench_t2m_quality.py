@@ -2,7 +2,7 @@
 
 Held-out test captions of single-action synthetic motions (the test split of the data the checkpoint was
 trained on), generated at their real lengths with DDIM-50 and classifier-free guidance; each sample is
-checked with its action family's physical probe (``humous_lite.probes``). The same probes on the real test
+checked with its action family's physical probe (``humous_lite.evaluation.probes``). The same probes on the real test
 motions show what the probes themselves let through. Also: the foot-skating ratio of generated locomotion,
 and the jitter of the samples against the real motions (mean |second difference| of the joint positions,
 cm per frame^2): residual noise can pass a probe by itself (a jittering pelvis "rises" 8 cm), so a pass
@@ -22,10 +22,10 @@ from collections import defaultdict
 
 import numpy as np
 
-from humous_lite.benchmarking import add_model_argument, emit, model_from_args, model_label
-from humous_lite.foot_guidance import FootGuidance
+from benchlib import add_model_argument, emit, model_from_args, model_label
+from humous_lite.sampling.foot_guidance import FootGuidance
 from humous_lite.metrics import foot_skating_ratio
-from humous_lite.probes import probe, probe_cases
+from humous_lite.evaluation.probes import probe, probe_cases
 
 # frames at 20 fps: the filter's gain is 0 for a 2-frame period, 0.06 for 4 frames, 0.5 for 8, 0.9 for 20
 SMOOTH_SIGMA = 1.5
@@ -46,7 +46,7 @@ def main():
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--foot-guidance", default=None, metavar="K=V,...",
-                    help="sample with humous_lite.foot_guidance.FootGuidance ('default' or e.g. strength=0.3,iterations=10)")
+                    help="sample with humous_lite.sampling.foot_guidance.FootGuidance ('default' or e.g. strength=0.3,iterations=10)")
     args = ap.parse_args()
     fg = FootGuidance.from_spec(args.foot_guidance) if args.foot_guidance else None
     model = model_from_args(args)

@@ -82,7 +82,7 @@ def _free_bytes(path: Path) -> int:
 
 def _notebook_keys(flag: str, folder: Path, only):
     """``only`` checked against the notebooks of ``folder`` (the message names ``flag``)."""
-    from .runner import notebook_paths  # lazy: see the module docstring
+    from .workshop.runner import notebook_paths  # lazy: see the module docstring
     if only is not None and not only.strip(","):
         raise ValueError(f"{flag}: expected a comma list of notebook keys such as 02,03,a, got {only!r}")
     try:
@@ -182,9 +182,9 @@ def _stub(args):
 
 
 def _notebooks(args):
-    from .doctor import record_timings, speed, update_headers, update_readme_times  # lazy: see the module docstring
-    from .full_check import RECORD, fingerprint, record  # lazy: see the module docstring
-    from .runner import NOTEBOOKS, run_notebooks  # lazy: see the module docstring
+    from .workshop.doctor import record_timings, speed, update_headers, update_readme_times  # lazy: see the module docstring
+    from .workshop.full_check import RECORD, fingerprint, record  # lazy: see the module docstring
+    from .workshop.runner import NOTEBOOKS, run_notebooks  # lazy: see the module docstring
     _at_least("--timeout", args.timeout, 1)
     _notebook_keys("--only", NOTEBOOKS, args.only)
     out = _out_path("--out", args.out).resolve()
@@ -214,7 +214,7 @@ def _notebooks(args):
 
 
 def _doctor(args):
-    from .doctor import report  # lazy: see the module docstring
+    from .workshop.doctor import report  # lazy: see the module docstring
     text, code = report()
     print(text)
     return code
@@ -227,7 +227,7 @@ def _readme(args):
 
 
 def _export_html(args):
-    from .html_export import export_html  # lazy: see the module docstring
+    from .workshop.html_export import export_html  # lazy: see the module docstring
     executed = _existing("--executed", args.executed, "a folder of executed notebooks (`make` writes build/notebooks)",
                          folder=True)
     if not _notebook_keys("--executed", executed, None):
@@ -239,7 +239,7 @@ def _export_html(args):
 
 
 def _headers(args):
-    from .doctor import update_headers, update_readme_times  # lazy: see the module docstring
+    from .workshop.doctor import update_headers, update_readme_times  # lazy: see the module docstring
     for path in update_headers():
         print("updated", path.name)
     if update_readme_times():
@@ -247,7 +247,7 @@ def _headers(args):
 
 
 def _experiments_page(args):
-    from . import experiments_page as page  # lazy: see the module docstring
+    from .workshop import experiments_page as page  # lazy: see the module docstring
     if args.check:
         names = page.stale()
         if names:
@@ -259,8 +259,8 @@ def _experiments_page(args):
 
 
 def _handout(args):
-    from .handout import write_handouts  # lazy: see the module docstring
-    from .runner import NOTEBOOKS  # lazy: see the module docstring
+    from .workshop.handout import write_handouts  # lazy: see the module docstring
+    from .workshop.runner import NOTEBOOKS  # lazy: see the module docstring
     out = _out_path("--out", args.out)
     _notebook_keys("--only", NOTEBOOKS, args.only)
     written = write_handouts(out, args.only)
@@ -269,7 +269,7 @@ def _handout(args):
 
 
 def _verify_full(args):
-    from .full_check import verify_full  # lazy: see the module docstring
+    from .workshop.full_check import verify_full  # lazy: see the module docstring
     _at_least("--timeout", args.timeout, 1)
     return verify_full(_out_path("--out", args.out).resolve(), args.timeout, every=args.all)
 
@@ -360,7 +360,7 @@ def _reproduce(args):
 
 
 def _zoo_train(args):
-    from . import recipes, zoo  # lazy: see the module docstring
+    from .weights import recipes, zoo  # lazy: see the module docstring
     if args.name != "evaluator" and args.name not in recipes.RECIPES:
         raise ValueError(f"NAME: expected a recipe from {', '.join(sorted(recipes.RECIPES))} or evaluator, got {args.name!r}")
     if args.name == "evaluator" and (args.out is not None or args.resume):
@@ -426,11 +426,11 @@ def main(argv=None):
     p.add_argument("--all", action="store_true", help="every guarded notebook, not only those whose recorded pass no longer holds")
     p.set_defaults(func=_verify_full)
     p = sub.add_parser("zoo-train", help="retrain a zoo checkpoint with its recorded recipe")
-    p.add_argument("name", metavar="NAME", help="a recipe of humous_lite.recipes.RECIPES, or evaluator")
+    p.add_argument("name", metavar="NAME", help="a recipe of humous_lite.weights.recipes.RECIPES, or evaluator")
     p.add_argument("--profile", choices=("smoke", "full"), default="full")
     p.add_argument("--out", default=None, help="training checkpoint (default build/zoo/<name>-<profile>.pt)")
     p.add_argument("--resume", action="store_true", help="continue from --out if it exists")
-    p.add_argument("--export", action="store_true", help="write the float16 weights into humous_lite/checkpoints/")
+    p.add_argument("--export", action="store_true", help="write the float16 weights into humous_lite/weights/checkpoints/")
     p.add_argument("--where", default=None, help="where it was trained, for the manifest")
     p.set_defaults(func=_zoo_train)
     p = sub.add_parser("reproduce", help="the paper's evaluation (Tables 1 and 2) into results/<profile>/; resumable")

@@ -28,9 +28,9 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from . import zoo
-from .checkpoints import load_checkpoint
-from .checkpoints import save_checkpoint
+from .weights import zoo
+from .weights.io import load_checkpoint
+from .weights.io import save_checkpoint
 from .data.hints import Hint, hint_statistics, protocol_hints, training_hints
 from .data.humanml3d import HumanML3D, collate
 from .data.spec import resolve_data
@@ -104,7 +104,7 @@ def config_differences(a: dict, b: dict) -> list[str]:
 
 
 def load_resumable(path, expect_config: MDMConfig | None = None, sha256: str | None = None) -> dict:
-    """A training checkpoint (:func:`~humous_lite.checkpoints.load_checkpoint`: weights only, sha256 checked),
+    """A training checkpoint (:func:`~humous_lite.weights.io.load_checkpoint`: weights only, sha256 checked),
     refused with the list of differences when its model config is not ``expect_config``."""
     ckpt = load_checkpoint(path, sha256)
     if expect_config is not None:

@@ -1,9 +1,13 @@
 import os
+import sys
 from pathlib import Path
 
 import pytest
 
-from humous_lite import zoo
+from humous_lite.weights import zoo
+
+# the benchmarks' shared harness (benchmarks/benchlib.py) and the chain diagnostic are scripts' modules, not the library's
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFORMANCE = Path(os.environ.get("HUMOUS_CONFORMANCE", ROOT.parent / "shared" / "conformance" / "humanml3d"))
@@ -22,7 +26,7 @@ EXECUTED = ROOT / "build" / "test-notebooks"
 
 
 def notebook_paths():
-    from humous_lite.runner import notebook_paths as paths
+    from humous_lite.workshop.runner import notebook_paths as paths
     return paths(NOTEBOOKS)
 
 

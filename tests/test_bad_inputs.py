@@ -20,16 +20,16 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from humous_lite import zoo
+from humous_lite.weights import zoo
 from humous_lite.atomic import atomic_path, sweep
-from humous_lite.checkpoints import CheckpointError, load_checkpoint, save_checkpoint, sidecar
+from humous_lite.weights.io import CheckpointError, load_checkpoint, save_checkpoint, sidecar
 from humous_lite.cli import main
 from humous_lite.data import stub_path
 from humous_lite.data.hints import Hint, joint_index, make_hints, validate_hint
 from humous_lite.data.humanml3d import (DatasetFormatError, DroppedClipsWarning, HumanML3D, check_target,
                                         parse_text_file)
-from humous_lite.omnicontrol import guided_ddim_sample
-from humous_lite.refine import RefineConfig, refine
+from humous_lite.sampling.omnicontrol import guided_ddim_sample
+from humous_lite.sampling.refine import RefineConfig, refine
 from humous_lite.representation import Normalizer, features_to_joints, joints_to_features
 from humous_lite.scene import ActionPoint, astar, floor_occupancy, furnished_room, plan_chain
 from humous_lite.text import file_sha256
@@ -360,7 +360,7 @@ def test_a_save_killed_between_two_renames_is_finished_by_the_next_load(tmp_path
     """A checkpoint and its checksum are one group: SIGKILL after the first rename, the next load completes it."""
     path = tmp_path / "a.pt"
     save_checkpoint(path, {"w": torch.zeros(3)})
-    script = ("import os, signal, torch\nfrom humous_lite import atomic\nfrom humous_lite.checkpoints import save_checkpoint\n"
+    script = ("import os, signal, torch\nfrom humous_lite import atomic\nfrom humous_lite.weights.io import save_checkpoint\n"
               "real, calls = os.replace, []\n"
               "def replace(a, b):\n    real(a, b); calls.append(b)\n"
               "    if len(calls) == 2: os.kill(os.getpid(), signal.SIGKILL)  # the journal and one file renamed\n"

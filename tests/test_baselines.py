@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 import torch
 
-from humous_lite.baselines import METHODS, TABLE1, TABLE2, generate
+from humous_lite.evaluation.methods import METHODS, TABLE1, TABLE2, generate
 from humous_lite.data.hints import make_hints
 from humous_lite.metrics import control_errors
-from humous_lite.refine import RefineConfig
+from humous_lite.sampling.refine import RefineConfig
 
 
 @pytest.fixture(scope="module")

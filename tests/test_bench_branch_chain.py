@@ -1,10 +1,11 @@
-"""The chain diagnostic of ``benchmarks/bench_branch_chain.py`` (``humous_lite.diagnostics``): its measures
+"""The chain diagnostic of ``benchmarks/bench_branch_chain.py`` (``benchmarks/branch_chain_diagnostics.py``): its measures
 are zero / one where they must be."""
 import torch
 
-from humous_lite import benchmarking, zoo
+import benchlib as benchmarking
+from humous_lite.weights import zoo
 from humous_lite.data.hints import make_hints
-from humous_lite.diagnostics import hint_error, measure, speed_share
+from branch_chain_diagnostics import hint_error, measure, speed_share
 
 
 def test_measures_of_the_test_motions_themselves_and_a_short_run():

@@ -67,7 +67,7 @@ def test_a_stopped_run_resumes_without_losing_a_chunk(tmp_path, monkeypatch):
     readme, page = "\n".join(reports._budget_section(summary, False)), "\n".join(reports._budget_section(summary, True))
     assert "![The budget curve](results/smoke/budget.png)" in readme and "| Ours (HuMouS) |" not in readme
     assert "| Ours (HuMouS) | 1 iterations |" in page and reports._budget_section(None, True) == []
-    from humous_lite.experiments_page import render
+    from humous_lite.workshop.experiments_page import render
     page = render(summary)  # the record docs/experiments.md renders
     assert "The budget curve on 4 cases" in page and "Command: `humous budget`" in page
 

@@ -6,8 +6,8 @@ The quality checks of the issue (actions within 10 cm, no pops, skating) need th
 import numpy as np
 import pytest
 
-from humous_lite import zoo
-from humous_lite.refine import RefineConfig
+from humous_lite.weights import zoo
+from humous_lite.sampling.refine import RefineConfig
 from humous_lite.scene import chain, default_action_points, floor_occupancy, furnished_room, plan_chain
 from humous_lite.scene.plan import to_canonical
 

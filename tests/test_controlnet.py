@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from humous_lite import zoo, recipes
+from humous_lite.weights import zoo, recipes
 from humous_lite.data import stub_path
 from humous_lite.data.hints import Hint, make_hints
 from humous_lite.data.humanml3d import HumanML3D, collate

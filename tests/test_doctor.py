@@ -3,7 +3,8 @@ import json
 import os
 from pathlib import Path
 
-from humous_lite import doctor, zoo
+from humous_lite.workshop import doctor
+from humous_lite.weights import zoo
 
 SPEED = {"sample_seconds": 1.0, "matmul_gflops": 50.0}
 

@@ -171,8 +171,8 @@ def test_reproduce_scheduler_connects_to_an_existing_cluster(monkeypatch):
 def test_the_cost_estimate_counts_what_is_left_to_make():
     """Sample-iterations = refined cases x iterations over the chunks still to make; minutes follow from the
     timed seconds per sample-iteration, and perfect scaling divides them by the workers."""
-    from humous_lite import zoo
-    from humous_lite.baselines import METHODS
+    from humous_lite.weights import zoo
+    from humous_lite.evaluation.methods import METHODS
     profile = ev.PROFILES["smoke"]
     cases = ev.load_cases(profile, zoo.load_evaluator().meta["train_config"]["data"])
     refining = [m for m in profile.methods if METHODS[m][1] == "refine"]
@@ -269,7 +269,7 @@ def test_a_two_worker_dask_cluster_gives_the_serial_results(smoke, tmp_path):
 def test_every_departure_is_in_one_list_and_the_readme_states_each(smoke):
     """t_thre, the inversion's start, the foot term and Eq. 10's junction target in the package's list, the
     iteration count in the profile's; the README's block states all of them in those words."""
-    from humous_lite.departures import departures
+    from humous_lite.evaluation.departures import departures
     d = departures()
     assert {"t_thre", "inversion_start", "foot_term", "junction_target", "stop_below"} <= set(d)
     full = ev.departures(ev.PROFILES["full"])
@@ -317,7 +317,7 @@ def test_code_version_follows_the_generating_code(tmp_path):
         shutil.copy(ev.PACKAGE / name, root / name)
     before = ev.code_version(root)
     assert before == ev.code_version() and len(before) == 16
-    (root / "refine.py").write_text((root / "refine.py").read_text() + "\n# changed\n")
+    (root / "sampling/refine.py").write_text((root / "sampling/refine.py").read_text() + "\n# changed\n")
     assert ev.code_version(root) != before
 
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import torch
 
-from humous_lite import zoo, recipes
+from humous_lite.weights import zoo, recipes
 from humous_lite.data.humanml3d import HumanML3D, collate
 from humous_lite.metrics import diversity, frechet_distance, multimodal_distance, r_precision
 from humous_lite.data.spec import resolve_data

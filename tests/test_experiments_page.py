@@ -1,9 +1,9 @@
-"""docs/experiments.md's measured blocks come from the benchmarks' JSON (humous_lite.experiments_page)."""
+"""docs/experiments.md's measured blocks come from the benchmarks' JSON (humous_lite.workshop.experiments_page)."""
 import json
 
 import pytest
 
-from humous_lite import experiments_page as page
+from humous_lite.workshop import experiments_page as page
 
 MACHINE = {"cpu_count": 2, "cpus_usable": 2, "torch": "2.13.0+cpu", "torch_threads": 2, "matmul_gflops_per_s": 60.0}
 RECORD = {"command": "python benchmarks/bench_scene.py --astar-only", "date": "2000-01-01", "threads": 2,

@@ -1,11 +1,11 @@
-"""Foot-contact guidance while sampling (humous_lite.foot_guidance)."""
+"""Foot-contact guidance while sampling (humous_lite.sampling.foot_guidance)."""
 import numpy as np
 import pytest
 import torch
 
-from humous_lite import zoo
+from humous_lite.weights import zoo
 from humous_lite.data.synthetic import generate_motion
-from humous_lite.foot_guidance import FootGuidance, foot_sliding, plant_feet, with_foot_guidance
+from humous_lite.sampling.foot_guidance import FootGuidance, foot_sliding, plant_feet, with_foot_guidance
 from humous_lite.metrics import foot_skating_ratio
 from humous_lite.representation import features_to_joints, joints_to_features
 

@@ -10,7 +10,7 @@ import json
 
 import pytest
 
-from humous_lite import full_check
+from humous_lite.workshop import full_check
 
 
 def _passes(tmp_path, keys):

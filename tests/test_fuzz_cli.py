@@ -19,7 +19,9 @@ class WorkStarted(BaseException):
 @pytest.fixture
 def no_work(monkeypatch):
     """Every function that starts real work (generation, training, notebooks, evaluation, a cluster) refuses."""
-    from humous_lite import doctor, evaluation, full_check, handout, html_export, recipes, runner
+    from humous_lite.workshop import doctor, full_check, handout, html_export, runner
+    from humous_lite import evaluation
+    from humous_lite.weights import recipes
     from humous_lite.data import synthetic
     from humous_lite.evaluation import reports
 

@@ -12,11 +12,11 @@ import torch
 
 from humous_lite.data.hints import Hint
 from humous_lite.diffusion import DDIMScheduler, DDPMScheduler, GaussianDiffusion, ddim_sample, ddpm_sample, dual_guided, guided
-from humous_lite.foot_guidance import FootGuidance, plant_feet, with_foot_guidance
-from humous_lite.guidance import gradient_steps, largest_curvature
-from humous_lite.omnicontrol import guided_ddim_sample
-from humous_lite.pipeline import TextToMotion
-from humous_lite.refine import RefineConfig, initial_noise, refine
+from humous_lite.sampling.foot_guidance import FootGuidance, plant_feet, with_foot_guidance
+from humous_lite.sampling.guidance import gradient_steps, largest_curvature
+from humous_lite.sampling.omnicontrol import guided_ddim_sample
+from humous_lite.sampling.pipeline import TextToMotion
+from humous_lite.sampling.refine import RefineConfig, initial_noise, refine
 from humous_lite.seeding import generators, randn_tensor, sample_seeds
 
 CAPTIONS = ["a person walks forward", "a person jumps", "a person waves with the right hand"]

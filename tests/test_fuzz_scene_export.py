@@ -24,7 +24,7 @@ from humous_lite.data import stub_path
 from humous_lite.data.hints import Hint
 from humous_lite.data.humanml3d import HumanML3D
 from humous_lite.data.synthetic import build_dataset, generate_dataset, generate_motion, split_names
-from humous_lite.refine import RefineConfig
+from humous_lite.sampling.refine import RefineConfig
 from humous_lite.scene import (ActionPoint, astar, chain, export_glb, floor_occupancy, furnished_room, load_scene,
                                mesh_footprint, path_length, plan_chain, random_room, resample, segment_is_free,
                                smooth_path, to_canonical, to_scene)

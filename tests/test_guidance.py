@@ -1,7 +1,7 @@
-"""The guidance hook (humous_lite.guidance): gradient steps on what one sampler call returns."""
+"""The guidance hook (humous_lite.sampling.guidance): gradient steps on what one sampler call returns."""
 import torch
 
-from humous_lite.guidance import gradient_steps, with_guidance
+from humous_lite.sampling.guidance import gradient_steps, with_guidance
 
 
 def _quadratic(target):
@@ -49,10 +49,10 @@ def test_the_two_instances_are_the_loops_they_replaced():
     """OmniControl's step and the foot correction, written out as plain loops, equal the hook's instances bit for bit."""
     from scipy.ndimage import gaussian_filter1d
 
-    from humous_lite import zoo
+    from humous_lite.weights import zoo
     from humous_lite.data.hints import Hint
-    from humous_lite.foot_guidance import MOMENTUM, STABLE_ITERATIONS, FootGuidance, foot_sliding, plant_feet
-    from humous_lite.omnicontrol import guidance_objective, guidance_step
+    from humous_lite.sampling.foot_guidance import MOMENTUM, STABLE_ITERATIONS, FootGuidance, foot_sliding, plant_feet
+    from humous_lite.sampling.omnicontrol import guidance_objective, guidance_step
     from humous_lite.representation import features_to_joints
 
     norm = zoo.load("spatial_additive").normalizer

@@ -10,7 +10,7 @@ import yaml
 from conftest import NOTEBOOKS, notebook_paths
 
 pytest.importorskip("nbgrader")
-from humous_lite.handout import MARKER, write_handouts  # noqa: E402
+from humous_lite.workshop.handout import MARKER, write_handouts  # noqa: E402
 
 SOLUTION = re.compile(r"### BEGIN SOLUTION\n(.*?)### END SOLUTION", re.S)
 

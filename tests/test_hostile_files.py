@@ -20,15 +20,16 @@ import numpy as np
 import pytest
 import torch
 
-from humous_lite import atomic, zoo
+from humous_lite import atomic
+from humous_lite.weights import zoo
 from humous_lite.atomic import (JOURNAL, JOURNAL_NAME, SMALL_BYTES, BusyError, JournalError, JournalWarning, StateError,
                                 StateWarning, atomic_path, recover, state_dir, sweep, write_text)
-from humous_lite.checkpoints import CheckpointError, load_checkpoint, save_checkpoint, sidecar
+from humous_lite.weights.io import CheckpointError, load_checkpoint, save_checkpoint, sidecar
 from humous_lite.cli import main
 from humous_lite.data import humanml3d
 from humous_lite.data.synthetic import build_dataset, generate_dataset
 from humous_lite.export import save_bvh, save_glb
-from humous_lite.handout import write_handouts
+from humous_lite.workshop.handout import write_handouts
 from humous_lite.models.mdm import MDM, MDMConfig
 from humous_lite.scene.rooms import export_glb, furnished_room
 from humous_lite.text import file_sha256
@@ -804,7 +805,7 @@ def test_a_second_handout_writer_is_refused(tmp_path):
 def html_inputs(tmp_path, monkeypatch):
     """A notebook with saved widget state and the npm tarballs, in a cache of its own (nothing is fetched)."""
     import nbformat
-    from humous_lite import html_export
+    from humous_lite.workshop import html_export
     cache = tmp_path / "cache"
     cache.mkdir()
     for name, members in (("requirejs-2.3.7.tgz", {"package/require.js": b"// require"}),
@@ -836,7 +837,7 @@ def test_export_html_names_a_file_out_and_a_bad_notebook_before_any_work(tmp_pat
 
 def test_export_html_leaves_no_half_written_folder(tmp_path, html_inputs, monkeypatch):
     export_html, nb, cache = html_inputs
-    from humous_lite import html_export
+    from humous_lite.workshop import html_export
     monkeypatch.setattr(html_export, "NBEXTENSIONS", tmp_path / "nowhere")  # fails after require.js is copied
     with pytest.raises(FileNotFoundError, match="bundle is missing"):
         export_html([nb], tmp_path / "site", cache)

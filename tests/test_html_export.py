@@ -5,7 +5,7 @@ import shutil
 
 import pytest
 
-from humous_lite.html_export import CACHE, NPM_PACKAGES, export_html
+from humous_lite.workshop.html_export import CACHE, NPM_PACKAGES, export_html
 
 NEEDS_NPM = shutil.which("npm") is None and not all((CACHE / f"{n.lstrip('@').replace('/', '-')}-{v}.tgz").is_file()
                                                   for n, v in NPM_PACKAGES.items())

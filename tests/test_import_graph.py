@@ -46,7 +46,7 @@ def test_no_import_circles():
 
 def test_the_graph_sees_function_level_imports():
     g = import_graph()
-    assert g.has_edge("humous_lite.cli", "humous_lite.recipes")        # `from . import recipes, zoo` inside _zoo_train
-    assert g.has_edge("humous_lite.recipes", "humous_lite.train")
-    assert not g.has_edge("humous_lite.zoo", "humous_lite.train")
+    assert g.has_edge("humous_lite.cli", "humous_lite.weights.recipes")        # `from . import recipes, zoo` inside _zoo_train
+    assert g.has_edge("humous_lite.weights.recipes", "humous_lite.train")
+    assert not g.has_edge("humous_lite.weights.zoo", "humous_lite.train")
     assert g.has_edge("humous_lite.scene.plan", "humous_lite.scene.occupancy")

@@ -1,9 +1,9 @@
 """OmniControl's spatial guidance (the OmniControl-lite baseline of Table 1)."""
 import torch
 
-from humous_lite import zoo
+from humous_lite.weights import zoo
 from humous_lite.data.hints import Hint, make_hints
-from humous_lite.omnicontrol import guidance_objective, guidance_step, guided_ddim_sample
+from humous_lite.sampling.omnicontrol import guidance_objective, guidance_step, guided_ddim_sample
 from humous_lite.metrics import control_errors
 from humous_lite.representation import features_to_joints
 

@@ -5,11 +5,13 @@ import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "humous_lite"
+BENCHMARKS = PACKAGE.parent / "benchmarks"  # their shared harness counts: an idea there is not typed again in the library
 
 IDEAS = ("FPS", "CONTACT_JOINTS", "TOE_JOINTS", "CONTROLLABLE_JOINTS", "JOINT_NAMES", "FEATURE_BLOCKS", "CONTACT_THRESHOLD",
          "CHAIN_COLORS", "METHODS", "TABLE1", "warmup_cosine", "foot_contact_loss", "planted_labels", "with_guidance",
          "gradient_steps", "guided", "resolve_data", "atomic_path", "atomic_paths", "write_text", "TextToMotion",
-         "model_from_checkpoint", "load_checkpoint", "save_checkpoint", "bootstrap_ci", "test_batch", "REPO", "PACKAGE")
+         "model_from_checkpoint", "load_checkpoint", "save_checkpoint", "bootstrap_ci", "test_batch", "REPO", "PACKAGE", "CFG_SCALE", "machine",
+         "matmul_gflops")
 
 
 def _top_level(body):
@@ -38,11 +40,12 @@ def _definitions(tree: ast.Module) -> set[str]:
     return out
 
 
-def where_defined(root: Path = PACKAGE) -> dict[str, list[str]]:
+def where_defined(roots=(PACKAGE, BENCHMARKS)) -> dict[str, list[str]]:
     found = {}
-    for path in sorted(root.rglob("*.py")):
-        for name in _definitions(ast.parse(path.read_text())):
-            found.setdefault(name, []).append(str(path.relative_to(root)))
+    for root in roots:
+        for path in sorted(root.rglob("*.py")):
+            for name in _definitions(ast.parse(path.read_text())):
+                found.setdefault(name, []).append(str(path.relative_to(root.parent)))
     return found
 
 
@@ -83,7 +86,8 @@ def test_the_scan_sees_a_second_definition_and_a_spelled_constant(tmp_path):
     (tmp_path / "a.py").write_text("FPS = 20\nfrom b import x\nALIAS = b.FPS\n")
     (tmp_path / "b.py").write_text("FPS: int = 20\ndef warmup_cosine():\n    return [7, 10, 8, 11]\nR = slice(0, 4)\n"
                                    "try:\n    REPO, PACKAGE = 1, 2\nexcept ImportError:\n    pass\n")
-    found = where_defined(tmp_path)
+    found = where_defined((tmp_path,))
+    found = {k: [Path(v).name for v in vs] for k, vs in found.items()}
     assert found["FPS"] == ["a.py", "b.py"] and "ALIAS" in found and found["warmup_cosine"] == ["b.py"]
     assert found["REPO"] == found["PACKAGE"] == ["b.py"]                 # inside try, unpacked
     seqs = list(_int_sequences(ast.parse((tmp_path / "b.py").read_text())))

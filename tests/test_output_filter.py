@@ -4,7 +4,7 @@ import pytest
 import torch
 from scipy.ndimage import convolve1d
 
-from humous_lite import zoo, recipes
+from humous_lite.weights import zoo, recipes
 from humous_lite.data import stub_path
 from humous_lite.models.controlnet import SpatialMDM
 from humous_lite.models.mdm import MDM, MDMConfig, OutputFilter

@@ -2,7 +2,7 @@
 from collections import Counter
 
 from humous_lite.data.synthetic import generate_motion
-from humous_lite.probes import family_of, probe
+from humous_lite.evaluation.probes import family_of, probe
 
 
 def test_probes_on_ground_truth_and_against_other_families():
@@ -34,7 +34,7 @@ def test_heldout_prompts_are_judgeable_and_not_template_captions():
     import json
     from pathlib import Path
 
-    from humous_lite.probes import FAMILIES
+    from humous_lite.evaluation.probes import FAMILIES
     data = json.loads((Path(__file__).resolve().parents[1] / "benchmarks" / "heldout_prompts.json").read_text())
     prompts = data["prompts"]
     assert Counter(p["family"] for p in prompts).keys() == set(FAMILIES)

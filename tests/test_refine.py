@@ -4,10 +4,10 @@ import math
 import pytest
 import torch
 
-from humous_lite import zoo
+from humous_lite.weights import zoo
 from humous_lite.data.hints import Hint, make_hints
 from humous_lite.diffusion import DDIMScheduler, guided
-from humous_lite.refine import (RefineConfig, ddim_chain, decorrelation_regularizer, initial_noise,
+from humous_lite.sampling.refine import (RefineConfig, ddim_chain, decorrelation_regularizer, initial_noise,
                                 probability_regularizer, refine, reward)
 
 
@@ -63,7 +63,7 @@ def test_probability_regularizer_lengths_and_odd_sizes():
 def test_shared_permutations_and_their_backward():
     """The samples share one set of permutations (a shorter sample keeps the entries below its size, in
     order: still a permutation); the gather's custom backward equals indexing's own."""
-    from humous_lite.refine import _permute
+    from humous_lite.sampling.refine import _permute
     g = torch.Generator().manual_seed(0)
     shared = torch.stack([torch.randperm(50, generator=g) for _ in range(6)])
     sub = shared[shared < 20].reshape(6, 20)

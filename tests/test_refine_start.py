@@ -4,11 +4,11 @@ from __future__ import annotations
 import pytest
 import torch
 
-from humous_lite import zoo
+from humous_lite.weights import zoo
 from humous_lite.data.hints import make_hints
-from humous_lite.departures import INIT_READING, departures
-from humous_lite.refine import RefineConfig, initial_noise, refine
-from humous_lite.refine_start import start_grid, start_stats
+from humous_lite.evaluation.departures import INIT_READING, departures
+from humous_lite.sampling.refine import RefineConfig, initial_noise, refine
+from humous_lite.sampling.refine_start import start_grid, start_stats
 from humous_lite.seeding import generators, randn_tensor
 
 

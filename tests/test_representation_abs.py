@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from humous_lite import zoo, recipes
+from humous_lite.weights import zoo, recipes
 from humous_lite.data.hints import make_hints
 from humous_lite.representation import FEATURE_DIM, Normalizer, features_to_joints
 from humous_lite.representation_abs import (

@@ -3,7 +3,9 @@ import math
 
 import pytest
 
-from humous_lite import evaluator, refine, train
+from humous_lite.models import evaluator
+from humous_lite.sampling import refine
+from humous_lite import train
 from humous_lite.schedules import warmup_cosine
 
 

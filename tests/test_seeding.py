@@ -2,11 +2,11 @@
 import pytest
 import torch
 
-from humous_lite import zoo
-from humous_lite.baselines import LEARNING, TABLE1, TABLE2, generate
+from humous_lite.weights import zoo
+from humous_lite.evaluation.methods import LEARNING, TABLE1, TABLE2, generate
 from humous_lite.data.hints import Hint, make_hints
-from humous_lite.omnicontrol import guided_ddim_sample
-from humous_lite.refine import RefineConfig
+from humous_lite.sampling.omnicontrol import guided_ddim_sample
+from humous_lite.sampling.refine import RefineConfig
 from humous_lite.seeding import as_seeds, randn_tensor, sample_seeds
 
 CAPTIONS = ["a person walks forward", "a person jumps", "a person waves with the right hand"]
@@ -93,8 +93,8 @@ def test_the_mixed_batch_stops_one_case_early_in_every_refining_method():
     three cases after the first iteration while another goes on, so per-sample stopping is compared too."""
     from dataclasses import replace
 
-    from humous_lite.baselines import METHODS
-    from humous_lite.refine import initial_noise, refine
+    from humous_lite.evaluation.methods import METHODS
+    from humous_lite.sampling.refine import initial_noise, refine
     from humous_lite.seeding import generators
     hint = _hints(LENGTHS, [1, 100, 5])
     cfg = RefineConfig(steps=3, warmup=1, ddim_steps=3, stop_below=0.4)

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from humous_lite import zoo, recipes
+from humous_lite.weights import zoo, recipes
 from humous_lite.data import stub_path
 from humous_lite.models.mdm import MDM, MDMConfig
 from humous_lite.train import CheckpointMismatch, TrainConfig, load_resumable, save_checkpoint, train
@@ -170,7 +170,7 @@ def test_timestep_sampling_uniform_is_the_old_rule_and_cubic_favours_high_noise(
 
 def test_text_noise_is_checked_and_changes_only_what_it_should(tmp_path):
     """Embedding noise: refused when negative; when on, training moves differently; the clean recipe is untouched."""
-    from humous_lite import recipes
+    from humous_lite.weights import recipes
     cfg, mcfg = recipes.recipe("mdm_t2m_base", "smoke")
     with pytest.raises(ValueError, match=r"text_noise: expected a finite number >= 0 .* got -0.1"):
         train(TrainConfig(**{**cfg.to_dict(), "text_noise": -0.1}), mcfg, progress=False)

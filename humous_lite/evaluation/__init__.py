@@ -14,7 +14,7 @@ resampled within each stratum of its average (density; joint and density for "Al
 judged on "All", each with the smallest difference its sample could detect.
 
 Metrics: control errors and foot skating from :mod:`humous_lite.metrics`; R-precision (top-3 unless said),
-diversity, multimodal distance and FID from the shipped evaluator (:func:`humous_lite.zoo.load_evaluator`).
+diversity, multimodal distance and FID from the shipped evaluator (:func:`humous_lite.weights.zoo.load_evaluator`).
 R-precision is computed per sample so that it can be split by setting and bootstrapped: each generated
 motion is ranked against its caption together with 31 other motions of the same method's output, drawn
 at random ``rp_draws`` times; its expectation is Guo et al.'s batch-of-32 R-precision (each batch there is
@@ -57,8 +57,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from .. import zoo
-from ..baselines import METHODS
+from ..weights import zoo
+from .methods import METHODS
 from ..data.spec import check_data, resolve_data
 from ..metrics import frechet_distance, multimodal_distance, r_precision_per_sample  # noqa: F401 (re-exported)
 from .generation import GENERATING_CODE, PACKAGE, code_version, cost_estimate, generate_all, pending  # noqa: F401

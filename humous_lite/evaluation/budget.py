@@ -22,10 +22,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .. import zoo
+from ..weights import zoo
 from ..atomic import atomic_path, write_text
-from ..baselines import METHODS
-from ..benchmarking import bootstrap_ci, machine
+from .methods import METHODS
+from ..machine import machine
+from .statistics import bootstrap_ci
 from ..checks import as_int
 from .generation import code_version, generate_all
 from .protocol import PROFILES, Profile, load_cases

@@ -13,16 +13,17 @@ import torch
 from tqdm.auto import tqdm
 
 from ..atomic import atomic_path
-from .. import zoo
-from ..baselines import METHODS, generate
+from ..weights import zoo
+from .methods import METHODS, generate
 from ..paths import PACKAGE
-from ..refine import refine
+from ..sampling.refine import refine
 from .protocol import Profile, chunks
 
 #: the sources and files that decide what a method generates (hashed into every chunk's fingerprint)
-GENERATING_CODE = ("refine.py", "baselines.py", "diffusion.py", "guidance.py", "omnicontrol.py", "representation.py", "pipeline.py", "checkpoints.py", "zoo.py", "losses.py", "skeleton.py",
-                   "schedules.py", "foot_guidance.py", "seeding.py", "text.py", "models/mdm.py", "models/controlnet.py", "data/hints.py", "evaluation/protocol.py",
-                   "evaluation/generation.py", "checkpoints/manifest.json")
+GENERATING_CODE = ("sampling/refine.py", "evaluation/methods.py", "diffusion.py", "sampling/guidance.py", "sampling/omnicontrol.py",
+                   "representation.py", "sampling/pipeline.py", "weights/io.py", "weights/zoo.py", "losses.py", "skeleton.py",
+                   "schedules.py", "sampling/foot_guidance.py", "seeding.py", "text.py", "models/mdm.py", "models/controlnet.py",
+                   "data/hints.py", "evaluation/protocol.py", "evaluation/generation.py", "weights/checkpoints/manifest.json")
 
 
 def code_version(root: Path | None = None) -> str:

@@ -7,12 +7,12 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from ..baselines import LEARNING, TABLE1, TABLE2
-from ..departures import departures as package_departures
+from .methods import LEARNING, TABLE1, TABLE2
+from .departures import departures as package_departures
 from ..data.hints import DENSITIES, Hint, make_hints
 from ..data.humanml3d import HumanML3D
 from ..data.spec import resolve_data
-from ..refine import RefineConfig
+from ..sampling.refine import RefineConfig
 from ..representation import features_to_joints
 from ..seeding import sample_seeds
 
@@ -148,9 +148,9 @@ def chunks(cases: dict, size: int) -> list[np.ndarray]:
 
 def departures(profile: Profile) -> list[str]:
     """Where ``profile`` departs from the paper's protocol: the package's departures
-    (:func:`humous_lite.departures.departures`) with this profile's sample size, lengths and budget."""
+    (:func:`humous_lite.evaluation.departures.departures`) with this profile's sample size, lengths and budget."""
     d = package_departures()
-    out = [d["data"], "R-precision from this package's evaluator (see humous_lite.evaluator), ranked per sample against "
+    out = [d["data"], "R-precision from this package's evaluator (see humous_lite.models.evaluator), ranked per sample against "
            f"{profile.rp_batch - 1} other motions of the same method"]
     if profile.samples_per_cell is None:
         out.append("every eligible test motion once, the cells taken in turn (paper: HumanML3D's test set)")

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..atomic import atomic_path, write_text
 from ..paths import REPO
-from ..departures import departures as package_departures
+from .departures import departures as package_departures
 from .protocol import ALL_METHODS, COLUMNS, TABLE1
 
 BUDGET_METRICS = ("avg_err", "r_precision", "foot_skating")
@@ -198,8 +198,8 @@ def _provenance(results: dict) -> str:
 
 def start_note(results: dict) -> str:
     """A sentence when the run's refinement started elsewhere than the package's default start now does."""
-    from ..departures import INIT_READING
-    from ..refine import RefineConfig
+    from .departures import INIT_READING
+    from ..sampling.refine import RefineConfig
     r, now = results["profile"]["refine"], RefineConfig()
     legacy = {"inversion_empty": ("inversion", "empty", None), "inversion_text": ("inversion", "caption", None)}
     ran = legacy.get(r.get("init"), (r.get("init"), r.get("init_text"), r.get("init_cfg_scale")))

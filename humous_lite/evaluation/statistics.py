@@ -160,3 +160,24 @@ def paper_holds(metric: str, rows) -> str:
     a, b = PAPER_TABLES[table][better][col], PAPER_TABLES[table][worse][col]
     ok = a < b if metric in LOWER_IS_BETTER else a > b
     return f"{'yes' if ok else 'no'} ({a:g} vs {b:g})"
+
+
+def _resamples(n: int, reps: int, seed: int) -> np.ndarray:
+    # one index draw for both statistics, so that a seed gives the same resamples everywhere
+    return np.random.default_rng(seed).integers(0, n, (reps, n))
+
+
+def bootstrap_ci(x, reps: int = 2000, seed: int = 0) -> tuple[float, list[float]]:
+    """The mean of the samples ``x`` and its percentile bootstrap 95 % interval ``[low, high]``."""
+    x = np.asarray(x, dtype=float)
+    means = x[_resamples(len(x), reps, seed)].mean(1)
+    return float(x.mean()), [float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))]
+
+
+def bootstrap_relative_gain(a, b, reps: int = 2000, seed: int = 0) -> tuple[float, list[float]]:
+    """``1 - mean(b) / mean(a)`` (a: reference errors, b: new ones, on the same cases) with a paired
+    bootstrap 95 % interval: each resample draws the same cases from both."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    idx = _resamples(len(a), reps, seed)
+    gains = 1 - b[idx].mean(1) / a[idx].mean(1)
+    return float(1 - b.mean() / a.mean()), [float(np.percentile(gains, 2.5)), float(np.percentile(gains, 97.5))]

@@ -1,7 +1,7 @@
 """Chained synthesis (paper Sec. 3.5, Eq. 10): generate every segment with F, then refine the junctions.
 
 1. *Separate synthesis.* Every segment of a :class:`~humous_lite.scene.plan.ChainPlan` is generated with
-   F (:func:`humous_lite.refine.refine`) in its canonical frame, all segments in one batched
+   F (:func:`humous_lite.sampling.refine.refine`) in its canonical frame, all segments in one batched
    optimisation, and placed back into the scene.
 2. *Chained synthesis* (Eq. 10). For the junction of segments j and j+1, the last Q frames of s^j and the
    first Q frames of s^{j+1} become a dense target on all 22 joints of an N = 2Q + J frame transition
@@ -27,7 +27,7 @@ from ..checks import as_int
 from ..data.hints import Hint
 from ..skeleton import CONTROLLABLE_JOINTS
 from ..metrics import foot_skating_ratio
-from ..refine import RefineConfig, refine
+from ..sampling.refine import RefineConfig, refine
 from ..representation import facing_direction
 from .plan import ChainPlan, to_canonical, to_scene
 

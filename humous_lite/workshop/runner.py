@@ -5,7 +5,7 @@ import os
 import time
 from pathlib import Path
 
-from .paths import REPO
+from ..paths import REPO
 
 NOTEBOOKS = REPO / "notebooks"
 

@@ -43,13 +43,13 @@ import torch
 from torch.utils.checkpoint import checkpoint
 from tqdm.auto import tqdm
 
-from .checks import MAX_NOISE, as_captions, as_int, as_lengths, check_hint_range, finite_number, float_tensor, guidance_scale
-from .data.hints import Hint, validate_hint
-from .diffusion import DDIMInverseScheduler, DDIMScheduler, ddim_invert, ddim_sample, guided
-from .losses import foot_contact_loss, planted_labels, safe_sqrt
-from .representation import features_to_joints
-from .schedules import warmup_cosine
-from .seeding import generators, randn_tensor
+from ..checks import MAX_NOISE, as_captions, as_int, as_lengths, check_hint_range, finite_number, float_tensor, guidance_scale
+from ..data.hints import Hint, validate_hint
+from ..diffusion import DDIMInverseScheduler, DDIMScheduler, ddim_invert, ddim_sample, guided
+from ..losses import foot_contact_loss, planted_labels, safe_sqrt
+from ..representation import features_to_joints
+from ..schedules import warmup_cosine
+from ..seeding import generators, randn_tensor
 
 LN2 = math.log(2.0)
 INITS = ("inversion", "random")
@@ -325,7 +325,7 @@ def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, sp
     model of classifier-free training, so guidance does not apply), "empty" the caption "", "caption"
     the real one, each guided at ``init_cfg_scale`` (None: ``cfg_scale``; 1: none). "random": x_T itself
     (the noise the unrefined sample came from). ``x_T``: that noise; None draws it per sample from
-    ``config.seed`` as :meth:`~humous_lite.pipeline.TextToMotion.sample` does.
+    ``config.seed`` as :meth:`~humous_lite.sampling.pipeline.TextToMotion.sample` does.
 
     Where the inversion starts (``inversion_first_step``) is our choice, the paper does not say. The last
     DDIM step (t_1 -> clean) of an x0-predicting model discards the sample's noise, and inverting it

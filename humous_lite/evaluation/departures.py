@@ -8,8 +8,8 @@ Departures of one evaluation profile (sample size, clip length, iterations) are 
 """
 from __future__ import annotations
 
-from . import zoo
-from .refine import RefineConfig
+from ..weights import zoo
+from ..sampling.refine import RefineConfig
 
 
 #: how each reading of "the text-off diffusion model" (Sec. 3.4) is said

@@ -20,12 +20,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from . import zoo
-from .data.humanml3d import HumanML3D, collate
-from .data.spec import resolve_data
-from .doctor import matmul_gflops
-from .paths import REPO
-from .representation import features_to_joints
+from humous_lite.weights import zoo
+from humous_lite.data.humanml3d import HumanML3D, collate
+from humous_lite.data.spec import resolve_data
+from humous_lite.evaluation.statistics import bootstrap_ci, bootstrap_relative_gain  # noqa: F401 (the benchmarks import them from here)
+from humous_lite.machine import machine
+from humous_lite.paths import REPO
+from humous_lite.representation import features_to_joints
 
 
 
@@ -72,39 +73,10 @@ def model_label(args: argparse.Namespace) -> str:
     return args.checkpoint or f"zoo:{args.default_model}"
 
 
-def _resamples(n: int, reps: int, seed: int) -> np.ndarray:
-    # one index draw for both statistics, so that a seed gives the same resamples everywhere
-    return np.random.default_rng(seed).integers(0, n, (reps, n))
-
-
-def bootstrap_ci(x, reps: int = 2000, seed: int = 0) -> tuple[float, list[float]]:
-    """The mean of the samples ``x`` and its percentile bootstrap 95 % interval ``[low, high]``."""
-    x = np.asarray(x, dtype=float)
-    means = x[_resamples(len(x), reps, seed)].mean(1)
-    return float(x.mean()), [float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))]
-
-
-def bootstrap_relative_gain(a, b, reps: int = 2000, seed: int = 0) -> tuple[float, list[float]]:
-    """``1 - mean(b) / mean(a)`` (a: reference errors, b: new ones, on the same cases) with a paired
-    bootstrap 95 % interval: each resample draws the same cases from both."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    idx = _resamples(len(a), reps, seed)
-    gains = 1 - b[idx].mean(1) / a[idx].mean(1)
-    return float(1 - b.mean() / a.mean()), [float(np.percentile(gains, 2.5)), float(np.percentile(gains, 97.5))]
-
-
-def machine() -> dict:
-    """Cores, torch and its threads, and the best float32 1024^2 matrix-product rate of five (GFLOP/s)."""
-    # the cores this process may use (fewer than cpu_count under taskset, as on a shared machine)
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return {"cpu_count": os.cpu_count(), "cpus_usable": usable,
-            "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
-            "matmul_gflops_per_s": round(matmul_gflops(repeat=5), 1)}
-
 
 def emit(result: dict) -> None:
     """Print ``result`` as JSON with the command that made it, the date and a ``"machine"`` entry
     (:func:`machine`, measured now): saved under ``docs/records/``, it is a block of ``docs/experiments.md``
-    (:mod:`~humous_lite.experiments_page`)."""
+    (:mod:`~humous_lite.workshop.experiments_page`)."""
     command = "python " + shlex.join([os.path.relpath(sys.argv[0], REPO) if os.path.isabs(sys.argv[0]) else sys.argv[0]] + sys.argv[1:])
     print(json.dumps({"command": command, "date": datetime.date.today().isoformat(), **result, "machine": machine()}, indent=2))

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..machine import matmul_gflops
 from .runner import NOTEBOOKS, REPO
 
 TIMINGS = NOTEBOOKS / "params" / "timings.json"
@@ -36,7 +37,7 @@ OK, WARN, FAIL = "✅", "⚠️", "❌"
 
 def sample_seconds(repeat: int = 2) -> float:
     """The best of ``repeat`` DDIM-10 samplings of 4 motions of 100 frames with the shipped ``mdm_t2m``."""
-    from . import zoo  # lazy: see the module docstring
+    from ..weights import zoo  # lazy: see the module docstring
     model = zoo.load("mdm_t2m")
     captions = ["a person walks forward"] * 4
     model.sample(captions, [100] * 4, steps=1)            # loads the text encoder
@@ -53,18 +54,6 @@ def speed() -> dict:
     return {"sample_seconds": round(sample_seconds(), 3), "matmul_gflops": round(matmul_gflops(), 1)}
 
 
-def matmul_gflops(size: int = 1024, repeat: int = 5) -> float:
-    """The best of ``repeat`` float32 ``size`` x ``size`` matrix products, in GFLOP/s (2 n^3 per product)."""
-    a = torch.randn(size, size, generator=torch.Generator().manual_seed(0))
-    a @ a
-    best = float("inf")
-    for _ in range(repeat):
-        t = time.perf_counter()
-        a @ a
-        best = min(best, time.perf_counter() - t)
-    return 2 * size ** 3 / best / 1e9
-
-
 def record_timings(done: list[dict], measured: dict, profile: str = "full", *, complete: bool) -> Path | None:
     """Store the seconds of a run of ``profile`` (records of ``runner.run_notebooks``) with the machine's
     :func:`speed`; notebooks not run keep their earlier figure. Only runs without a failure count.
@@ -73,7 +62,7 @@ def record_timings(done: list[dict], measured: dict, profile: str = "full", *, c
     alone cannot tell) replaces the record only with a ``complete`` run of every notebook; a partial run
     there records nothing, so that one timed notebook never wipes the figures of the others."""
 
-    from .atomic import write_text  # lazy: see the module docstring
+    from ..atomic import write_text  # lazy: see the module docstring
     if not done or any(r["error"] for r in done):
         return None
     old = json.loads(TIMINGS.read_text()) if TIMINGS.is_file() else {}
@@ -116,7 +105,7 @@ def update_headers(paths=None) -> list[Path]:
     """Write each notebook's measured times (:func:`time_line`) into its first cell, replacing an earlier
     ``**Time:**`` sentence; returns the notebooks changed."""
 
-    from .atomic import write_text  # lazy: see the module docstring
+    from ..atomic import write_text  # lazy: see the module docstring
     from .runner import notebook_paths  # lazy: see the module docstring
     changed = []
     for path in paths or notebook_paths(NOTEBOOKS):
@@ -155,7 +144,7 @@ def readme_times(text: str) -> str:
 
 def update_readme_times(readme: Path | None = None) -> bool:
     """Rewrite the README's notebook times (:func:`readme_times`) in place; returns whether it changed."""
-    from .atomic import write_text  # lazy: see the module docstring
+    from ..atomic import write_text  # lazy: see the module docstring
     readme = REPO / "README.md" if readme is None else readme
     old = readme.read_text()
     new = readme_times(old)
@@ -233,7 +222,7 @@ def _text_encoder_check() -> tuple[str, str, str]:
     """The sentence encoder loads and encodes with the network switched off for Hugging Face."""
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     try:
-        from .text import get_text_encoder  # lazy: see the module docstring
+        from ..text import get_text_encoder  # lazy: see the module docstring
         emb = get_text_encoder("minilm").encode(["a person walks"])
         return OK, f"the text encoder loads offline ({tuple(emb.shape)[-1]}-d)", ""
     except Exception as e:  # any failure here means notebook 01 fails the same way
@@ -246,7 +235,7 @@ def _player_check() -> tuple[str, str, str]:
     try:
         from ipywidgets.embed import embed_minimal_html  # optional: widgets, in a notebook only
 
-        from .viz.player import build_player  # lazy: see the module docstring
+        from ..viz.player import build_player  # lazy: see the module docstring
         widget = build_player(np.zeros((4, 22, 3)) + np.linspace(0, 1, 22)[None, :, None])[0]
         with tempfile.TemporaryDirectory() as d:
             path = Path(d) / "player.html"
@@ -259,7 +248,7 @@ def _player_check() -> tuple[str, str, str]:
 
 
 def _checkpoint_checks() -> list[tuple[str, str, str]]:
-    from . import zoo  # lazy: see the module docstring
+    from ..weights import zoo  # lazy: see the module docstring
     try:
         names = sorted(zoo.manifest())
     except FileNotFoundError as e:

@@ -7,7 +7,7 @@ not undo it (docs/experiments.md, "Foot-contact guidance", has the figures).
 
 What. Inside every denoising step with t <= ``t_max`` the x0 estimate is corrected before the sampler
 uses it, as OmniControl's spatial guidance corrects toward a hint (both are instances of
-:func:`humous_lite.guidance.with_guidance`), but with MDM's foot-contact term (Tevet et al. 2023, L_foot)
+:func:`humous_lite.sampling.guidance.with_guidance`), but with MDM's foot-contact term (Tevet et al. 2023, L_foot)
 as the objective and the model's *own* contact labels as the weights, since there is no ground truth at
 sampling time:
 
@@ -26,7 +26,7 @@ the choices is measured (docs/experiments.md and below):
 - the low-pass, because without it the correction makes the feet shake instead of plant;
 - the root held, because with it free the cheapest way to stop a sliding foot is to stop the body;
 - eta at most 1 / lambda, lambda the largest eigenvalue of the low-passed Hessian of S (power iteration,
-  :func:`~humous_lite.guidance.largest_curvature`). As S flattens, Polyak's step grows past 2 / lambda (up
+  :func:`~humous_lite.sampling.guidance.largest_curvature`). As S flattens, Polyak's step grows past 2 / lambda (up
   to 8 times on the shipped model's walks), where each iteration multiplies the stiffest components by
   |1 - eta lambda| > 1: a 1e-6 change of the starting noise then moved the joints of a DDIM-10 walk by
   9 cm, so a caption's motion depended on the round-off of its batch. With the cap it moves them by microns;
@@ -51,10 +51,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .checks import float_tensor
+from ..checks import float_tensor
 from .guidance import gradient_steps, with_guidance
-from .losses import foot_contact_loss, planted_labels
-from .representation import FEATURE_BLOCKS, features_to_joints
+from ..losses import foot_contact_loss, planted_labels
+from ..representation import FEATURE_BLOCKS, features_to_joints
 
 # yaw velocity, ground velocity (2), height: the first three blocks of the features
 ROOT_CHANNELS = slice(FEATURE_BLOCKS["root_yaw_velocity"].start, FEATURE_BLOCKS["root_height"].stop)
@@ -176,7 +176,7 @@ def plant_feet(x0: torch.Tensor, normalizer, mask: torch.Tensor, config: FootGui
 
 def with_foot_guidance(denoise, normalizer, mask: torch.Tensor, config: FootGuidance = FootGuidance()):
     """Wrap ``denoise(x_t, t (B,)) -> x0_hat`` (after classifier-free guidance) so that its estimate is
-    corrected by :func:`plant_feet` at the steps with t <= ``config.t_max``: :func:`~humous_lite.guidance.with_guidance`
+    corrected by :func:`plant_feet` at the steps with t <= ``config.t_max``: :func:`~humous_lite.sampling.guidance.with_guidance`
     with S, the low-passed direction and Polyak's step, capped."""
     _check(mask, config)
     step = _polyak(config.strength)

@@ -19,7 +19,7 @@ import os
 import shutil
 from pathlib import Path
 
-from .atomic import atomic_paths, lock
+from ..atomic import atomic_paths, lock
 from .runner import NOTEBOOKS, notebook_paths
 
 MARKER = ".humous-handout"

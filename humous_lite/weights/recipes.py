@@ -15,13 +15,13 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from .data import stub_path
-from .evaluator import EvaluatorTrainConfig
-from .evaluator import train_evaluator as _train_evaluator
-from .models.mdm import MDMConfig
-from .representation_abs import ABS_DIM
-from .train import TrainConfig
-from .train import train as _train_loop
+from ..data import stub_path
+from ..models.evaluator import EvaluatorTrainConfig
+from ..models.evaluator import train_evaluator as _train_evaluator
+from ..models.mdm import MDMConfig
+from ..representation_abs import ABS_DIM
+from ..train import TrainConfig
+from ..train import train as _train_loop
 
 _T2M = MDMConfig(frame_condition=True, text_norm=True)
 _T2M_FILTERED = replace(_T2M, output_filter=5)
@@ -120,7 +120,7 @@ def _evaluator_recipes():
 
 
 def train_evaluator(profile: str = "smoke", progress: bool = True):
-    """Retrain the metrics' evaluator (``humous_lite.evaluator``) with its recorded recipe; ``(model, payload)``."""
+    """Retrain the metrics' evaluator (``humous_lite.models.evaluator``) with its recorded recipe; ``(model, payload)``."""
     recipes = _evaluator_recipes()
     if profile not in recipes:
         raise KeyError(f"profile: expected one of {sorted(recipes)}, got {profile!r}")

@@ -15,17 +15,17 @@ from dataclasses import dataclass
 
 import torch
 
-from .checks import MAX_NOISE, as_bool, as_captions, as_int, as_lengths, check_hint_range, float_tensor, guidance_scale
-from .data.hints import Hint, validate_hint
-from .diffusion import (DDIMScheduler, DDPMScheduler, GaussianDiffusion, check_eta, ddim_sample, ddpm_sample, dual_guided,
+from ..checks import MAX_NOISE, as_bool, as_captions, as_int, as_lengths, check_hint_range, float_tensor, guidance_scale
+from ..data.hints import Hint, validate_hint
+from ..diffusion import (DDIMScheduler, DDPMScheduler, GaussianDiffusion, check_eta, ddim_sample, ddpm_sample, dual_guided,
                         guided)
 from .foot_guidance import FootGuidance, with_foot_guidance
-from .models.controlnet import SpatialMDM
-from .models.mdm import MDM
-from .representation import Normalizer
-from .representation_abs import to_joints
-from .seeding import generators, randn_tensor
-from .text import BagOfWordsEncoder, get_text_encoder
+from ..models.controlnet import SpatialMDM
+from ..models.mdm import MDM
+from ..representation import Normalizer
+from ..representation_abs import to_joints
+from ..seeding import generators, randn_tensor
+from ..text import BagOfWordsEncoder, get_text_encoder
 
 
 @dataclass
@@ -116,7 +116,7 @@ class TextToMotion:
         ``(B, max_len, D)`` (D = 263, or 66 for an absolute model) and global joints ``(B, max_len, 22, 3)``
         (frames past a length are padding).
 
-        ``foot_guidance``: a :class:`~humous_lite.foot_guidance.FootGuidance` plants the feet while
+        ``foot_guidance``: a :class:`~humous_lite.sampling.foot_guidance.FootGuidance` plants the feet while
         sampling (the estimate of each step is corrected; the model is unchanged); None: plain sampling.
 
         ``cfg_scale``: the classifier-free guidance scale s (:func:`~humous_lite.diffusion.guided`).

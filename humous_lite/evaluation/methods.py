@@ -6,7 +6,7 @@ Table 1 (Sec. 4), in lite form on the same data and model sizes:
   refined with F: inversion with the text off (``RefineConfig.init_text``), the probability regulariser, and this package's foot-contact term
   (``ours_paper_loss`` drops the foot term: the paper's loss exactly).
 - ``omnicontrol_lite``: OmniControl. The additive (zero-linear) branch without cycle loss
-  (``spatial_additive``) with OmniControl's spatial guidance inside DDIM (:mod:`humous_lite.omnicontrol`).
+  (``spatial_additive``) with OmniControl's spatial guidance inside DDIM (:mod:`humous_lite.sampling.omnicontrol`).
 - ``dno_lite``: motion DNO as the paper adapted it. The text-only MDM (``mdm_t2m``), its noise refined
   from its own sample (random start, the noise that sample came from), with motion DNO's settings: L1
   reward, decorrelation regulariser with weight 1000, no foot term, no spatial branch. It keeps the real
@@ -25,12 +25,12 @@ from functools import lru_cache
 
 import torch
 
-from . import zoo
-from .checks import as_captions, as_lengths
-from .data.hints import Hint
-from .omnicontrol import guided_ddim_sample
-from .refine import RefineConfig, initial_noise, refine
-from .seeding import generators, randn_tensor
+from ..weights import zoo
+from ..checks import as_captions, as_lengths
+from ..data.hints import Hint
+from ..sampling.omnicontrol import guided_ddim_sample
+from ..sampling.refine import RefineConfig, initial_noise, refine
+from ..seeding import generators, randn_tensor
 
 #: name -> (checkpoint, how: "refine" | "guidance" | "sample", RefineConfig overrides, spatial path)
 METHODS = {

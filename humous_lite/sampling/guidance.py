@@ -5,7 +5,7 @@ the same hook, :func:`with_guidance`, with a different objective, direction and 
 
 ====================  ==================================  =========================================
                       OmniControl's spatial guidance      foot-contact guidance
-                      (:mod:`humous_lite.omnicontrol`)    (:mod:`humous_lite.foot_guidance`)
+                      (:mod:`humous_lite.sampling.omnicontrol`)    (:mod:`humous_lite.sampling.foot_guidance`)
 ====================  ==================================  =========================================
 wraps                 one DDIM step, x_t -> mu = x_{t-1}  the denoiser, x_t -> x0_hat
 objective             G: distance of the joints to hint   S: speed of the feet labelled planted

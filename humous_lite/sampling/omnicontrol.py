@@ -11,22 +11,22 @@ any joint of that sample: a scale per sample, as OmniControl computes it), K_g =
 this inside DDPM's 1000 steps; the lite baseline runs it inside DDIM (eta = 0), where the "posterior
 variance" of the jump from t to t_prev is DDPM's formula for that jump, (1 - abar_prev) / (1 - abar_t) *
 (1 - abar_t / abar_prev), which is 0 on the last step (to abar = 1) and so takes the floor there.
-It is :func:`humous_lite.guidance.with_guidance` around one DDIM step.
+It is :func:`humous_lite.sampling.guidance.with_guidance` around one DDIM step.
 """
 from __future__ import annotations
 
 import torch
 from tqdm.auto import tqdm
 
-from .checks import (MAX_NOISE, as_bool, as_captions, as_int, as_lengths, check_hint_range, finite_number, float_tensor,
+from ..checks import (MAX_NOISE, as_bool, as_captions, as_int, as_lengths, check_hint_range, finite_number, float_tensor,
                      guidance_scale)
-from .data.hints import Hint, validate_hint
-from .diffusion import DDIMScheduler, guided
+from ..data.hints import Hint, validate_hint
+from ..diffusion import DDIMScheduler, guided
 from .guidance import gradient_steps, with_guidance
-from .losses import safe_sqrt
+from ..losses import safe_sqrt
 from .pipeline import TextToMotion
-from .representation import features_to_joints
-from .seeding import generators, randn_tensor
+from ..representation import features_to_joints
+from ..seeding import generators, randn_tensor
 
 #: the largest guidance ``scale`` accepted: OmniControl's is 20 / keyframes, at most 20
 MAX_SCALE = 1e3
@@ -64,7 +64,7 @@ def guided_ddim_sample(model, captions, lengths, hint: Hint, steps: int = 10, cf
     ``scale``: None gives each sample OmniControl's 20 / (its largest keyframe count of one joint), else a
     number in (0, 1000]. ``iterations``: (K_g, K_g near the end), integers in 0..10000; ``floor``: the variance
     floor, in [0, 1]; ``x_T``: finite floats within +-1000 of shape ``(B, max_len, D)``; ``cfg_scale``
-    within +-100. ``seed``: per-sample noise as in :meth:`~humous_lite.pipeline.TextToMotion.sample`.
+    within +-100. ``seed``: per-sample noise as in :meth:`~humous_lite.sampling.pipeline.TextToMotion.sample`.
     Every argument is checked before any work."""
     if not isinstance(model, TextToMotion):
         raise ValueError(f"model: expected a TextToMotion (zoo.load('spatial_cycle')), got {type(model).__name__}")

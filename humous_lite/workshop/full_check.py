@@ -17,7 +17,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from .atomic import write_text
+from ..atomic import write_text
 from .runner import NOTEBOOKS, REPO, notebook_key, notebook_paths, run_notebooks
 
 #: the notebooks whose full-profile checks depend on the shipped checkpoints, and the checkpoints each loads
@@ -46,7 +46,7 @@ def _notebook_digest(path: Path) -> str:
 def fingerprint() -> dict:
     """What decides each guarded notebook's checks: its code digest and the sha256 of the checkpoints it loads
     (None for one the manifest lacks). ``{notebook file: {"digest": ..., "checkpoints": {name: sha256}}}``."""
-    manifest = json.loads((REPO / "humous_lite" / "checkpoints" / "manifest.json").read_text())
+    manifest = json.loads((REPO / "humous_lite" / "weights" / "checkpoints" / "manifest.json").read_text())
     paths = {notebook_key(p): p for p in notebook_paths(NOTEBOOKS)}
     return {paths[k].name: {"digest": _notebook_digest(paths[k]),
                             "checkpoints": {c: manifest.get(c, {}).get("sha256") for c in GUARDED[k]}}
@@ -74,7 +74,7 @@ def stale() -> list[str]:
 
 def record(done: list[dict], before: dict | None = None) -> bool:
     """Record the guarded notebooks that passed in ``done`` (records of
-    :func:`~humous_lite.runner.run_notebooks`, full profile) with what decided them, keep the earlier passes
+    :func:`~humous_lite.workshop.runner.run_notebooks`, full profile) with what decided them, keep the earlier passes
     of those not run whose code and checkpoints are unchanged, and drop the rest. ``before``: the
     fingerprint taken when the run started; if anything changed during the run, nothing is recorded.
     Returns whether every guarded notebook now holds a pass."""

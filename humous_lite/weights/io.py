@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .atomic import atomic_paths, recover
-from .text import file_sha256
+from ..atomic import atomic_paths, recover
+from ..text import file_sha256
 
 # what one pickled ndarray refers to: its reconstructor, its class and its dtype (nothing that runs code)
 _reconstruct = np.zeros(1).__reduce__()[0]

@@ -3,10 +3,10 @@
     model = zoo.load("mdm_t2m")                 # the shipped text-to-motion model (EMA weights), a TextToMotion
     zoo.export("mdm_t2m", payload)              # ship a retrained payload (see ``recipes``)
 
-Shipped files live in ``humous_lite/checkpoints/`` next to ``manifest.json``, which records for each one
+Shipped files live in ``humous_lite/weights/checkpoints/`` next to ``manifest.json``, which records for each one
 its recipe, data version, seed, final loss, where it was trained, and the file's sha256 (checked on
 load). Weights are stored in float16 (inference only; training state is not shipped). The recipes and
-the order to rebuild them in are in :mod:`~humous_lite.recipes`.
+the order to rebuild them in are in :mod:`~humous_lite.weights.recipes`.
 """
 from __future__ import annotations
 
@@ -17,15 +17,15 @@ from pathlib import Path
 
 import torch
 
-from .atomic import recover
-from .checkpoints import inference_part, load_checkpoint, load_error, ship
-from .diffusion import GaussianDiffusion
-from .evaluator import load_evaluator as _load_evaluator
-from .models.controlnet import SpatialMDM
-from .models.mdm import MDM, MDMConfig
-from .pipeline import TextToMotion
-from .representation import Normalizer
-from .text import file_sha256 as sha256
+from ..atomic import recover
+from .io import inference_part, load_checkpoint, load_error, ship
+from ..diffusion import GaussianDiffusion
+from ..models.evaluator import load_evaluator as _load_evaluator
+from ..models.controlnet import SpatialMDM
+from ..models.mdm import MDM, MDMConfig
+from ..sampling.pipeline import TextToMotion
+from ..representation import Normalizer
+from ..text import file_sha256 as sha256
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 MANIFEST = CHECKPOINTS / "manifest.json"
@@ -78,7 +78,7 @@ def model_from_checkpoint(ckpt: dict, arg: str = "ckpt", value="the payload") ->
 
 
 def load_model(path, sha256: str | None = None) -> TextToMotion:
-    """:func:`~humous_lite.checkpoints.load_checkpoint` then :func:`model_from_checkpoint`."""
+    """:func:`~humous_lite.weights.io.load_checkpoint` then :func:`model_from_checkpoint`."""
     return model_from_checkpoint(load_checkpoint(path, sha256=sha256), "path", path)
 
 
@@ -104,7 +104,7 @@ def export(name: str, payload: dict, where: str | None = None) -> Path:
 
 
 def _ship(name: str, payload: dict, entry) -> Path:
-    """``checkpoints/<name>.pt`` and its manifest entry, as one atomic step (:func:`~humous_lite.checkpoints.ship`)."""
+    """``checkpoints/<name>.pt`` and its manifest entry, as one atomic step (:func:`~humous_lite.weights.io.ship`)."""
     return ship(CHECKPOINTS / f"{name}.pt", MANIFEST, name, payload, entry)
 
 

@@ -1,6 +1,6 @@
 """``docs/experiments.md``'s measured blocks, generated from the benchmarks' own JSON.
 
-A benchmark prints one JSON object (:func:`humous_lite.benchmarking.emit`) that carries its command, the
+A benchmark prints one JSON object (``emit`` of ``benchmarks/benchlib.py``) that carries its command, the
 date and the machine. Saved under ``docs/records/`` (``python benchmarks/bench_mdm.py >
 docs/records/bench_mdm.json``), it is the source of a block of the page between two markers::
 
@@ -18,8 +18,8 @@ import json
 import re
 from pathlib import Path
 
-from .atomic import write_text
-from .paths import REPO
+from ..atomic import write_text
+from ..paths import REPO
 
 PAGE = REPO / "docs" / "experiments.md"
 RECORDS = REPO / "docs" / "records"
@@ -90,7 +90,7 @@ def _refine_start(r: dict) -> str:
 
 
 def _budget(r: dict) -> str:
-    from .evaluation.reports import budget_table  # lazy: the page's other renderers need no evaluation
+    from ..evaluation.reports import budget_table  # lazy: the page's other renderers need no evaluation
     return (f"The budget curve on {r['points'][0]['cases']} cases (one per joint and density cell), "
             f"{r['workers'] or 'no'} Dask workers, code version {r['code_version']}; values are the single-joint cases' "
             "means with bootstrap 95 % intervals, cost the chunks' worker-seconds per motion:\n\n" + budget_table(r))

@@ -30,13 +30,13 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
-from .checkpoints import load_checkpoint, load_error, save_checkpoint
-from .data.humanml3d import HumanML3D
-from .data.spec import resolve_data
-from .models.mdm import sinusoidal_table
-from .representation import FEATURE_DIM, Normalizer, joints_to_features
-from .schedules import warmup_cosine
-from .text import SentenceEncoder
+from ..weights.io import load_checkpoint, load_error, save_checkpoint
+from ..data.humanml3d import HumanML3D
+from ..data.spec import resolve_data
+from .mdm import sinusoidal_table
+from ..representation import FEATURE_DIM, Normalizer, joints_to_features
+from ..schedules import warmup_cosine
+from ..text import SentenceEncoder
 
 
 @dataclass

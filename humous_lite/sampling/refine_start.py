@@ -16,12 +16,12 @@ from dataclasses import replace
 
 import torch
 
-from .data.hints import validate_hint
-from .diffusion import DDIMScheduler
-from .losses import foot_contact_loss, planted_labels
+from ..data.hints import validate_hint
+from ..diffusion import DDIMScheduler
+from ..losses import foot_contact_loss, planted_labels
 from .refine import (RefineConfig, _check_config, _denoiser, ddim_chain, initial_noise, permutation_size,
                      probability_regularizer, reward)
-from .representation import features_to_joints
+from ..representation import features_to_joints
 
 #: the starts of the sweep: label -> RefineConfig overrides (the steps are added per K)
 START_TEXTS = {"null": "null condition", "empty": '""', "caption": "real caption"}

@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .data.hints import Hint
-from .diffusion import DDIMScheduler, ddim_sample, guided
-from .metrics import control_errors
-from .representation import FEATURE_BLOCKS, features_to_joints
+from humous_lite.data.hints import Hint
+from humous_lite.diffusion import DDIMScheduler, ddim_sample, guided
+from humous_lite.metrics import control_errors
+from humous_lite.representation import FEATURE_BLOCKS, features_to_joints
 
 ONE_STEP_T = (999, 800, 600, 400, 200)
 MOVING_SPEED = 0.01  # m per frame: slower roots are "standing"

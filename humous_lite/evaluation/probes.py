@@ -21,11 +21,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .data.humanml3d import load_entries
-from .data.spec import resolve_data
-from .data.synthetic import generate_motion
-from .representation import facing_direction
-from .skeleton import FPS, TOE_JOINTS
+from ..data.humanml3d import load_entries
+from ..data.spec import resolve_data
+from ..data.synthetic import generate_motion
+from ..representation import facing_direction
+from ..skeleton import FPS, TOE_JOINTS
 
 
 def _heading(j):

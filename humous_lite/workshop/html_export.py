@@ -27,7 +27,7 @@ import sys
 import tarfile
 from pathlib import Path
 
-from .atomic import lock, staged, sweep, temp_path
+from ..atomic import lock, staged, sweep, temp_path
 from .runner import REPO
 
 NPM_PACKAGES = {"requirejs": "2.3.7", "@jupyter-widgets/html-manager": "1.0.15"}

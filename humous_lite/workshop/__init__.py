@@ -1,0 +1,1 @@
+"""Workshop tooling: the doctor, the notebook runner, the handout, the HTML export and the records they write."""
