@@ -28,6 +28,7 @@ from humous_lite.data.hints import DENSITIES, make_hints
 from humous_lite.data.humanml3d import HumanML3D, collate
 from humous_lite.sampling.foot_guidance import FootGuidance
 from humous_lite.sampling.omnicontrol import guided_ddim_sample
+from humous_lite.sampling.setup import CFG_SCALE
 from humous_lite.metrics import control_errors, foot_skating_ratio
 from humous_lite.representation import features_to_joints
 from humous_lite.skeleton import CONTROLLABLE_JOINTS, JOINT_NAMES
@@ -79,7 +80,7 @@ def main():
                     help="zoo names or checkpoint files; text-only models are evaluated without a hint")
     ap.add_argument("--samples", type=int, default=32)
     ap.add_argument("--steps", type=int, default=20)
-    ap.add_argument("--cfg-scale", type=float, default=2.5)
+    ap.add_argument("--cfg-scale", type=float, default=CFG_SCALE)
     ap.add_argument("--spatial-cfg-scale", type=float, default=None,
                     help="the spatial models' text scale (default: --cfg-scale, the text-only model's)")
     ap.add_argument("--hint-cfg-scale", type=float, default=1.0,

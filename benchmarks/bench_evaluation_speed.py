@@ -3,6 +3,7 @@
     python benchmarks/bench_evaluation_speed.py                       # every setting below, as JSON
     python benchmarks/bench_evaluation_speed.py --frames 64 --batch 12 --iters 2
     python benchmarks/bench_evaluation_speed.py --frames 64 --batch 12 --parts   # what an iteration is made of
+    python benchmarks/bench_evaluation_speed.py --frames 64 --compile            # eager against torch.compile
 
 For each (clip length, batch): sample-iterations per second of ``refine`` with the full profile's
 refinement (classifier-free guided DDIM-10 through the spatial model, the reward, the regulariser, the
@@ -101,6 +102,63 @@ def parts(frames: int, batch: int, iters: int) -> dict:
             "seconds_per_sample_iteration": out}
 
 
+#: the largest difference (m) from eager at which compiled kernels could be the default
+COMPILE_TOLERANCE = 1e-5
+
+
+def _compiled():
+    """A fresh ``spatial_cycle`` whose network runs through ``torch.compile`` (inductor on a CPU)."""
+    model = zoo.load("spatial_cycle")
+    model.model.compile()
+    return model
+
+
+def compile_setting(frames: int, batch: int, iters: int) -> dict:
+    """Eager against compiled at one (clip length, batch): the first call's seconds (the compilation, in
+    the compiled model), the loop's seconds per sample-iteration, and the largest difference of the
+    refined joints from the same start."""
+    eager = zoo.load("spatial_cycle")
+    config = dataclasses.replace(PROFILES["full"].refine, warmup=1, stop_below=0.0)
+    captions, lengths, hint = cases(eager, frames, batch)
+    z0 = initial_noise(eager, captions, lengths, hint, config, True)
+    out, joints = {"frames": frames, "batch": batch, "iters": iters, "threads": torch.get_num_threads()}, {}
+    for name, model in (("eager", eager), ("compiled", _compiled())):
+        t = time.perf_counter()
+        refine(model, captions, lengths, hint, dataclasses.replace(config, steps=1), z_init=z0, progress=False)
+        first = time.perf_counter() - t
+        seconds = _loop_seconds(model, captions, lengths, hint, config, z0, iters)
+        joints[name] = refine(model, captions, lengths, hint, dataclasses.replace(config, steps=iters), z_init=z0,
+                              progress=False).joints
+        out[name] = {"first_call_seconds": round(first, 2), "seconds_per_sample_iteration": round(seconds / (batch * iters), 4)}
+    out["speedup"] = round(out["eager"]["seconds_per_sample_iteration"] / out["compiled"]["seconds_per_sample_iteration"], 3)
+    out["max_abs_difference_m"] = float((joints["eager"] - joints["compiled"]).abs().max())
+    return out
+
+
+def compile_chunk() -> dict:
+    """One full-profile evaluation chunk (``ours``, the chunk of the shortest clips: the one whose time the
+    compilation weighs most on; early stopping on as in the evaluation), eager and compiled in this process,
+    each from a fresh model: seconds, compilation included, and the largest difference of the joints."""
+    from humous_lite.evaluation import methods
+    from humous_lite.evaluation.generation import generate_chunk
+    from humous_lite.evaluation.protocol import chunks, load_cases
+    profile = PROFILES["full"]
+    cs = load_cases(profile, zoo.load_evaluator().meta["train_config"]["data"])
+    idx = chunks(cs, profile.chunk)[0]
+    args = ("ours", [cs["caption"][i] for i in idx], cs["length"][idx], cs["hint"][idx], profile.refine,
+            [cs["seed"][i] for i in idx])
+    out, joints = {"cases": len(idx), "frames": int(cs["length"][idx].max()), "iterations": profile.refine.steps}, {}
+    for name, flag in (("eager", False), ("compiled", True)):
+        methods._model.cache_clear()  # each from a fresh load: the compiled run pays its compilation here
+        t = time.perf_counter()
+        joints[name], _ = generate_chunk(*args, compile=flag)
+        out[f"{name}_seconds"] = round(time.perf_counter() - t, 1)
+    out["speedup"] = round(out["eager_seconds"] / out["compiled_seconds"], 3)
+    out["max_abs_difference_m"] = float(abs(joints["eager"] - joints["compiled"]).max())
+    out["compile_pays"] = bool(out["speedup"] > 1 and out["max_abs_difference_m"] <= COMPILE_TOLERANCE)
+    return out
+
+
 def layouts(frames: int, batch: int, iters: int) -> dict:
     """Total throughput of one 2-thread process against two 1-thread processes (each with the batch)."""
     def run(threads: int, n: int) -> list[dict]:
@@ -122,6 +180,8 @@ def main():
     ap.add_argument("--iters", type=int, default=3)
     ap.add_argument("--layouts", action="store_true", help="also compare thread layouts (at the first frames and batch)")
     ap.add_argument("--parts", action="store_true", help="only the cost of each part of an iteration (at the first frames and batch)")
+    ap.add_argument("--compile", action="store_true", help="only eager against torch.compile: each (frames, batch) and "
+                    "one full-profile chunk")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
@@ -129,6 +189,10 @@ def main():
         return
     if args.parts:
         emit({"parts": parts(args.frames[0], args.batch[0], args.iters)})
+        return
+    if args.compile:
+        emit({"compile": {"settings": [compile_setting(f, b, args.iters) for f in args.frames for b in args.batch],
+                          "chunk": compile_chunk(), "tolerance_m": COMPILE_TOLERANCE}})
         return
     out = {"settings": [measure(f, b, args.iters) for f in args.frames for b in args.batch]}
     if args.layouts:

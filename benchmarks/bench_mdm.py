@@ -9,6 +9,7 @@ from benchlib import emit
 from humous_lite.workshop.doctor import matmul_gflops
 from humous_lite.diffusion import DDIMScheduler, GaussianDiffusion, ddim_sample, guided
 from humous_lite.models.mdm import MDM, MDMConfig
+from humous_lite.sampling.setup import CFG_SCALE
 
 
 def _t(fn):
@@ -43,7 +44,7 @@ def main():
                                         "fraction_of_matmul": round(flops / secs / rate, 3)}
     model.eval()
     x_T, text = torch.randn(32, 196, 263), torch.randn(32, 384)
-    den = guided(lambda x, t, uncond: model(x, t, text, uncond=uncond), 2.5)
+    den = guided(lambda x, t, uncond: model(x, t, text, uncond=uncond), CFG_SCALE)
     for k in (10, 50):
         s = DDIMScheduler(d)
         s.set_timesteps(k)

@@ -26,6 +26,7 @@ import torch
 
 from benchlib import add_model_argument, emit, model_from_args, model_label, test_batch
 from humous_lite.diffusion import DDIMScheduler, ddim_sample, guided
+from humous_lite.sampling.setup import CFG_SCALE
 
 LEG_JOINTS = (4, 5, 7, 8, 10, 11)  # knees, ankles, toes
 LEG_CHANNELS = [4 + (j - 1) * 3 + a for j in LEG_JOINTS for a in range(3)]  # their ric channels
@@ -67,7 +68,7 @@ def main():
             out["one_step"].append({"t": t, "flicker": round(flicker(pred), 4),
                                     "leak": round(float((p * e).sum() / (e * e).sum()), 4),
                                     "leak_linear": round(a * power * s / (a * a * power + 6 * s * s), 5)})
-        den = guided(model.denoiser(text, mask), 2.5)
+        den = guided(model.denoiser(text, mask), CFG_SCALE)
         out["chain"] = []
 
         def recording(x, t):  # the library's DDIM loop, noting each step's x0 estimate

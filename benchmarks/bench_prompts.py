@@ -20,6 +20,7 @@ import numpy as np
 
 from benchlib import add_model_argument, emit, model_from_args, model_label
 from humous_lite.evaluation.probes import probe, probe_cases
+from humous_lite.sampling.setup import CFG_SCALE
 
 PROMPTS = Path(__file__).with_name("heldout_prompts.json")
 
@@ -46,7 +47,7 @@ def main():
     ap = argparse.ArgumentParser()
     add_model_argument(ap, "mdm_t2m")
     ap.add_argument("--steps", type=int, default=50)
-    ap.add_argument("--cfg-scale", type=float, default=2.5)
+    ap.add_argument("--cfg-scale", type=float, default=CFG_SCALE)
     ap.add_argument("--repeats", type=int, default=4)
     ap.add_argument("--limit", type=int, default=160, help="template test captions")
     ap.add_argument("--batch", type=int, default=32)

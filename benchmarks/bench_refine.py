@@ -32,6 +32,7 @@ from humous_lite.metrics import control_errors, foot_skating_ratio
 from humous_lite.evaluation.probes import probe
 from humous_lite.evaluation.probes import probe_cases as library_probe_cases
 from humous_lite.sampling.refine import PAPER, RefineConfig, refine
+from humous_lite.sampling.setup import CFG_SCALE
 
 
 def probe_cases(spec: str, limit: int, max_frames: int):
@@ -196,7 +197,7 @@ def speed(args):
             cmd = [sys.executable, __file__, "--worker", str(batch), str(int(ckpt)), str(args.iters), args.model]
             res = subprocess.run(cmd, capture_output=True, text=True, check=True)
             out.append(json.loads(res.stdout.strip().splitlines()[-1]))
-    emit({"model": args.model, "frames": 196, "ddim_steps": 10, "cfg_scale": 2.5, "cases": out})
+    emit({"model": args.model, "frames": 196, "ddim_steps": 10, "cfg_scale": CFG_SCALE, "cases": out})
 
 
 def main():

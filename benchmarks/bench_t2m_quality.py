@@ -26,6 +26,7 @@ from benchlib import add_model_argument, emit, model_from_args, model_label
 from humous_lite.sampling.foot_guidance import FootGuidance
 from humous_lite.metrics import foot_skating_ratio
 from humous_lite.evaluation.probes import probe, probe_cases
+from humous_lite.sampling.setup import CFG_SCALE
 
 # frames at 20 fps: the filter's gain is 0 for a 2-frame period, 0.06 for 4 frames, 0.5 for 8, 0.9 for 20
 SMOOTH_SIGMA = 1.5
@@ -41,7 +42,7 @@ def main():
     ap = argparse.ArgumentParser()
     add_model_argument(ap, "mdm_t2m")
     ap.add_argument("--steps", type=int, default=50)
-    ap.add_argument("--cfg-scale", type=float, default=2.5)
+    ap.add_argument("--cfg-scale", type=float, default=CFG_SCALE)
     ap.add_argument("--limit", type=int, default=160)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)

@@ -10,9 +10,10 @@ import numpy as np
 import torch
 
 from humous_lite.data.hints import Hint
-from humous_lite.diffusion import DDIMScheduler, ddim_sample, guided
+from humous_lite.diffusion import ddim_sample, guided
 from humous_lite.metrics import control_errors
 from humous_lite.representation import FEATURE_BLOCKS, features_to_joints
+from humous_lite.sampling.setup import prepare
 
 ONE_STEP_T = (999, 800, 600, 400, 200)
 MOVING_SPEED = 0.01  # m per frame: slower roots are "standing"
@@ -50,15 +51,15 @@ def measure(model, captions, lengths, x0, raw_gt, hint: Hint, steps: int, cfg_sc
     of ``seed + 1`` (error, speed share); ``final``: the sample's error, also with its root velocity
     (channels 1-2) or yaw rate (channel 0) replaced by the test motion's, and its speed share. A text-only
     model gets no hint."""
-    n = x0.shape[1]
-    mask = torch.arange(n)[None] < lengths[:, None]
-    text = model.encoder().encode(list(captions))
+    # the noise of seed + 1 is one draw for the batch (not per caption), as this measure has always drawn it
+    x_T = torch.randn(x0.shape, generator=torch.Generator().manual_seed(seed + 1))
+    s = prepare(model, captions, lengths, hint if model.spatial else None, steps=steps, cfg_scale=cfg_scale, x_T=x_T)
+    mask, den, sched = s.mask, s.denoiser, s.scheduler
     empty = Hint(torch.zeros_like(hint.positions), torch.zeros_like(hint.mask))
 
-    def denoiser(h):
-        return guided(model.denoiser(text, mask, h if model.spatial else None), cfg_scale)
+    def denoiser(hint):  # the batch's hint, or the empty one
+        return guided(model.denoiser(s.text, mask, hint), cfg_scale)
 
-    den = denoiser(hint)
     out = {"one_step": {}, "one_step_empty_hint": {}, "chain": [], "final": {}}
     noise = torch.randn(x0.shape, generator=torch.Generator().manual_seed(seed))
     with torch.no_grad():
@@ -68,8 +69,6 @@ def measure(model, captions, lengths, x0, raw_gt, hint: Hint, steps: int, cfg_sc
             out["one_step"][str(t)] = round(hint_error(model, den(xt, tt), hint, mask), 4)
             if model.spatial:
                 out["one_step_empty_hint"][str(t)] = round(hint_error(model, denoiser(empty)(xt, tt), hint, mask), 4)
-        sched = DDIMScheduler(model.diffusion)
-        sched.set_timesteps(steps)
 
         def recorded(x, tt):  # the chain TextToMotion.sample runs, with each step's estimate measured
             est = den(x, tt)
@@ -77,8 +76,7 @@ def measure(model, captions, lengths, x0, raw_gt, hint: Hint, steps: int, cfg_sc
                                  "speed_share": speed_share(model, est * mask[..., None], raw_gt, lengths)})
             return est
 
-        x_T = torch.randn(x0.shape, generator=torch.Generator().manual_seed(seed + 1))
-        x = ddim_sample(recorded, x_T, sched, progress=False) * mask[..., None]
+        x = ddim_sample(recorded, s.x_T, sched, progress=False) * mask[..., None]
         raw = model.normalizer.denormalize(x)
         out["final"]["err"] = round(hint_error(model, x, hint, mask), 4)
         for name, channels in (("with_true_root_velocity", ROOT_XZ), ("with_true_yaw_rate", FEATURE_BLOCKS["root_yaw_velocity"])):

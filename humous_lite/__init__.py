@@ -1,8 +1,9 @@
 """humous_lite: a Jupyter-first tutorial and reproducibility package for HuMouS
 (spatially controlled text-to-motion diffusion).
 
-Start with ``notebooks/00_motion_representation.ipynb``; the modules follow the data flow in
-``DESIGN.md``: ``skeleton`` -> ``representation`` -> ``data`` -> ``viz``.
+Start with ``notebooks/00_motion_representation.ipynb``. The layers (the maths at the top level and in
+``data/``, ``models/``, ``sampling/``; then ``weights/``, ``evaluation/``, ``workshop/``) and the data flow
+from a caption and a hint to joints are in ``docs/design.md``.
 """
 __version__ = "0.1.0"
 

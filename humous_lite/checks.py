@@ -143,3 +143,26 @@ def check_hint_range(hint, name: str = "hint.positions") -> None:
         b, f, j = (int(v) for v in (hint.positions.abs() > MAX_HINT_METRES).any(-1).nonzero()[0])
         raise ValueError(f"{name}: expected metres within +-{MAX_HINT_METRES:g} of the motion's start, got {top:.3g} "
                          f"(first at motion {b}, frame {f}, joint {j})")
+
+
+def as_device(device, name: str = "device") -> torch.device:
+    """``device`` ("cpu", "cuda", "cuda:N", "mps", "meta" or a ``torch.device``) as a ``torch.device`` that
+    exists on this machine; anything else is refused, naming ``name``."""
+    if not isinstance(device, (str, torch.device)):
+        raise ValueError(f"{name}: expected cpu, cuda, cuda:N, mps or meta, got {device!r}")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError, ValueError):
+        raise ValueError(f"{name}: expected cpu, cuda, cuda:N, mps or meta, got {device!r}") from None
+    if dev.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise ValueError(f"{name}: {device!r} asked for, but this machine has no CUDA device (use 'cpu')")
+        if dev.index is not None and dev.index >= count:
+            raise ValueError(f"{name}: {device!r} asked for, but this machine has {count} CUDA device(s): cuda:0..cuda:{count - 1}")
+    elif dev.type == "mps":
+        if not (getattr(torch.backends, "mps", None) and torch.backends.mps.is_available()):
+            raise ValueError(f"{name}: {device!r} asked for, but this machine has no MPS device (use 'cpu')")
+    elif dev.type not in ("cpu", "meta") or (dev.type == "cpu" and dev.index not in (None, 0)):
+        raise ValueError(f"{name}: expected cpu, cuda, cuda:N, mps or meta, got {device!r}")
+    return dev

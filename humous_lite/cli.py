@@ -12,8 +12,7 @@
         [--workers N | --scheduler ADDRESS] [--data PATH]  on a Dask cluster; on another HumanML3D folder
     humous experiments-page [--check]                      docs/experiments.md's figures from docs/records/*.json
 
-Each subcommand imports what it needs when it runs (lazy imports), so that ``humous --help`` and a
-mistyped argument answer at once, without loading torch.
+Subcommands import what they need when they run, so ``humous --help`` and a typo answer without torch.
 """
 from __future__ import annotations
 
@@ -188,7 +187,7 @@ def _notebooks(args):
     _at_least("--timeout", args.timeout, 1)
     _notebook_keys("--only", NOTEBOOKS, args.only)
     out = _out_path("--out", args.out).resolve()
-    before, measured = fingerprint(), speed()
+    before, timed = fingerprint(), speed()
     done = run_notebooks(args.profile, out, args.only, args.timeout, progress=not args.no_progress)
     print("\nexecuted notebooks:")
     for r in done:
@@ -198,7 +197,7 @@ def _notebooks(args):
     results = REPO / "results" / "full"
     print(f"evaluation results (Tables 1 and 2, plots): {results}"
           + ("" if (results / "tables.md").is_file() else "  (not there yet: run `humous reproduce --profile full`)"))
-    if record_timings(done, measured, args.profile, complete=not args.only):
+    if record_timings(done, timed, args.profile, complete=not args.only):
         # the README's table and the notebook headers show the record: keep them in step with it
         changed = update_headers() + ([Path("README.md")] if update_readme_times() else [])
         if changed:
@@ -268,10 +267,48 @@ def _handout(args):
         print(f"{kind:>10}: {len(paths)} notebooks in {Path(args.out) / kind}")
 
 
+def _grade(args):
+    from .workshop.grade import grade_folder, score_table  # lazy: see the module docstring
+    _at_least("--timeout", args.timeout, 1)
+    if args.only is not None:
+        from .workshop.runner import NOTEBOOKS  # lazy: see the module docstring
+        _notebook_keys("--only", NOTEBOOKS, args.only)
+    print(score_table(grade_folder(args.folder, args.profile, args.only, args.timeout, progress=not args.no_progress)))
+
+
+def _wheelhouse(args):
+    from .workshop.wheelhouse import REQUIREMENTS, build, install_lines  # lazy: see the module docstring
+    out = _out_path("DIR", args.folder)
+    record = build(out)
+    print(f"{record['files']} files, {record['bytes'] / 1e9:.2f} GB, in {out} (the {record['requirements']} pins: "
+          f"{out / REQUIREMENTS}); for {record['platform']}, Python {record['python']}")
+    print("offline, on each laptop, in a clone of the repository:")
+    print("\n".join(f"  {line}" for line in install_lines(out)))
+
+
+def _instructors_page(args):
+    from .workshop import instructors  # lazy: see the module docstring
+    if args.check:
+        names = instructors.stale()
+        if names:
+            raise SystemExit(f"{instructors.PAGE} is stale in: {', '.join(names)}; run `humous instructors-page`")
+        print(f"{instructors.PAGE}: every generated block matches the record")
+        return
+    names = instructors.update()
+    print(f"rewrote {', '.join(names)} in {instructors.PAGE}" if names else f"{instructors.PAGE} is current")
+
+
 def _verify_full(args):
     from .workshop.full_check import verify_full  # lazy: see the module docstring
     _at_least("--timeout", args.timeout, 1)
     return verify_full(_out_path("--out", args.out).resolve(), args.timeout, every=args.all)
+
+
+def _device(flag: str, value) -> str:
+    """``value`` of a device flag (``--device``), checked before any work: one of cpu, cuda, cuda:N, mps that
+    this machine has; the name torch gives it."""
+    from .evaluation.cluster import check_device  # lazy: see the module docstring
+    return check_device(value, flag)
 
 
 def _cluster_flags(args):
@@ -341,13 +378,19 @@ def _budget(args):
 def _reproduce(args):
     if args.update_readme and args.profile != "full":  # refused now, not after the run
         raise ValueError(f"--update-readme: the README's block holds the full profile's results; got --profile {args.profile}")
+    if args.update_readme and args.checkpoints is not None:
+        raise ValueError(f"--update-readme: the README's block holds the shipped checkpoints' results; got --checkpoints "
+                         f"{args.checkpoints}")
     _cluster_flags(args)
-    if args.device != "cpu":
-        raise ValueError(f"--device: expected 'cpu' (the samplers build their tensors on the CPU), got {args.device!r}")
+    device = _device("--device", args.device)
+    if args.checkpoints is not None:
+        from .evaluation.methods import read_checkpoints  # lazy: see the module docstring
+        read_checkpoints(args.checkpoints)  # its form and files, before the cluster starts (evaluate reads them again)
     from .evaluation import evaluate  # lazy: see the module docstring
     from .evaluation.cluster import dask_client
     with dask_client(args.workers, args.scheduler) as client:
-        results = evaluate(args.profile, out=args.out, data=args.data, device=args.device, client=client)
+        results = evaluate(args.profile, out=args.out, data=args.data, device=device, client=client,
+                           checkpoints=args.checkpoints, compile=args.compile)
     out = Path(args.out) if args.out else REPO / "results" / args.profile
     print(f"\n{results['cases']} cases, {len(results['generation_seconds'])} methods, {results['wall_seconds']:.0f} s")
     for c in results["claims"]:
@@ -363,21 +406,62 @@ def _zoo_train(args):
     from .weights import recipes, zoo  # lazy: see the module docstring
     if args.name != "evaluator" and args.name not in recipes.RECIPES:
         raise ValueError(f"NAME: expected a recipe from {', '.join(sorted(recipes.RECIPES))} or evaluator, got {args.name!r}")
-    if args.name == "evaluator" and (args.out is not None or args.resume):
-        raise ValueError(f"{'--out' if args.out is not None else '--resume'}: expected only for a checkpoint's recipe "
-                         "(the evaluator's run writes no training checkpoint), got it with evaluator")
     if args.name == "evaluator":
+        given = [f for f, v in (("--out", args.out), ("--resume", args.resume), ("--data", args.data), ("--steps", args.steps),
+                                ("--base", args.base), ("--device", args.device != "cpu"), ("--nproc", args.nproc != 1)) if v]
+        if given or args.profile == "paper":
+            raise ValueError(f"{given[0] if given else '--profile'}: expected only for a checkpoint's recipe (the evaluator "
+                             f"trains on the CPU, in one process, smoke or full, and writes no training checkpoint), "
+                             f"got it with evaluator")
         _, payload = recipes.train_evaluator(args.profile)
         print(f"trained the evaluator ({args.profile}): final loss {payload['history'][-1]['loss']:.4f} in {payload['seconds']} s")
         if args.export:
             print("exported", zoo.export_evaluator(payload, where=args.where))
         return
+    from .train import ddp  # lazy: see the module docstring
+    from .checks import as_device
+    _at_least("--nproc", args.nproc, 1)
+    device = as_device(args.device, "--device")
+    if args.nproc > 1 and device.type not in ("cpu", "cuda"):
+        raise ValueError(f"--device: expected 'cpu' (gloo) or 'cuda' (nccl) with --nproc {args.nproc}, got {args.device!r}")
+    if args.nproc > 1 and device.type == "cuda":
+        import torch
+        if args.nproc > torch.cuda.device_count():
+            raise ValueError(f"--nproc: expected at most {torch.cuda.device_count()} (one process per GPU), got {args.nproc}")
+    cfg, _ = recipes.recipe(args.name, args.profile, data=args.data, steps=args.steps, base=args.base)
+    ddp.check_world(cfg.batch_size, args.nproc, "--nproc")
     out = _out_path("--out", args.out, folder=False) if args.out is not None else \
         REPO / "build" / "zoo" / f"{args.name}-{args.profile}.pt"
-    payload = recipes.train_recipe(args.name, args.profile, out=out, resume=out if args.resume and out.is_file() else None)
+    if args.nproc == 1:
+        payload = recipes.train_recipe(args.name, args.profile, out=out, data=args.data, steps=args.steps, base=args.base,
+                                       device=device, resume=out if args.resume and out.is_file() else None)
+    else:
+        payload = _torchrun(args, out)
+        if isinstance(payload, int):
+            return payload
     print(f"trained {args.name} ({args.profile}): {payload['step']} steps, final loss {payload['history'][-1]['loss']:.4f}; {out}")
     if args.export:
         print("exported", zoo.export(args.name, payload, where=args.where))
+
+
+def _torchrun(args, out: Path) -> dict | int:
+    """``python -m humous_lite.train`` in ``args.nproc`` processes through torchrun: the checkpoint rank 0 wrote,
+    or torchrun's exit code when a rank failed (torchrun then stops the others)."""
+    import subprocess
+    from .weights.io import load_checkpoint  # lazy: see the module docstring
+    command = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", str(args.nproc),
+               "-m", "humous_lite.train", args.name, "--profile", args.profile, "--out", str(out), "--device", args.device]
+    for flag, value in (("--data", args.data), ("--steps", args.steps), ("--base", args.base)):
+        if value is not None:
+            command += [flag, str(value)]
+    command += ["--resume"] if args.resume else []
+    env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}  # one thread per rank unless told
+    done = subprocess.run(command, env=env)
+    if done.returncode:
+        print(f"humous zoo-train: error: the {args.nproc} training processes stopped (torchrun exit code "
+              f"{done.returncode}); {out} holds the last complete checkpoint, if one was written", file=sys.stderr)
+        return done.returncode
+    return load_checkpoint(out)
 
 
 def main(argv=None):
@@ -412,13 +496,28 @@ def main(argv=None):
     p.set_defaults(func=_export_html, aliases={"notebooks": "--executed"})
     p = sub.add_parser("headers", help="write the recorded times (notebooks/params/timings.json) into each notebook's header and the README's table")
     p.set_defaults(func=_headers)
-    p = sub.add_parser("experiments-page", help="rewrite docs/experiments.md's measured blocks from the benchmark JSON in docs/records/")
+    p = sub.add_parser("experiments-page", help="rewrite docs/experiments.md's generated blocks from the benchmark JSON in docs/records/")
     p.add_argument("--check", action="store_true", help="only report the blocks that are stale (exit 1)")
     p.set_defaults(func=_experiments_page)
     p = sub.add_parser("handout", help="student copies (solutions cleared with nbgrader) and instructor copies of the notebooks")
     p.add_argument("--out", required=True, help="a new or empty folder")
     p.add_argument("--only", default=None, help="notebook keys, e.g. 02,03 or a for appendix A (default: all)")
     p.set_defaults(func=_handout)
+    p = sub.add_parser("grade", help="score the exercises in the notebooks students handed in "
+                                     "(FOLDER/<student>/<notebook>.ipynb) with the notebooks' self-checks")
+    p.add_argument("folder", metavar="FOLDER", help="one folder per student, holding that student's notebooks")
+    p.add_argument("--profile", choices=("smoke", "full"), default="smoke", help="the parameters each copy runs with")
+    p.add_argument("--only", default=None, help="notebook keys to grade, e.g. 00,02 (default: every notebook handed in)")
+    p.add_argument("--timeout", type=int, default=600, help="per-cell timeout in seconds")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_grade)
+    p = sub.add_parser("wheelhouse", help="pip download every pinned requirement into DIR, for installing with no network")
+    p.add_argument("folder", metavar="DIR", help="a new or empty folder (or an earlier wheelhouse, to complete it)")
+    p.set_defaults(func=_wheelhouse)
+    p = sub.add_parser("instructors-page", help="rewrite docs/instructors.md's generated blocks from the record "
+                                                "(notebooks/params/timings.json, docs/records/wheelhouse.json)")
+    p.add_argument("--check", action="store_true", help="only report the blocks that are stale (exit 1)")
+    p.set_defaults(func=_instructors_page)
     p = sub.add_parser("verify-full", help="run the notebooks whose full-profile checks the shipped checkpoints "
                                            "decide, and record what passed (tests/test_full_profile_guard.py)")
     p.add_argument("--out", default=str(REPO / "build" / "verify-full"))
@@ -427,7 +526,14 @@ def main(argv=None):
     p.set_defaults(func=_verify_full)
     p = sub.add_parser("zoo-train", help="retrain a zoo checkpoint with its recorded recipe")
     p.add_argument("name", metavar="NAME", help="a recipe of humous_lite.weights.recipes.RECIPES, or evaluator")
-    p.add_argument("--profile", choices=("smoke", "full"), default="full")
+    p.add_argument("--profile", choices=("smoke", "full", "paper"), default="full",
+                   help="paper: MDM's and OmniControl's model size and steps (needs --data)")
+    p.add_argument("--data", default=None, help="a HumanML3D folder to train on; its Mean.npy/Std.npy normalise the motions")
+    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or mps")
+    p.add_argument("--nproc", type=int, default=1, help="data-parallel processes (torchrun; gloo on CPU, nccl on CUDA)")
+    p.add_argument("--steps", type=int, default=None, help="the run's length (default: the recipe's)")
+    p.add_argument("--base", default=None, help="the model the recipe builds on: a zoo name or a checkpoint file "
+                   "(default: the recipe's; for --data, a model trained on that folder)")
     p.add_argument("--out", default=None, help="training checkpoint (default build/zoo/<name>-<profile>.pt)")
     p.add_argument("--resume", action="store_true", help="continue from --out if it exists")
     p.add_argument("--export", action="store_true", help="write the float16 weights into humous_lite/weights/checkpoints/")
@@ -438,7 +544,11 @@ def main(argv=None):
     p.add_argument("--out", default=None, help="results folder (default results/<profile>)")
     p.add_argument("--data", default=None, help="a split spec such as synthetic:2000:1 or a HumanML3D folder whose "
                    "Mean/Std match the checkpoints' (default: the checkpoints' own data)")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="where the methods generate: cpu, cuda, cuda:N or mps (default cpu)")
+    p.add_argument("--checkpoints", default=None, metavar="DIR|NAME=PATH,...",
+                   help="your own models instead of the shipped ones: a folder of <name>.pt (mdm_t2m, spatial_cycle, "
+                   "spatial_nocycle, spatial_additive, evaluator) or NAME=PATH pairs; read only, never written")
+    p.add_argument("--compile", action="store_true", help="run the models through torch.compile (see docs/scale.md)")
     p.add_argument("--workers", type=int, default=None, help="generate on a local Dask cluster of N single-thread workers")
     p.add_argument("--scheduler", default=None, help="generate on an existing Dask cluster (its scheduler's address)")
     p.add_argument("--update-readme", action="store_true", help="write the tables into README.md's generated block")

@@ -136,7 +136,7 @@ class DDPMScheduler:
         if t > 0:
             var = max((1 - ab_prev) / (1 - ab) * beta_t, 1e-20)
             noise = variance_noise if variance_noise is not None else \
-                randn_tensor(sample.shape, generator, dtype=sample.dtype).to(sample.device)
+                randn_tensor(sample.shape, generator, dtype=sample.dtype, device=sample.device)
             mean = mean + var ** 0.5 * noise
         return SchedulerOutput(mean, x0)
 
@@ -184,7 +184,7 @@ class DDIMScheduler:
         prev_sample = ab_prev ** 0.5 * x0 + (1 - ab_prev - sigma ** 2) ** 0.5 * eps
         if eta > 0:
             if variance_noise is None:
-                variance_noise = randn_tensor(sample.shape, generator, dtype=sample.dtype).to(sample.device)
+                variance_noise = randn_tensor(sample.shape, generator, dtype=sample.dtype, device=sample.device)
             prev_sample = prev_sample + sigma * variance_noise
         return SchedulerOutput(prev_sample, x0)
 
@@ -268,7 +268,7 @@ def guided(denoise, scale: float):
 
     ``denoise(x, t, uncond: bool)`` evaluates the model with the text condition or with the null
     condition; scale 1 is the conditional model alone, 0 the unconditional one. The two calls stay
-    separate: one call on the batch stacked twice measured slower on a 2-core CPU (a refinement
+    separate: one call on the batch stacked twice ran slower on a 2-core CPU (a refinement
     iteration at batch 32: 26.2 s against 22.9 s).
     """
     guidance_scale(scale, "scale")
@@ -312,7 +312,7 @@ def dual_guided(denoise, text_scale: float, hint_scale: float):
 
 def _step_noise(x, generator, lengths):
     """A stochastic step's noise, drawn per sample over its own frames when ``generator`` is a list."""
-    return randn_tensor(x.shape, generator, lengths, dtype=x.dtype).to(x.device)
+    return randn_tensor(x.shape, generator, lengths, dtype=x.dtype, device=x.device)
 
 
 def ddim_sample(denoise, x_T: torch.Tensor, scheduler: DDIMScheduler, eta: float = 0.0,
@@ -362,7 +362,7 @@ def ddim_invert(denoise, x0: torch.Tensor, scheduler: DDIMInverseScheduler, prog
     ``first_step="skip"``: ``x0`` is not clean but the sampler's own state at the first grid level t_1
     (``ddim_sample(..., return_states=True)[-2]``); the singular step is avoided altogether, because the
     sample's noise at t_1 is known. This is what the refinement's initialisation uses: the returned noise
-    has unit std and correlates 0.99 with the x_T the sample came from (measured; notebook 04 shows it).
+    has unit std and correlates 0.99 with the x_T the sample came from (notebook 04 computes it).
     """
     if first_step not in ("zero_eps", "model", "skip"):
         raise ValueError(f"first_step: expected 'zero_eps', 'model' or 'skip', got {first_step!r}")

@@ -1,24 +1,17 @@
-"""Motion export: global joints to a BVH file or an animated glTF skeleton that Blender, three.js or any
-BVH / glTF reader plays.
+"""Motion export: global joints to a BVH file or an animated glTF skeleton that Blender or three.js plays.
 
     joints (N, 22, 3) --IK (rotations from bone directions)--> root position + 23 local rotations per frame
                       --Euler ZXY, degrees--> BVH (HIERARCHY from the skeleton, MOTION at 20 fps)
                       --quaternions--> glTF 2.0 binary (.glb): one node per joint, a line mesh per bone
 
-The hierarchy is HumanML3D's 22-joint tree (``skeleton.PARENTS``) plus one helper joint, ``spine_base``, on the
-pelvis between it and spine1, in its rest pose (``skeleton.RAW_OFFSETS`` directions, and below the pelvis and
-spine3 the clip's own geometry; see :func:`rest_offsets`). Each bone's
-length is the clip's own median, so that forward kinematics of the file gives back the input positions
-exactly where the clip's skeleton is rigid (the data and the real HumanML3D files), and to within the clip's
-own bone-length wobble otherwise (a generated motion's bones stretch a little).
-
-Rotations from positions (the inverse kinematics): a joint with several children (pelvis, spine3) takes the
-rotation that best maps its children's rest directions onto their current ones (Kabsch, scipy's
-``Rotation.align_vectors``; the pelvis from its two hips); a joint with one child takes the smallest rotation
-that turns the bone, as its parent has oriented it, onto the current bone (a bone's twist about itself is not in the positions, so none
-is invented). Leaves (head, toes, wrists) carry no rotation. HumanML3D's own rotation channels are not used:
-they come from an IK whose chains mix frames (``representation.local_rotations``) and do not give back the
-positions through a BVH hierarchy.
+The hierarchy is HumanML3D's tree (``skeleton.PARENTS``) plus a helper joint ``spine_base`` on the pelvis
+(:func:`rest_offsets`). Each bone's length is the clip's own median, so forward kinematics of the file gives
+back the input where the clip's skeleton is rigid, and within its bone-length wobble otherwise.
+IK: a joint with several children (pelvis, spine3) takes the rotation that best maps their rest directions
+onto the current ones (Kabsch, scipy's ``Rotation.align_vectors``); a joint with one child the smallest
+rotation that turns its bone onto the current one (a bone's twist is not in the positions, so none is
+invented); leaves carry none. HumanML3D's own rotation channels are not used: their IK mixes frames
+(``representation.local_rotations``) and does not give back the positions through a BVH hierarchy.
 """
 from __future__ import annotations
 

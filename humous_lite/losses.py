@@ -1,25 +1,18 @@
 """Differentiable terms on joints that training, refinement and guidance share.
 
-* :func:`safe_sqrt`: distances from squared distances, with a finite gradient at 0.
-* :func:`planted_labels`: a motion's own contact labels as constant weights (clamped, detached).
-* :func:`foot_contact_loss`: MDM's foot-contact term (Tevet et al. 2023, L_foot). For the foot joints
-  7, 10, 8, 11 (``skeleton.CONTACT_JOINTS``) and each real frame pair (t, t+1), the foot's speed weighted
-  by a contact label of frame t: a planted foot should not move. ``joints (B, N, 22, 3)`` in metres,
-  ``contact (B, N, 4)`` in [0, 1] (see :func:`contact_labels`).
-
-Who uses which form, and why:
-
-=================  ==========  ===========  =====================================================
+:func:`safe_sqrt` (distances with a finite gradient at 0); :func:`planted_labels` (a motion's own contact
+labels as constant weights); :func:`foot_contact_loss`, MDM's L_foot (Tevet et al. 2023): for feet 7, 10,
+8, 11 and each real frame pair (t, t+1) of ``joints (B, N, 22, 3)``, the foot's speed weighted by the
+contact label ``contact (B, N, 4)`` of frame t: a planted foot should not move. Who uses which form:
+=================  ==========  ===========  ==============================================
 caller             squared     horizontal   contact labels
-=================  ==========  ===========  =====================================================
+=================  ==========  ===========  ==============================================
 ``train``          yes (MDM)   no (MDM)     the ground truth's, thresholded at 0.5
 ``refine``         no          yes          the estimate's own (:func:`planted_labels`)
 ``foot_guidance``  yes         yes          the estimate's own (:func:`planted_labels`)
-=================  ==========  ===========  =====================================================
-
-The refinement uses the speed itself (m/s), on the scale of the reward's metres, so that a slow slide is
-not almost free; guidance's Polyak steps need the squared form, whose gradient fades with the slide.
-Horizontal in both, as the foot-skating metric measures a slide (``metrics.foot_skating_ratio``).
+=================  ==========  ===========  ==============================================
+Why: the refinement's speed (m/s) is on the reward's scale, so a slow slide is not almost free; Polyak's
+steps need the squared form; horizontal, as the foot-skating metric measures a slide.
 """
 from __future__ import annotations
 
@@ -60,7 +53,8 @@ def foot_contact_loss(joints: torch.Tensor, contact: torch.Tensor, lengths, squa
     d2 = (step ** 2).sum(-1)                                                # (B, N-1, 4) m^2 per frame^2
     speed = d2 * FPS ** 2 if squared else safe_sqrt(d2) * FPS                 # (m/s)^2 or m/s; planted: 0
     n = joints.shape[1]
-    valid = (torch.arange(n - 1)[None] < (torch.as_tensor(lengths)[:, None] - 1)).to(joints.dtype)
+    frames = torch.arange(n - 1, device=joints.device)[None]
+    valid = (frames < (torch.as_tensor(lengths, device=joints.device)[:, None] - 1)).to(joints.dtype)
     weighted = contact[:, :-1] * speed * valid[..., None]
     if reduction == "sample":
         return weighted.sum((1, 2)) / (4 * valid.sum(1)).clamp_min(1)

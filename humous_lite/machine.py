@@ -1,4 +1,4 @@
-"""The machine a figure was measured on: its cores, torch's threads and the float32 matmul rate.
+"""The machine a figure was taken on: its cores, torch's threads and the float32 matmul rate.
 
 Every benchmark record and the budget curve carry :func:`machine`, so that a time can be compared only
 with times from a machine of the same rate (a laptop's rate varies twofold with its power plan).

@@ -35,8 +35,7 @@ Choices where HumanML3D (or the paper) is ambiguous, all made to reproduce Human
   does by construction).
 * **Heading sign.** HumanML3D leaves the sign of its heading quaternions free, which corrupts the
   yaw velocity of the frame where a clip's heading passes +-180 degrees relative to its start; we
-  fix the sign (``humanml3d_sign_bug=True`` restores the original behaviour). Found by this
-  package's round-trip property test on synthetic clips that walk in circles.
+  fix the sign (``humanml3d_sign_bug=True`` restores the original behaviour).
 * **Contacts.** HumanML3D's foot detector takes a height threshold too, but never uses it; the
   velocity threshold 0.002 m^2/frame^2 is the whole rule.
 

@@ -1,22 +1,16 @@
 """Per-sample random numbers: a sample's noise depends on its own seed and length, never on its batch.
 
-A batch sampled with ``seed=s`` gives sample i the seed ``sample_seeds(s, B)[i]``, drawn from the pair
-(s, i) by numpy's ``SeedSequence``; each sample then draws its noise from its own ``torch.Generator``,
-over its own frames only. So
+A batch sampled with ``seed=s`` gives sample i the seed ``sample_seeds(s, B)[i]``, drawn from (s, i) by
+numpy's ``SeedSequence``; each sample draws its noise from its own ``torch.Generator`` over its own frames:
 
     model.sample(captions, lengths, seed=0)[1][3]
     model.sample([captions[3]], [lengths[3]], seed=sample_seeds(0, len(captions))[3:4])[1][0]
 
-are the same motion (to float tolerance), and the first caption of any batch is the motion that caption
-gives alone with the same ``seed``. A list of seeds (one per sample) is used as it is.
-
-Why a hash of (s, i) rather than ``s + i``: with ``s + i`` the batches of seeds 0 and 1 would share all
-but one of their noises. Why each sample draws over its own length: a draw of shape ``(N, D)`` with N the
-batch's longest clip would move the generator by an amount that depends on the other clips, and every
-later draw (the noise of a stochastic step) with it. Padding frames get zeros; the models mask them.
-
-``randn_tensor`` follows diffusers' ``randn_tensor(shape, generator=[...])``: a list of generators draws
-one row of the batch each, a single generator (or None) draws the whole tensor at once.
+are the same motion (to float tolerance). A list of seeds (one per sample) is used as it is.
+Why a hash of (s, i), not ``s + i``: the batches of seeds 0 and 1 would share all but one noise. Why each
+sample's own length: a draw over the batch's longest clip would move the generator by an amount that
+depends on the other clips. Padding frames get zeros; the models mask them.
+``randn_tensor`` follows diffusers': a list of generators draws one row each, one generator (or None) all.
 """
 from __future__ import annotations
 
@@ -67,8 +61,9 @@ def generators(seed, n: int, name: str = "seed") -> list[torch.Generator]:
     return [torch.Generator().manual_seed(s) for s in as_seeds(seed, n, name)]
 
 
-def randn_tensor(shape, generator=None, lengths=None, dtype=torch.float32) -> torch.Tensor:
-    """Standard normal noise of ``shape`` ``(B, N, ...)``.
+def randn_tensor(shape, generator=None, lengths=None, dtype=torch.float32, device=None) -> torch.Tensor:
+    """Standard normal noise of ``shape`` ``(B, N, ...)``, drawn on the generators' device (the CPU) and
+    moved to ``device`` (None: left there), so that a seed gives the same numbers on every device.
 
     ``generator``: None or one ``torch.Generator`` draws the whole tensor (as ``torch.randn``); a list of
     B generators draws row i from generator i. ``lengths`` (with a list): row i draws only its first
@@ -76,7 +71,8 @@ def randn_tensor(shape, generator=None, lengths=None, dtype=torch.float32) -> to
     """
     shape = tuple(int(s) for s in shape)
     if not isinstance(generator, (list, tuple)):
-        return torch.randn(shape, generator=generator, dtype=dtype)
+        out = torch.randn(shape, generator=generator, dtype=dtype)
+        return out if device is None else out.to(device)
     if len(generator) != shape[0]:
         raise ValueError(f"generator: expected {shape[0]} generators (one per sample), got {len(generator)}")
     out = torch.zeros(shape, dtype=dtype)
@@ -85,4 +81,4 @@ def randn_tensor(shape, generator=None, lengths=None, dtype=torch.float32) -> to
         if not 0 <= m <= shape[1]:
             raise ValueError(f"lengths[{i}]: expected 0..{shape[1]} frames, got {m}")
         out[i, :m] = torch.randn((m, *shape[2:]), generator=g, dtype=dtype)
-    return out
+    return out if device is None else out.to(device)

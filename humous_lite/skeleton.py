@@ -5,7 +5,7 @@ left side is +X (so x = left, y = up, z = forward is right-handed).
 
 Everything here is plain data. ``OFFSETS`` are HumanML3D's *raw offset directions* scaled by the
 bone lengths of its target skeleton: motion ``000021`` frame 0, which HumanML3D retargets every
-clip to (``t2m_tgt_skel_id``). The lengths below were measured from that file (first 22 of its 52
+clip to (``t2m_tgt_skel_id``). The lengths below were read from that file (first 22 of its 52
 SMPL-H joints) and are checked against it, and against the bone lengths inside real
 ``new_joints`` files, in ``tests/test_conformance.py``.
 
@@ -47,7 +47,7 @@ RAW_OFFSETS = np.array(
     dtype=np.float64,
 )
 
-#: bone length (metres) of joint j to its parent, measured on 000021 frame 0; 0 for the root
+#: bone length (metres) of joint j to its parent, read from 000021 frame 0; 0 for the root
 BONE_LENGTHS = np.array(
     [0.0, 0.10310017706385351, 0.10986772134327503, 0.1316027238373604, 0.39358922205341546,
      0.39012611420690035, 0.14316382829810034, 0.43221494734861704, 0.425707549896926,

@@ -3,6 +3,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from humous_lite.weights import zoo
 
@@ -72,3 +73,22 @@ def t2m():
 @pytest.fixture(scope="module")
 def spatial():
     return zoo.load("spatial_cycle")
+
+
+@pytest.fixture
+def meta_device(monkeypatch):
+    """Let the value checks through for meta tensors, and give the spatial branch all its keys there
+    (why each is needed: tests/test_device_sampling.py's docstring)."""
+    import humous_lite.diffusion as diffusion
+    import humous_lite.representation as representation
+    from humous_lite.models.controlnet import SpatialMDM
+    from humous_lite.sampling.pipeline import TextToMotion
+    for module in (diffusion, representation):
+        checked = module.float_tensor
+        monkeypatch.setattr(module, "float_tensor", lambda x, *a, f=checked, **k: x if x.is_meta else f(x, *a, **k))
+    weights = TextToMotion.check_weights
+    monkeypatch.setattr(TextToMotion, "check_weights", lambda self: None if self.device.type == "meta" else weights(self))
+    keys = SpatialMDM.key_tokens
+    monkeypatch.setattr(SpatialMDM, "key_tokens", staticmethod(
+        lambda key_off: (torch.arange(key_off.shape[1], device=key_off.device).expand(key_off.shape[0], -1), key_off)
+        if key_off.is_meta else keys(key_off)))

@@ -38,6 +38,7 @@ def test_bad_budgets_are_refused_by_name(kwargs, match):
         points(**kwargs)
 
 
+@pytest.mark.slow
 def test_a_stopped_run_resumes_without_losing_a_chunk(tmp_path, monkeypatch):
     smoke = PROFILES["smoke"]
     real = generation.generate_chunk
@@ -101,3 +102,20 @@ def test_convergence_says_what_the_last_two_budgets_show():
     states = reports.convergence({"points": pts})
     assert states == ["Ours (HuMouS): 0.200 m at 10, 0.100 m at 20 (still falling at 20 iterations)",
                       "DNO-lite: 0.050 m at 10, 0.046 m at 20 (levelled off by 20 iterations)"]
+
+
+def test_the_tables_say_when_the_curve_shows_them_short_of_convergence():
+    from humous_lite.evaluation.reports import budget_note
+    results = {"profile": {"refine": {"steps": 40}}}
+    def point(m, b, e, unit="iterations"):
+        return {"method": m, "budget": b, "avg_err": e, "unit": unit}
+    falling = {"points": [point("ours", 40, 0.039), point("ours", 100, 0.017), point("dno_lite", 40, 0.05),
+                          point("dno_lite", 100, 0.045), point("omnicontrol_lite", 10, 0.049, "DDIM steps")]}
+    note = budget_note(results, falling)
+    assert note.startswith("**These tables stop the refinement at 40 iterations, before it has converged.**")
+    assert "Ours (HuMouS) 0.039 m at 40 and 0.017 m at 100" in note and "DNO" not in note   # DNO moved < 1 cm
+    assert "OmniControl-lite's best is 0.049 m (DDIM-10)" in note
+    converged = {"points": [point("ours", 40, 0.039), point("ours", 100, 0.035)]}
+    assert budget_note(results, converged) == "" and budget_note(results, None) == ""
+    short = {"points": [point("ours", 10, 0.07), point("ours", 20, 0.05)]}   # the tables' 40 is not on the curve
+    assert budget_note(results, short) == ""

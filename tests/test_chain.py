@@ -1,7 +1,7 @@
 """Chaining through a scene with the shipped spatial model: the mechanics, on a cheap budget.
 
-The quality checks of the issue (actions within 10 cm, no pops, skating) need the full refinement budget;
-``benchmarks/bench_scene.py`` measures them and the issue note reports the figures.
+The quality checks (actions within 10 cm, no pops, skating) need the full refinement budget;
+``benchmarks/bench_scene.py`` runs them, and docs/experiments.md ("Chaining through a scene") keeps the figures.
 """
 import numpy as np
 import pytest
@@ -22,6 +22,7 @@ def chained():
     return plan, chain(model, plan, cfg, q=10, j=20, progress=False)
 
 
+@pytest.mark.slow
 def test_chain_layout_and_splice(chained):
     plan, res = chained
     q, j = 10, 20
@@ -40,6 +41,7 @@ def test_chain_layout_and_splice(chained):
         np.testing.assert_allclose(tr["target"][-q:], nxt["joints"][:q])
 
 
+@pytest.mark.slow
 def test_segments_start_where_the_plan_says(chained):
     plan, res = chained
     for seg, info in zip(plan.segments, res.segments):
@@ -49,6 +51,7 @@ def test_segments_start_where_the_plan_says(chained):
         assert abs(canon[0, 0, 0]) < 1e-4 and abs(canon[0, 0, 2]) < 1e-4
 
 
+@pytest.mark.slow
 def test_report_measures_the_checks(chained):
     plan, res = chained
     rep = res.report(plan)

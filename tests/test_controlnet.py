@@ -142,6 +142,7 @@ def test_cycle_loss_is_zero_on_ground_truth_and_measures_metres():
     assert x.grad.abs().sum() > 0 and x.grad[:, :, 67:].abs().sum() == 0  # T reads channels 0..66 only
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["spatial_nocycle", "spatial_cycle"])
 def test_spatial_smoke_recipes_train_and_sample(name, tmp_path):
     payload = recipes.train_recipe(name, "smoke", out=tmp_path / "s.pt", progress=False)
@@ -159,6 +160,7 @@ def test_spatial_smoke_recipes_train_and_sample(name, tmp_path):
         zoo.load("mdm_t2m").sample(["a person walks"], [40], steps=2, hint=hint[:1])
 
 
+@pytest.mark.slow
 def test_spatial_training_with_cubic_timesteps_and_protocol_hints():
     """``t_sampling="cubic"`` and ``hint_sampling="protocol"`` run in the loop and are recorded; a bad rule
     is refused before any work."""
@@ -174,6 +176,7 @@ def test_spatial_training_with_cubic_timesteps_and_protocol_hints():
         train(TrainConfig(**{**cfg.to_dict(), "hint_sampling": "dense"}), mcfg, progress=False)
 
 
+@pytest.mark.slow
 def test_train_base_trains_the_mdm_too_and_frozen_stays_bit_identical():
     """``train_base=True`` moves the MDM's weights with the branch's; the default leaves them exactly as
     loaded; asking for it without a base is refused by name."""

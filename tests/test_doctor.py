@@ -99,7 +99,7 @@ def test_the_readme_time_column_is_written_from_the_record(monkeypatch, tmp_path
     assert doctor.update_readme_times(readme) and not doctor.update_readme_times(readme)
     text = readme.read_text()
     assert "| `01_x` | 2.5 min / 21 s | a |" in text and "| `appendix_a_y` | - / - | b |" in text
-    assert "last recorded run (measured " in text and f") on a {os.cpu_count()}-core CPU." in text
+    assert "last recorded run (20" in text and f") on a {os.cpu_count()}-core CPU." in text
     assert doctor.readme_times(text) == text                                  # idempotent
 
 
@@ -116,3 +116,52 @@ def test_no_package_warning_on_the_project_environment():
     assert len(package_lines) >= 6, text
     assert not [line for line in package_lines if "⚠" in line or " ?" in line], text
     assert doctor._installed_version("pythreejs") != "?"
+
+
+def test_doctor_names_the_notebook_that_builds_the_dataset(monkeypatch, tmp_path):
+    """With no dataset built, doctor names the first notebook whose code builds it (``resolve_data``), and
+    ``make`` builds it before the full profile's notebooks."""
+    import re
+    import subprocess
+
+    from conftest import notebook_paths
+    from humous_lite.workshop.runner import notebook_key
+    builds = [p for p in notebook_paths() if re.search(r"resolve_data\(", "".join(
+        "".join(c["source"]) for c in json.loads(p.read_text())["cells"] if c["cell_type"] == "code"))]
+    assert builds and doctor.dataset_notebook() == notebook_key(builds[0])
+    monkeypatch.setattr(doctor, "REPO", tmp_path)           # a checkout with no data/ yet
+    text, _ = doctor.report(SPEED)
+    assert "⚠️ the notebooks' 2,000-motion dataset is not built yet" in text
+    assert f"otherwise notebook {notebook_key(builds[0])} builds it in the full profile" in text, text
+    plan = subprocess.run(["make", "-n", "-W", "pyproject.toml", "notebooks"], cwd=doctor.NOTEBOOKS.parent,
+                          capture_output=True, text=True, check=True).stdout.splitlines()
+    data = next(i for i, line in enumerate(plan) if "resolve_data('synthetic:2000:1')" in line)
+    run = next(i for i, line in enumerate(plan) if "humous notebooks --profile full" in line)
+    assert data < run, plan
+    smoke = subprocess.run(["make", "-n", "-W", "pyproject.toml", "notebooks", "PROFILE=smoke"], cwd=doctor.NOTEBOOKS.parent,
+                           capture_output=True, text=True, check=True).stdout
+    assert "resolve_data" not in smoke and "humous notebooks --profile smoke" in smoke   # the smoke profile uses the stub
+
+
+def test_doctor_warns_of_nothing_on_the_project_environment():
+    """The whole report, run as a laptop runs it (its own process, torch's default threads), at the recorded
+    speed: not one ⚠️ or ❌, except a warning whose cause this test finds true on its own."""
+    import platform
+    import subprocess
+    import sys
+    recorded = json.loads(doctor.TIMINGS.read_text())
+    speed = {k: recorded[k] for k in ("sample_seconds", "matmul_gflops")}
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    code = f"from humous_lite.workshop.doctor import report; print(report({speed!r})[0])"
+    text = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True,
+                          timeout=300).stdout
+    true_causes = []
+    if not sorted((doctor.REPO / "data").glob("synthetic-v*-n2000-s1")):
+        true_causes.append("dataset is not built yet")
+    if platform.python_version_tuple()[:2] != ("3", "11"):
+        true_causes.append(f"Python {platform.python_version()}")
+    if (os.cpu_count() or 1) < 2:
+        true_causes.append("threads")
+    flagged = [line for line in text.splitlines() if line.startswith(("⚠", "❌"))]
+    assert [line for line in flagged if not any(c in line for c in true_causes)] == [], text
+    assert text.rstrip().endswith("ready") and "recommended profile: full" in text, text

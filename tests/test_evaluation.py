@@ -3,6 +3,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from humous_lite import evaluation as ev
 from humous_lite.metrics import r_precision
@@ -57,6 +58,7 @@ def test_all_is_the_mean_of_the_single_joint_rows_with_a_stratified_interval():
     assert 0.02 < d["detectable"] < 0.2  # about 2.8 x 0.1 / sqrt(30)
 
 
+@pytest.mark.slow
 def test_the_bootstrap_is_widened_for_small_cells_to_the_analytic_standard_error():
     """Five cases per cell: the plain stratified bootstrap spreads a row's mean by sqrt(4/5) of its standard
     error; the widened one matches the analytic sqrt(sum_h s_h^2 / n_h) / H (s_h with n_h - 1)."""
@@ -96,8 +98,12 @@ def test_verdicts():
 def test_bad_arguments():
     with pytest.raises(ValueError, match="profile: expected one of"):
         ev.evaluate("huge")
-    with pytest.raises(ValueError, match="device: only 'cpu'"):
-        ev.evaluate("smoke", device="cuda")
+    for device in ("tpu", "meta", "cuda:x", ""):
+        with pytest.raises(ValueError, match=rf"^device: expected cpu, cuda, cuda:N or mps, got {device!r}"):
+            ev.evaluate("smoke", device=device)
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match=r"^device: 'cuda' asked for, but this machine has no CUDA device"):
+            ev.evaluate("smoke", device="cuda")
     from dataclasses import replace
     smoke = ev.PROFILES["smoke"]
     with pytest.raises(ValueError, match=r"profile.refine.early_stop_tol: expected 0 in an evaluation .*got 0.01"):
@@ -168,6 +174,7 @@ def test_reproduce_scheduler_connects_to_an_existing_cluster(monkeypatch):
                         "run_by": {"kind": "scheduler", "workers": 1, "scheduler": cluster.scheduler_address}}
 
 
+@pytest.mark.slow
 def test_the_cost_estimate_counts_what_is_left_to_make():
     """Sample-iterations = refined cases x iterations over the chunks still to make; minutes follow from the
     timed seconds per sample-iteration, and perfect scaling divides them by the workers."""
@@ -202,6 +209,7 @@ def smoke(tmp_path_factory):
     return out, ev.evaluate("smoke", out=out, progress=False)
 
 
+@pytest.mark.slow
 def test_smoke_run_writes_every_output(smoke):
     out, res = smoke
     for name in ("results.json", "table1.csv", "table2.csv", "tables.md", "error_vs_density.png", "skating_vs_error.png"):
@@ -222,6 +230,7 @@ def test_smoke_run_writes_every_output(smoke):
     assert all(np.isfinite(res["table2"][m]["avg_err"]["value"]) for m in res["table2"])
 
 
+@pytest.mark.slow
 def test_smoke_run_resumes_from_partial_results(smoke):
     out, res = smoke
     partial = sorted((out / "partial").glob("*.npz"))
@@ -241,6 +250,7 @@ def test_smoke_run_resumes_from_partial_results(smoke):
     assert a["value"] == pytest.approx(b["value"], abs=1e-5) and a["ci95"] == pytest.approx(b["ci95"], abs=1e-5)
 
 
+@pytest.mark.slow
 def test_a_two_worker_dask_cluster_gives_the_serial_results(smoke, tmp_path):
     """The chunks as tasks of a local 2-worker cluster (one thread each): the same motions and tables as the
     serial run, to float round-off (one thread and two reduce in different orders)."""
@@ -266,6 +276,7 @@ def test_a_two_worker_dask_cluster_gives_the_serial_results(smoke, tmp_path):
     assert [c["verdict"] for c in par["claims"]] == [c["verdict"] for c in res["claims"]]
 
 
+@pytest.mark.slow
 def test_every_departure_is_in_one_list_and_the_readme_states_each(smoke):
     """t_thre, the inversion's start, the foot term and Eq. 10's junction target in the package's list, the
     iteration count in the profile's; the README's block states all of them in those words."""

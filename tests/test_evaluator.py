@@ -32,6 +32,7 @@ def test_r_precision_of_real_motions(embedded):
     assert multimodal_distance(t, m) < multimodal_distance(t[np.roll(np.arange(len(t)), 1)], m)
 
 
+@pytest.mark.slow
 def test_fid_near_zero_for_real_and_growing_with_noise(embedded):
     """Two halves of the real test set are close; jitter on the joints (features recomputed, as for any
     generated motion) moves the set away, more with more jitter. Per-frame noise on the *features* barely

@@ -25,7 +25,7 @@ def test_a_block_is_rewritten_from_its_record_and_prose_is_kept(tmp_path):
     text = doc.read_text()
     assert text.startswith("Prose before.\n") and text.endswith("Prose after.\n") and "99 ms" not in text
     assert "| open 200x200 | 0% | 12 | 20 | 281.4 |" in text
-    assert "Command: `python benchmarks/bench_scene.py --astar-only` (measured 2000-01-01;" in text
+    assert "Command: `python benchmarks/bench_scene.py --astar-only` (run 2000-01-01;" in text
 
 
 def test_a_record_without_a_renderer_or_a_file_is_refused(tmp_path):

@@ -110,3 +110,16 @@ def test_sampling_with_foot_guidance_is_seeded_and_plants_the_feet():
     assert s(a) <= s(plain)
     with pytest.raises(ValueError, match="foot_guidance"):
         model.sample(caps, lengths, steps=2, foot_guidance={"strength": 0.3})
+
+
+@pytest.mark.parametrize("sigma,n", [(2.0, 40), (0.7, 9), (3.0, 5)])
+def test_the_devices_low_pass_is_scipys(sigma, n):
+    """Off the CPU the low-pass runs in torch (no read-back per iteration); it is scipy's filter."""
+    from scipy.ndimage import gaussian_filter1d
+
+    from humous_lite.sampling.foot_guidance import gaussian_nearest
+    x = torch.randn(3, n, 7, generator=torch.Generator().manual_seed(0))
+    want = torch.as_tensor(gaussian_filter1d(x.numpy(), sigma, axis=1, mode="nearest"))
+    got = gaussian_nearest(x, sigma)
+    assert got.dtype == x.dtype and torch.allclose(got, want, atol=1e-6), float((got - want).abs().max())
+    assert gaussian_nearest(x.to("meta"), sigma).device.type == "meta"

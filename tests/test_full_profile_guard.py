@@ -65,6 +65,7 @@ def test_a_pass_is_kept_only_while_its_code_and_its_checkpoints_are_unchanged(mo
     assert not full_check.record(ok[:1]) and len(full_check.stale()) == len(ok) - 1
 
 
+@pytest.mark.slow
 def test_guarded_notebooks_pass_in_the_full_profile(tmp_path):
     changed = full_check.stale()
     if not changed:

@@ -140,7 +140,7 @@ ROWS = [
     ("reproduce", "--data", IS_FILE, "reproduce --profile smoke --data {file}", "which is a file"),
     ("reproduce", "--data", EMPTY, "reproduce --profile smoke --data {empty}", "lacks Mean.npy"),
     ("reproduce", "--data", EMPTY, "reproduce --profile smoke --data ''", "got ''"),
-    ("reproduce", "--device", UNKNOWN, "reproduce --profile smoke --device cuda", "expected 'cpu'"),
+    ("reproduce", "--device", UNKNOWN, "reproduce --profile smoke --device tpu", "expected cpu, cuda, cuda:N or mps, got 'tpu'"),
     ("reproduce", "--out", UNDER_FILE, "reproduce --profile smoke --out {file}/r", "under the file"),
     ("reproduce", "--out", IS_FILE, "reproduce --profile smoke --out {file}", "which is a file"),
     ("reproduce", "--out", EMPTY, "reproduce --profile smoke --out ''", "expected a folder path, got ''"),

@@ -51,6 +51,7 @@ def handout(tmp_path_factory):
     return write_handouts(tmp_path_factory.mktemp("handout") / "h")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("nb", notebook_paths(), ids=lambda p: p.stem)
 def test_every_student_copy_runs_and_says_not_attempted(nb, handout, tmp_path):
     """CI's other half: the instructor copies are the notebooks themselves (test_notebooks runs them and
@@ -82,12 +83,26 @@ def test_nothing_is_overwritten(tmp_path):
 
 
 def test_the_student_copy_is_what_nbgrader_itself_produces(handout):
-    """Conformance: the same notebook through nbgrader's ClearSolutions (and nbconvert's ClearOutput) directly."""
+    """Conformance: the same notebook through nbgrader's ClearSolutions and LockCells (and nbconvert's
+    ClearOutput) directly."""
     from nbconvert.preprocessors import ClearOutputPreprocessor
-    from nbgrader.preprocessors import ClearSolutions
+    from nbgrader.preprocessors import ClearSolutions, LockCells
     for src, student in zip(notebook_paths(), handout["student"]):
         nb = nbformat.read(str(src), as_version=4)
         nb, res = ClearOutputPreprocessor().preprocess(nb, {})
-        nb, _ = ClearSolutions().preprocess(nb, res)
+        nb, res = ClearSolutions().preprocess(nb, res)
+        nb, _ = LockCells().preprocess(nb, res)
         ours = nbformat.read(str(student), as_version=4)
         assert [c.source for c in ours.cells] == [c.source for c in nb.cells], student.name
+        assert [c.metadata for c in ours.cells] == [c.metadata for c in nb.cells], student.name
+
+
+def test_the_student_copy_locks_its_self_checks(handout):
+    """The graded cells cannot be edited or deleted in JupyterLab; the cells the students write in stay editable."""
+    for student in handout["student"]:
+        cells = nbformat.read(str(student), as_version=4).cells
+        checks = [c for c in cells if c.metadata.get("nbgrader", {}).get("grade")]
+        assert checks and all(c.metadata.get("editable") is False and c.metadata.get("deletable") is False
+                              for c in checks), student.name
+        answers = [c for c in cells if c.metadata.get("nbgrader", {}).get("solution")]
+        assert answers and all(c.metadata.get("editable", True) for c in answers), student.name

@@ -19,6 +19,7 @@ def pages(executed_notebooks, tmp_path_factory):
     return export_html([executed_notebooks["00_motion_representation"]], out)
 
 
+@pytest.mark.slow
 def test_pages_load_widgets_locally(pages):
     html = pages[0].read_text()
     remote = set(re.findall(r'(?:src|href)="(https?://[^"]+)"', html)) | set(re.findall(r"'(https?://[^']+\.m?js)'", html))
@@ -29,6 +30,7 @@ def test_pages_load_widgets_locally(pages):
         assert (widgets / f).is_file(), f
 
 
+@pytest.mark.slow
 def test_export_refuses_a_folder_it_did_not_write(tmp_path, executed_notebooks):
     (tmp_path / "notes.txt").write_text("mine")
     with pytest.raises(FileExistsError, match="was not written by `humous export-html`"):
@@ -37,6 +39,7 @@ def test_export_refuses_a_folder_it_did_not_write(tmp_path, executed_notebooks):
         export_html([tmp_path / "absent.ipynb"], tmp_path / "new")
 
 
+@pytest.mark.slow
 @pytest.mark.browser
 def test_the_player_plays_offline_in_chromium(pages):
     from test_browser import CHROMIUM, FLAGS

@@ -46,6 +46,7 @@ def test_cleanliness_check_can_fail(tmp_path):
         test_clean_and_parameterised(path)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("nb", NBS, ids=lambda p: p.stem)
 def test_smoke_run(nb, executed_notebooks):
     out = nbformat.read(executed_notebooks[nb.stem], as_version=4)
@@ -57,6 +58,7 @@ def test_smoke_run(nb, executed_notebooks):
     assert injected and "PROFILE = \"smoke\"" in injected[0].source
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("nb", NBS, ids=lambda p: p.stem)
 def test_every_self_check_passes_in_the_instructor_copy(nb, executed_notebooks):
     """The notebooks carry their solutions (the instructor copy): every self-check must say it matched."""

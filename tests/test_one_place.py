@@ -10,7 +10,7 @@ BENCHMARKS = PACKAGE.parent / "benchmarks"  # their shared harness counts: an id
 IDEAS = ("FPS", "CONTACT_JOINTS", "TOE_JOINTS", "CONTROLLABLE_JOINTS", "JOINT_NAMES", "FEATURE_BLOCKS", "CONTACT_THRESHOLD",
          "CHAIN_COLORS", "METHODS", "TABLE1", "warmup_cosine", "foot_contact_loss", "planted_labels", "with_guidance",
          "gradient_steps", "guided", "resolve_data", "atomic_path", "atomic_paths", "write_text", "TextToMotion",
-         "model_from_checkpoint", "load_checkpoint", "save_checkpoint", "bootstrap_ci", "test_batch", "REPO", "PACKAGE", "CFG_SCALE", "machine",
+         "model_from_checkpoint", "load_checkpoint", "save_checkpoint", "bootstrap_ci", "test_batch", "REPO", "PACKAGE", "CFG_SCALE", "machine", "as_device",
          "matmul_gflops")
 
 

@@ -66,6 +66,7 @@ def _cfg(**kw):
     return TrainConfig(**{**base, **kw})
 
 
+@pytest.mark.slow
 def test_fine_tuning_the_filter_moves_only_the_filter(tmp_path):
     train(_cfg(), SMALL, out=tmp_path / "base.pt", progress=False)
     start = zoo.load(path=tmp_path / "base.pt")
@@ -83,6 +84,7 @@ def test_fine_tuning_the_filter_moves_only_the_filter(tmp_path):
         train(_cfg(init=str(tmp_path / "base.pt"), train_only="nothing"), FILTERED, progress=False)
 
 
+@pytest.mark.slow
 def test_the_shipped_recipe_fine_tunes_the_shipped_base(tmp_path):
     """``recipes.train_recipe("mdm_t2m", "smoke")`` starts from the shipped transformer (``mdm_t2m_base``): after 30
     steps its weights are near those (a fresh initialisation is nowhere near), the filter has opened, and

@@ -65,3 +65,27 @@ def test_bad_input_and_fallback():
     matplotlib.use("Agg")
     fig = show_motion(generate_motion(0, 4).joints, backend="mpl")
     assert len(fig.axes) == 2
+
+
+def test_the_hint_spheres_and_tracks_are_the_data():
+    """What notebook 04 shows: one pink sphere per hint entry, drawn beside each motion at the entry's position
+    (in the mask's order), and each motion's pelvis track is that motion's pelvis, both shifted by its layout offset."""
+    a, b = generate_motion(0, 5).joints, generate_motion(0, 6).joints
+    L = min(len(a), len(b))
+    a, b = a[:L], b[:L]
+    rng = np.random.default_rng(3)
+    mask = np.zeros((L, 22), dtype=bool)
+    mask[rng.choice(L, 4, replace=False), 0] = True
+    mask[rng.choice(L, 2, replace=False), 21] = True
+    hint = (b + 0.1, mask)                   # a hint away from both motions, so a sphere on a joint would show
+    _, parts = build_player({"first": a, "second": b}, hints=[hint, hint], strip=False)
+    spheres = np.array([o.position for o in parts["scene"].children
+                        if getattr(getattr(o, "geometry", None), "radius", None) == 0.05])
+    k = int(mask.sum())
+    assert len(spheres) == 2 * k
+    for m, motion in enumerate((a, b)):
+        off = parts["offsets"][m]
+        np.testing.assert_allclose(spheres[m * k:(m + 1) * k] - off, hint[0][mask], atol=1e-5)
+        track = next(t for t in parts["tracks"] if t.name == f"m{m}_j0.position")
+        np.testing.assert_allclose(np.asarray(track.values).reshape(-1, 3)[:L] - off, motion[:, 0], atol=1e-5)
+    assert not np.allclose(parts["offsets"][0], parts["offsets"][1])   # the motions stand apart

@@ -246,3 +246,46 @@ def test_planted_labels_carry_no_gradient():
     assert float(joints.grad.abs().sum()) > 0
     assert planted_labels(torch.full((1, 2, 263), 1.7))[0, :, 0].tolist() == [1.0, 1.0]   # clamped to [0, 1]
     assert planted_labels(torch.full((1, 2, 263), -0.3))[0, :, 0].tolist() == [0.0, 0.0]
+
+
+def test_refine_is_refine_step_in_a_loop():
+    """With nothing to stop early, ``refine()`` adds only bookkeeping around :func:`refine_step`: the
+    same iterations by hand give the same noise, bit for bit (the foot term and L_reg included)."""
+    import dataclasses
+
+    from humous_lite.sampling.refine import refine_step
+    from humous_lite.sampling.setup import prepare
+    model = zoo.load("spatial_cycle")
+    n = 24
+    j = torch.zeros(2, n, 22, 3)
+    j[:, :, 0, 1] = 0.9
+    j[:, :, 0, 2] = torch.linspace(0, 1.0, n)
+    caps, lengths = ["a person walks forward", "a person turns"], torch.tensor([24, 17])
+    h = make_hints(j, lengths, joint=0, density=2, generator=torch.Generator().manual_seed(0))
+    cfg = dataclasses.replace(RefineConfig(steps=3, lr=0.1), warmup=1, ddim_steps=3, stop_below=0.0, init="random")
+    res = refine(model, caps, lengths, h, cfg, progress=False)
+    s = prepare(model, caps, lengths, h, steps=cfg.ddim_steps, cfg_scale=cfg.cfg_scale, seed=cfg.seed)
+    z = s.x_T.clone().requires_grad_(True)
+    opt, gen = torch.optim.Adam([z], lr=cfg.lr), torch.Generator().manual_seed(cfg.seed + 1)
+    for p in model.model.parameters():
+        p.requires_grad_(False)
+    try:
+        rewards = [refine_step(model, z, opt, it, s.denoiser, s.scheduler, s.hint, s.lengths, s.mask, cfg, gen)[0].tolist()
+                   for it in range(cfg.steps)]
+    finally:
+        for p in model.model.parameters():
+            p.requires_grad_(True)
+    assert torch.equal(res.z, z.detach()) and torch.equal(res.z_init, s.x_T)
+    assert [h_["reward"] for h_ in res.history] == rewards
+
+
+def test_refine_config_keeps_its_field_names_and_order():
+    """Callers build it by keyword and ``dataclasses.replace`` it; its ``to_dict`` order is written into the
+    evaluation's results.json, so a regrouping must not reorder it."""
+    import dataclasses
+    cfg = dataclasses.replace(RefineConfig(steps=3, lr=0.2), steps=5)
+    assert (cfg.steps, cfg.lr) == (5, 0.2)
+    assert list(cfg.to_dict()) == [
+        "steps", "ddim_steps", "lr", "warmup", "gamma", "regularizer", "init", "init_text", "init_cfg_scale", "cfg_scale",
+        "reward", "normalize_grad", "checkpointing", "num_permutations", "block", "early_stop_tol", "early_stop_every",
+        "stop_below", "inversion_steps", "skate_weight", "inversion_first_step", "seed"]

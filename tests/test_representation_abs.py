@@ -102,6 +102,7 @@ def abs_pair(tmp_path_factory):
     return d, spatial
 
 
+@pytest.mark.slow
 def test_absolute_models_train_and_sample(abs_pair):
     d, _ = abs_pair
     t2m, sp = zoo.load(path=d / "t2m.pt"), zoo.load(path=d / "sp.pt")
@@ -116,6 +117,7 @@ def test_absolute_models_train_and_sample(abs_pair):
     assert jh.shape == (2, 40, 22, 3) and torch.isfinite(jh).all()
 
 
+@pytest.mark.slow
 def test_absolute_training_resumes_exactly(abs_pair, tmp_path):
     d, spatial = abs_pair
     full = train(spatial, out=tmp_path / "a.pt", progress=False)
@@ -125,6 +127,7 @@ def test_absolute_training_resumes_exactly(abs_pair, tmp_path):
         assert torch.equal(v, resumed["model"][k]), k
 
 
+@pytest.mark.slow
 def test_representation_mismatches_are_refused(abs_pair):
     d, spatial = abs_pair
     with pytest.raises(CheckpointMismatch, match=r"base: .* predicts the 'absolute' representation, but representation='humanml3d'"):

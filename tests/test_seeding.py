@@ -71,6 +71,7 @@ def test_spatial_sample_and_guidance_are_batch_independent(spatial):
         assert torch.allclose(galone[0], gbatch[i, :m], atol=ATOL), (i, float((galone[0] - gbatch[i, :m]).abs().max()))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", TABLE1 + TABLE2[:-1] + LEARNING)
 def test_every_method_gives_a_case_the_same_motion_alone_or_in_a_mixed_batch(method):
     """Nothing couples the samples of a batch: not the noise, OmniControl's scale, the regularisers' draws,
@@ -88,6 +89,7 @@ def test_every_method_gives_a_case_the_same_motion_alone_or_in_a_mixed_batch(met
         assert gap < ATOL, (method, i, gap)
 
 
+@pytest.mark.slow
 def test_the_mixed_batch_stops_one_case_early_in_every_refining_method():
     """The premise of the test above: at its 0.4 m threshold each refining method freezes at least one of the
     three cases after the first iteration while another goes on, so per-sample stopping is compared too."""
@@ -107,3 +109,46 @@ def test_the_mixed_batch_stops_one_case_early_in_every_refining_method():
         z = initial_noise(model, CAPTIONS, lengths, hint, c, spatial, x_T=x_T)
         active = [h["active"] for h in refine(model, CAPTIONS, lengths, hint, c, spatial=spatial, z_init=z, progress=False).history]
         assert active[0] == 3 and 1 <= min(active[1:]) < 3, (method, active)
+
+
+def test_the_sampling_set_up_draws_each_captions_noise_and_slices_the_hint():
+    from humous_lite.sampling.setup import prepare
+    from humous_lite.seeding import generators
+    model = zoo.load("spatial_cycle")
+    lengths = torch.tensor(LENGTHS)
+    h = _hints(LENGTHS, [2, 5, 1])
+    wide = Hint(torch.cat([h.positions, torch.zeros(3, 8, 22, 3)], 1), torch.cat([h.mask, torch.zeros(3, 8, 22, dtype=torch.bool)], 1))
+    s = prepare(model, CAPTIONS, lengths, wide, steps=4, seed=7)
+    n = max(LENGTHS)
+    assert torch.equal(s.mask, torch.arange(n)[None] < lengths[:, None])
+    assert s.hint.positions.shape == (3, n, 22, 3) and torch.equal(s.hint.mask, h.mask)
+    assert torch.equal(s.x_T, randn_tensor((3, n, 263), generators(7, 3), lengths))
+    assert s.scheduler.num_inference_steps == 4 and s.text.shape[0] == 3
+    alone = prepare(model, CAPTIONS[1:2], lengths[1:2], wide[1:2], steps=4, seed=sample_seeds(7, 3)[1:2])
+    assert torch.equal(alone.x_T[0], s.x_T[1, :LENGTHS[1]])
+    # the sampler runs what the set-up built: its x_T, given back, gives the same motion
+    a = model.sample(CAPTIONS, lengths, steps=2, seed=7, hint=wide)[1]
+    b = model.sample(CAPTIONS, lengths, steps=2, seed=0, x_T=s.x_T, hint=wide)[1]
+    assert torch.equal(a, b)
+
+
+def test_the_sampling_set_up_is_written_once():
+    """The samplers' frame mask and the default CFG scale are made in one place (``sampling/setup.py``)."""
+    import inspect
+    import re
+    from pathlib import Path
+
+    import humous_lite
+    from humous_lite.sampling.omnicontrol import guided_ddim_sample as omni
+    from humous_lite.sampling.pipeline import TextToMotion
+    from humous_lite.sampling.setup import CFG_SCALE
+    root = Path(humous_lite.__file__).parent
+    mask_line = re.compile(r"torch\.arange\(n\b[^)]*\)\[None\] < lengths")
+    bench = Path(__file__).parents[1] / "benchmarks"
+    files = sorted((root / "sampling").glob("*.py")) + sorted(bench.glob("*.py"))
+    where = [p.name for p in files if mask_line.search(p.read_text())]
+    assert where == ["setup.py"], where
+    for f in (TextToMotion.sample, omni):
+        assert inspect.signature(f).parameters["cfg_scale"].default is CFG_SCALE
+    assert RefineConfig().cfg_scale is CFG_SCALE
+    assert not [p.name for p in bench.glob("*.py") if re.search(r"default=2\.5\b", p.read_text())]

@@ -1,5 +1,8 @@
 """MDM, training loop, checkpoints and the zoo."""
 
+import re
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -75,6 +78,7 @@ def _cfg(**kw):
     return TrainConfig(**{**base, **kw})
 
 
+@pytest.mark.slow
 def test_resume_is_exact(tmp_path):
     straight = train(_cfg(), SMALL, progress=False)
     train(_cfg(), SMALL, out=tmp_path / "c.pt", progress=False, stop_after=4)
@@ -108,6 +112,7 @@ def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.pt", "c.pt.sha256"]
 
 
+@pytest.mark.slow
 def test_smoke_recipe_loss_falls(tmp_path):
     payload = recipes.train_recipe("mdm_t2m_base", "smoke", out=tmp_path / "smoke.pt", progress=False)
     losses = [h["loss"] for h in payload["history"]]
@@ -168,6 +173,7 @@ def test_timestep_sampling_uniform_is_the_old_rule_and_cubic_favours_high_noise(
 
 
 
+@pytest.mark.slow
 def test_text_noise_is_checked_and_changes_only_what_it_should(tmp_path):
     """Embedding noise: refused when negative; when on, training moves differently; the clean recipe is untouched."""
     from humous_lite.weights import recipes
@@ -178,3 +184,72 @@ def test_text_noise_is_checked_and_changes_only_what_it_should(tmp_path):
     runs = [train(TrainConfig(**{**short, "text_noise": s}), mcfg, out=tmp_path / f"{s}.pt", progress=False) for s in (0.0, 0.0, 0.5)]
     loss = [[h["loss"] for h in r["history"]] for r in runs]
     assert loss[0] == loss[1] and loss[0] != loss[2]
+
+
+def test_every_recipe_has_a_paper_profile_at_mdm_and_omnicontrols_scale():
+    """The paper profile: MDM's transformer (512 wide, 8 layers, 4 heads, 1024 feed-forward) and budgets
+    (MDM 600k steps of 64 at 1e-4; OmniControl's branch 400k of 64 at 1e-5), on a HumanML3D folder that
+    must be given. Checked, not trained."""
+    from humous_lite.models.mdm import MDM
+    for name in recipes.RECIPES:
+        cfg, mcfg = recipes.recipe(name, "paper", data=stub_path())
+        full_cfg, full_mcfg = recipes.recipe(name, "full")
+        assert (mcfg.d_model, mcfg.num_layers, mcfg.num_heads, mcfg.ff_size, mcfg.dropout, mcfg.cond_drop_prob) == \
+            (512, 8, 4, 1024, 0.1, 0.1), name
+        assert (mcfg.output_filter, mcfg.feature_dim) == (full_mcfg.output_filter, full_mcfg.feature_dim), name
+        assert cfg.batch_size == 64 and cfg.data == str(stub_path()), name
+        if cfg.base:
+            assert (cfg.steps, cfg.lr) == (400_000, 1e-5), name
+        else:
+            assert cfg.lr == 1e-4 and cfg.steps == recipes.PAPER_STAGE_STEPS.get(name, 600_000), name
+        # the method stays the shipped recipe's: only size, budget and data change
+        same = {k for k in TrainConfig().to_dict() if k not in ("data", "steps", "batch_size", "lr", "warmup", "ema_decay",
+                                                                "weight_decay", "log_every", "schedule")}
+        assert {k: cfg.to_dict()[k] for k in same} == {k: full_cfg.to_dict()[k] for k in same}, name
+        with pytest.raises(ValueError, match=r"^data: expected the HumanML3D folder"):
+            recipes.recipe(name, "paper")
+    size = MDM(recipes.recipe("mdm_t2m_base", "paper", data=stub_path())[1]).num_parameters()
+    assert 15e6 < size < 25e6, size  # MDM's denoiser without its text encoder: about 18M parameters
+
+
+def _stub_copy(tmp_path, name="hml"):
+    import shutil
+    return Path(shutil.copytree(stub_path(), tmp_path / name))
+
+
+@pytest.mark.parametrize("case", ["nproc0", "no_mean", "width", "clip_width", "device", "nproc3", "paper", "steps",
+                                  "evaluator", "synthetic"])
+def test_zoo_train_refuses_bad_input_in_one_line_before_any_work(case, tmp_path, capsys, monkeypatch):
+    import numpy as np
+    from humous_lite import cli
+    monkeypatch.setattr(recipes, "_train_loop", lambda *a, **k: pytest.fail("training started"))
+    args = ["zoo-train", "mdm_t2m_base", "--profile", "smoke", "--out", str(tmp_path / "x.pt")]
+    said = {"nproc0": (["--nproc", "0"], "--nproc: expected an integer >= 1, got 0"),
+            "device": (["--device", "tpu"], "--device: expected cpu, cuda, cuda:N, mps or meta, got 'tpu'"),
+            "nproc3": (["--nproc", "3"], "--nproc: expected a divisor of the batch size 16"),
+            "steps": (["--steps", "0"], "--steps: expected an integer >= 1, got 0"),
+            "synthetic": (["--data", "synthetic:0:1"], "--data: expected a HumanML3D folder or 'synthetic:<num motions >= 1>")}
+    if case in said:
+        extra, message = said[case]
+    elif case == "paper":
+        args[3], extra, message = "paper", [], "--data: expected the HumanML3D folder to train 'mdm_t2m_base' on"
+    elif case == "evaluator":
+        args = ["zoo-train", "evaluator", "--profile", "smoke"]
+        extra, message = ["--data", str(stub_path())], "--data: expected only for a checkpoint's recipe"
+    else:
+        folder = _stub_copy(tmp_path)
+        if case == "no_mean":
+            (folder / "Mean.npy").unlink()
+            message = "--data: expected a HumanML3D folder with Mean.npy, Std.npy"
+        elif case == "width":
+            np.save(folder / "Mean.npy", np.zeros(250, np.float32))
+            message = r"--data: expected a HumanML3D folder whose Mean.npy and Std.npy .*expected shape \(263,\), got \(250,\)"
+        else:
+            first = (folder / "train.txt").read_text().split()[0]
+            np.save(folder / "new_joint_vecs" / f"{first}.npy", np.zeros((60, 251), np.float32))
+            message = rf"--data: expected a HumanML3D folder of 263-wide features, .*{first}.npy has shape \(60, 251\)"
+        extra = ["--data", str(folder)]
+    assert cli.main(args + extra) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and re.search(message, err), err
+    assert not (tmp_path / "x.pt").exists()

@@ -1,23 +1,16 @@
 """Spatial control signals c_s: global joint positions at chosen frames, with a mask (paper Sec. 3.2).
 
-A hint is ``positions (B, N, 22, 3)`` in metres, in the canonical frame of the motion (frame 0's pelvis at
-the xz origin, facing +Z, as T returns it), plus ``mask (B, N, 22)``, True where a joint is constrained.
-Positions are zero wherever the mask is off. That is OmniControl's convention, and it is what makes the
-paper's Eq. 4 consistent: Eq. 4 compares ``m_s * T(x)`` with an unmasked ``c_s``, which is only right when
-``c_s`` is itself zero off the mask. The cycle loss and the control metrics mask both sides anyway.
-
-The paper says c_s lives in R^{N x D} "aligned with" the 263-d features, but also that it holds global 3-D
-coordinates as in OmniControl. We follow OmniControl: the network sees ``22 x 3 = 66`` numbers per frame,
-normalised with per joint-axis statistics of global positions on the training set
+A hint is ``positions (B, N, 22, 3)`` in metres, in the motion's canonical frame (frame 0's pelvis at the
+xz origin, facing +Z, as T returns it), plus ``mask (B, N, 22)``, True where a joint is constrained.
+Positions are zero off the mask (OmniControl's convention), which is what makes Eq. 4, comparing
+``m_s * T(x)`` with an unmasked ``c_s``, consistent.
+Where the paper is loose (c_s "aligned with" the 263-d features, yet global 3-D coordinates): we follow
+OmniControl; the network sees 22 x 3 = 66 numbers per frame, normalised per joint-axis on the training set
 (:class:`HintNormalizer`), and the 22 mask bits.
-
-Sampling (OmniControl's evaluation protocol):
-
-- controllable joints pelvis 0, left foot 10, right foot 11, head 15, left wrist 20, right wrist 21;
-- ``density`` 1, 2 or 5: that many keyframes; 25 or 100: ``int(L * density / 100)`` keyframes (percent
-  of the real length L), drawn uniformly without replacement within the real length, never in padding;
-- ``joint="all"``: the six controllable joints together at the same keyframes;
-- training hints: one random controllable joint per sample with K uniform on 1..L-1 keyframes.
+Sampling (OmniControl's protocol): joints pelvis 0, left foot 10, right foot 11, head 15, left wrist 20,
+right wrist 21, or ``"all"`` six at the same keyframes; ``density`` 1, 2 or 5 keyframes, or 25 / 100
+percent of the real length L (``int(L * density / 100)``), drawn without replacement, never in padding;
+training hints: one random controllable joint per sample with K uniform on 1..L-1 keyframes.
 """
 from __future__ import annotations
 

@@ -290,6 +290,13 @@ def _load_npy(path: Path) -> np.ndarray:
     return arr
 
 
+def load_features(path: Path) -> np.ndarray:
+    """A clip's feature array ``(frames, width)`` from ``new_joint_vecs/<id>.npy`` (refused by name when unreadable)."""
+    if not Path(path).is_file():
+        raise DatasetFormatError(f"{path}: not found")
+    return _load_npy(Path(path))
+
+
 def read_split(root, split: str) -> list[str]:
     root = Path(root)
     path = root / f"{split}.txt"

@@ -10,6 +10,8 @@ import re
 from pathlib import Path
 
 from ..paths import REPO
+from ..representation import FEATURE_DIM
+from .humanml3d import DatasetFormatError, load_features, load_mean_std, read_split
 from .synthetic import GENERATOR_VERSION, build_dataset
 
 SYNTHETIC = re.compile(r"synthetic:(\d+):(\d+)")
@@ -52,6 +54,29 @@ def check_data(spec, name: str = "data", split: str | None = None) -> str:
             raise FileNotFoundError(f"{name}: expected a HumanML3D folder with {', '.join(NEEDED)} and {split}.txt, "
                                     f"got {text!r}, which lacks {', '.join(lacking)}")
     return spec
+
+
+def check_training_folder(spec, name: str = "data") -> Path | str:
+    """``spec`` as data a model can be trained on: a well-formed synthetic spec (built on demand), or a
+    HumanML3D folder with ``train.txt``, ``Mean.npy`` / ``Std.npy`` of the feature width (the statistics that
+    normalise the motions) and clips of that width."""
+    if parse_synthetic(spec, name) is not None:
+        return _text(spec, name)
+    check_data(spec, name, split="train")
+    root = Path(_text(spec, name)).expanduser()
+    try:
+        load_mean_std(root)
+        first = read_split(root, "train")[:1]
+        if not first:
+            raise DatasetFormatError(f"{root / 'train.txt'}: lists no clip")
+        clip = load_features(root / "new_joint_vecs" / f"{first[0]}.npy")
+    except DatasetFormatError as e:
+        raise ValueError(f"{name}: expected a HumanML3D folder whose Mean.npy and Std.npy hold the motion statistics, "
+                         f"got {_text(spec, name)!r}: {e}") from None
+    if clip.ndim != 2 or clip.shape[1] != FEATURE_DIM:
+        raise ValueError(f"{name}: expected a HumanML3D folder of {FEATURE_DIM}-wide features, got {_text(spec, name)!r}, "
+                         f"whose new_joint_vecs/{first[0]}.npy has shape {clip.shape}")
+    return root
 
 
 def resolve_data(spec, cache_root: Path | None = None, name: str = "data") -> Path:

@@ -1,20 +1,16 @@
 """Synthetic "HumanML3D": procedural whole-body motions with captions, in HumanML3D's layout.
 
-The real HumanML3D cannot be shipped (AMASS licence), so the package makes its own data that is good
-enough for every effect of the paper to show: 20 fps clips of 2 to 10 s on HumanML3D's skeleton, with
-locomotion planned footstep by footstep (no foot sliding), and the actions the paper's figures use:
-walking and running along straight, curved, circular and zig-zag paths at several speeds, forwards,
-backwards and sideways; turning on the spot; spinning; jumping; sitting down and standing up;
-crouching; kicking; reaching for a target with either hand; waving; raising one or both arms; a
-simple dance; and combinations (walking while waving, walking with raised hands, one action after
-another).
+The real HumanML3D cannot be shipped (AMASS licence), so the package makes data good enough for every
+effect of the paper to show: 20 fps clips of 2 to 10 s on HumanML3D's skeleton, locomotion planned
+footstep by footstep (no foot sliding), and the actions the paper's figures use: walking and running along
+straight, curved, circular and zig-zag paths at several speeds, forwards, backwards and sideways; turning;
+spinning; jumping; sitting down and standing up; crouching; kicking; reaching with either hand; waving;
+raising one or both arms; a simple dance; and combinations (walking while waving, one action after another).
 
-Each motion gets three captions (paraphrases, like HumanML3D's several annotations per clip) and,
-when it chains two actions, a fourth that describes only the second one over its ``start#end``
-window, as HumanML3D does for sub-clips.
-
-``generate_motion(seed, index)`` is deterministic: every motion draws from its own generator seeded
-with ``(seed, index)``, so a dataset can be rebuilt, extended or generated in parallel.
+Each motion gets three captions (paraphrases, like HumanML3D's annotations) and, when it chains two
+actions, a fourth describing only the second over its ``start#end`` window, as HumanML3D does for sub-clips.
+``generate_motion(seed, index)`` is deterministic: every motion draws from its own generator seeded with
+``(seed, index)``, so a dataset can be rebuilt, extended or generated in parallel.
 """
 from __future__ import annotations
 

@@ -1,52 +1,18 @@
 """The paper's evaluation protocol (Sec. 4, Tables 1 and 2) on the synthetic test split, as one resumable run.
 
-Protocol (OmniControl's, which the paper adopts): test motions with their own captions and real lengths;
-a hint drawn from each motion's ground truth for one controlled-joint setting (pelvis, left foot, right
-foot, head, left wrist, right wrist, or all six at once) and one keyframe density (1, 2, 5 keyframes, 25 %
-or 100 % of the frames); every method generates from the same captions, lengths, hints and seeds (one
-per case, :mod:`humous_lite.seeding`: a case's starting noise does not depend on its chunk). The
-7 x 5 = 35 (joint, density) cells are filled by cycling through the cases, so each cell holds
-``samples_per_cell`` motions. Figures per method and joint are means over the densities (the paper: "we
-report the average performance over all density levels"); the "All" row is the mean of the six
-single-joint rows, as OmniControl's "All" row is (its 0.0404 m is the mean of its per-joint rows). All six
-joints at once is an extra row, beyond the paper. Every row has a bootstrap 95 % interval: its own cases
-resampled within each stratum of its average (density; joint and density for "All"). The claims are
-judged on "All", each with the smallest difference its sample could detect.
+    cases (caption, length, hint for one (joint, density) cell, seed) --every method--> motions (cached)
+          --metrics, shipped evaluator--> per-case rows --bootstrap within strata--> Table 1, Table 2, verdicts
 
-Metrics: control errors and foot skating from :mod:`humous_lite.metrics`; R-precision (top-3 unless said),
-diversity, multimodal distance and FID from the shipped evaluator (:func:`humous_lite.weights.zoo.load_evaluator`).
-R-precision is computed per sample so that it can be split by setting and bootstrapped: each generated
-motion is ranked against its caption together with 31 other motions of the same method's output, drawn
-at random ``rp_draws`` times; its expectation is Guo et al.'s batch-of-32 R-precision (each batch there is
-also one true motion and 31 others of the same set).
+Cells: 7 joint settings (six joints and all six at once) x 5 densities (1, 2, 5 keyframes, 25 %, 100 %);
+a figure is the mean over densities, "All" the mean of the six single-joint rows (OmniControl's reading).
+Each case has its own seed (:mod:`humous_lite.seeding`), so its noise does not depend on its chunk.
+R-precision is per sample (ranked against 31 other motions of the same method, ``rp_draws`` times), so it
+can be split by cell and bootstrapped; its expectation is Guo et al.'s batch-of-32 figure.
+Profiles (:data:`PROFILES`): ``smoke`` (tests), ``full`` (the README's tables), ``paper`` (the paper's budget).
+Where the paper is unclear (:data:`PAPER_TABLES`) and the full protocol: docs/protocol.md.
 
-Profiles (:data:`PROFILES`): ``smoke`` (a handful of samples, tiny budgets, for the tests); ``full`` (the
-README's tables: five motions per cell, test motions of at most 96 frames, 40 refinement iterations); ``paper`` (the paper's budget: every test motion once, cycling over the cells, real
-lengths uncut, 400 iterations through DDIM-10). Partial results are written after every chunk of every
-method (``<out>/partial/``), so an interrupted run resumes where it stopped.
-
-Where the paper is unclear or inconsistent (recorded in :data:`PAPER_TABLES`):
-
-- Table 1 has no head row although the protocol lists the head; this package reports it.
-- Table 2 does not say which setting it uses. Its "Full" row equals Table 1's "Ours, All" row in five of
-  six columns (foot skating differs: 0.0621 against 0.0561), so it is read as the "All" protocol: the
-  mean of the six single-joint rows, as here.
-- Sec. 4.1 says that initialisation and regularisation "increase foot-skate and slightly degrade the
-  quality of control". The paper's Table 2 agrees for the regulariser and contradicts it for the
-  initialisation (without it: control 0.0384 against 0.0371, skating 0.0662 against 0.0621); all four
-  statements are claims here.
-- Sec. 4.1 says the learning-part ablations use no refinement, but its "w/o cycle" row shares three of
-  its six columns with Table 1's "Ours, Pelvis" row (R-precision 0.724, diversity 9.72, trajectory error
-  0.0389; foot skating, location and average error differ), and "w/o spatial" shares three with
-  "OmniControl, Pelvis" (0.691, 9.545, 0.0571). Both readings are reported: Table 2 with refinement, and the learning part
-  alone (plain samples of the spatial models with and without the cycle loss, and of the text-only MDM).
-- Some entries look like typing errors: DNO's three pelvis/foot rows are identical, its right-hand
-  trajectory error 0.819 is ten times its neighbours, its "All" location error 0.0011 is ten times
-  smaller. The claims below use only the "All" rows and Table 2, which have none of these.
-
-The parts: :mod:`.protocol` (profiles, cases, the paper's figures and claims, departures),
-:mod:`.generation` (the cached generation of every method), :mod:`.statistics` (metrics, bootstrap
-intervals, verdicts) and :mod:`.reports` (files, plots, the README block); :func:`evaluate` runs them.
+The parts: :mod:`.protocol` (profiles, cases, the paper's figures and claims), :mod:`.generation` (the
+cached generation), :mod:`.statistics` (metrics, intervals, verdicts), :mod:`.reports` (files, README block).
 """
 from __future__ import annotations
 
@@ -58,7 +24,8 @@ import torch
 from tqdm.auto import tqdm
 
 from ..weights import zoo
-from .methods import METHODS
+from .cluster import check_device
+from .methods import METHODS, read_checkpoints, user_model
 from ..data.spec import check_data, resolve_data
 from ..metrics import frechet_distance, multimodal_distance, r_precision_per_sample  # noqa: F401 (re-exported)
 from .generation import GENERATING_CODE, PACKAGE, code_version, cost_estimate, generate_all, pending  # noqa: F401
@@ -78,10 +45,11 @@ __all__ = ["evaluate", "frechet_distance", "multimodal_distance", "r_precision_p
            "per_sample_metrics", "summarize", "verdict", "DETECTABLE_SE", "small_strata_factor"]
 
 
-def check_statistics(data: str, names=None) -> None:
+def check_statistics(data: str, names=None, checkpoints: dict | None = None) -> None:
     """Refuse a dataset whose Mean.npy / Std.npy are not the ones the checkpoints ``names`` (default: every
     checkpoint of the protocol's methods, and the evaluator) normalise with: their motions would be read on
-    another scale (``data``: a spec or a HumanML3D folder)."""
+    another scale (``data``: a spec or a HumanML3D folder). ``checkpoints``: the user's files that stand in
+    for some of them (:func:`~humous_lite.evaluation.methods.read_checkpoints`); a mismatch names the file."""
     root = resolve_data(data)
     for f in ("Mean.npy", "Std.npy"):
         if not (root / f).is_file():
@@ -89,17 +57,28 @@ def check_statistics(data: str, names=None) -> None:
     mean, std = np.load(root / "Mean.npy"), np.load(root / "Std.npy")
     if names is None:
         names = sorted({METHODS[m][0] for m in ALL_METHODS}) + ["evaluator"]
+    checkpoints = checkpoints or {}
     for name in names:
-        norm = (zoo.load_evaluator() if name == "evaluator" else zoo.load(name)).normalizer
+        user = checkpoints.get(name)
+        if user is not None:
+            norm = user_model(user).normalizer
+        else:
+            norm = (zoo.load_evaluator() if name == "evaluator" else zoo.load(name)).normalizer
         ref_mean, ref_std = np.asarray(norm.mean, dtype=np.float64), np.asarray(norm.std, dtype=np.float64)
+        who = f"checkpoints: {user.path} (for {name})" if user is not None else f"data: {root}: the checkpoint {name!r}"
         for f, got, want in (("Mean.npy", mean, ref_mean), ("Std.npy", std, ref_std)):
             if got.shape != want.shape:
-                raise ValueError(f"data: {root}'s {f} has shape {got.shape}; the checkpoint {name!r} expects {want.shape}")
+                raise ValueError(f"{who} expects statistics of shape {want.shape}; {root}'s {f} has shape {got.shape}")
         gap = max(float(np.abs(mean - ref_mean).max()), float(np.abs(std - ref_std).max()))
         if gap > 1e-4 * max(1.0, float(np.abs(ref_std).max())):
+            if user is not None:
+                raise ValueError(f"{who} was trained with a Mean / Std that differ from {root}'s Mean.npy / Std.npy "
+                                 f"(largest difference {gap:.3g}): it was trained on other data; evaluate on the data "
+                                 "it was trained on, or retrain it on this one")
             raise ValueError(f"data: {root}'s Mean.npy / Std.npy differ from those the checkpoint {name!r} was trained with "
                              f"(largest difference {gap:.3g}): its motions are on another scale; evaluate on the "
-                             "checkpoints' data, or retrain the checkpoints on this folder")
+                             "checkpoints' data, or retrain the checkpoints on this folder"
+                             + (f" and give it as {name}.pt in --checkpoints" if checkpoints else ""))
 
 
 def _run_by(client) -> dict:
@@ -114,22 +93,46 @@ def _run_by(client) -> dict:
             "scheduler": None if local else client.scheduler.address}
 
 
+def _outside(out: Path, spec, user: dict) -> None:
+    """Refuse an ``out`` that would write into the user's checkpoint folder (a folder given as ``checkpoints``,
+    or one holding a file given by name): that folder is read, never written."""
+    where = out.expanduser().resolve()
+    if isinstance(spec, (str, Path)) and user and "=" not in str(spec):
+        folder = Path(spec).expanduser().resolve()
+        if where == folder or folder in where.parents:
+            raise ValueError(f"out: expected a folder outside checkpoints {str(spec)!r} (it is read only), got {str(out)!r}")
+    for c in user.values():
+        if where == Path(c.path).expanduser().resolve().parent:
+            raise ValueError(f"out: expected a folder other than the one holding checkpoints {c.path!r} (read only), "
+                             f"got {str(out)!r}")
+
+
+def _provenance(names, checkpoints: dict) -> dict:
+    """Which file each checkpoint of the run came from, with its sha256 (the shipped ones' from the manifest)."""
+    shipped = zoo.manifest()
+    return {n: {"file": checkpoints[n].path, "sha256": checkpoints[n].sha256} if n in checkpoints
+            else {"file": "shipped", "sha256": shipped[n]["sha256"]} for n in names}
+
+
 def evaluate(profile: str | Profile = "full", out=None, data: str | None = None, progress: bool = True,
-             device: str = "cpu", client=None) -> dict:
+             device: str = "cpu", client=None, checkpoints=None, compile: bool = False) -> dict:
     """Run the protocol for ``profile`` and write its results under ``out`` (default ``results/<profile>``).
 
     ``data``: a split spec such as ``"synthetic:2000:1"`` or a HumanML3D folder (default: the spec the shipped
     evaluator and models were trained on); a folder whose Mean/Std are not the checkpoints' is refused
     (:func:`check_statistics`).
-    ``device``: only ``"cpu"`` for now (the samplers create their tensors on the CPU). ``client``: a
+    ``device``: where the methods generate (``"cpu"``, ``"cuda"``, ``"cuda:N"``, ``"mps"``; checked before any
+    work); the metrics run on the CPU. ``checkpoints``: a folder of ``<name>.pt`` or ``"NAME=PATH,..."``, the
+    user's models in place of the shipped ones (read once, never written; their statistics must match the
+    data's; their sha256 go into ``results["checkpoints"]``). ``compile``: the models through
+    ``torch.compile`` (off by default: ``benchmarks/bench_evaluation_speed.py --compile``). ``client``: a
     Dask ``distributed.Client`` whose workers generate the chunks (:func:`generate_all`); the default runs
     them here, one after another. Returns the results dict that is also written to ``results.json``."""
     if isinstance(profile, str):
         if profile not in PROFILES:
             raise ValueError(f"profile: expected one of {sorted(PROFILES)}, got {profile!r}")
         profile = PROFILES[profile]
-    if device != "cpu":
-        raise ValueError(f"device: only 'cpu' is supported (the samplers build their tensors on the CPU), got {device!r}")
+    device = check_device(device)
     if profile.refine.early_stop_tol > 0:  # it stops on the batch's mean reward: a case would depend on its chunk
         raise ValueError(f"profile.refine.early_stop_tol: expected 0 in an evaluation (per-sample stop_below "
                          f"keeps cases independent of their batch), got {profile.refine.early_stop_tol}")
@@ -140,26 +143,30 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
         raise ValueError(f"profile.joints: expected at least one single joint besides 'all', got {profile.joints}")
     t0 = time.time()
     out = Path(out) if out is not None else REPO / "results" / profile.name
-    evaluator = zoo.load_evaluator()
+    names = sorted({METHODS[m][0] for m in profile.methods}) + ["evaluator"]
+    user = {} if checkpoints is None else read_checkpoints(checkpoints, tuple(names))  # read once; never written
+    _outside(out, checkpoints, user)
+    evaluator = user_model(user["evaluator"]) if "evaluator" in user else zoo.load_evaluator()
     if data is not None:
         check_data(data, "data", split="test")  # "" or a malformed spec is refused, never replaced by the default
     data = evaluator.meta["train_config"]["data"] if data is None else data
-    check_statistics(data, sorted({METHODS[m][0] for m in profile.methods}) + ["evaluator"])
+    check_statistics(data, names, user)
     out.mkdir(parents=True, exist_ok=True)  # only once the inputs are known good
     cases = load_cases(profile, data)
     with torch.no_grad():
         cases["text_emb"] = evaluator.embed_text(cases["caption"]).numpy()
-    todo = pending(profile, cases, out, data)
+    todo = pending(profile, cases, out, data, user, device, compile)
     if progress and profile.name != "smoke":  # a long run says what it will cost before it starts
         workers = len(client.scheduler_info()["workers"]) if client is not None else 1
-        c = cost_estimate(profile, cases, [t[:2] for t in todo], workers)
+        c = cost_estimate(profile, cases, [t[:2] for t in todo], workers, device, user)
         print(f"profile {profile.name}: {c['cases']} cases x {c['refining_methods']} refining methods x {c['iterations']} "
               f"iterations; still to make: {len(todo)} chunks, {c['pending_sample_iterations']:,} sample-iterations at "
               f"{c['seconds_per_sample_iteration']} s each (about {c['frames']} frames): about {c['serial_minutes']:.0f} min "
               f"in one process here" + (f", {c['perfect_scaling_minutes']:.0f} min if {workers} workers scaled perfectly"
                                         if workers > 1 else "") +
               "; samples that meet their hint stop early, so expect less", flush=True)
-    gen = generate_all(profile, cases, out, data, progress, client=client)
+    gen = generate_all(profile, cases, out, data, progress, client=client, device=device, checkpoints=user,
+                       compile=compile)
     per = {m: per_sample_metrics(gen["joints"][m], cases, evaluator, profile)
            for m in tqdm(profile.methods, desc="metrics", disable=not progress)}
     per["real"] = per_sample_metrics(cases["joints"], cases, evaluator, profile)
@@ -189,6 +196,7 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
         "threads": torch.get_num_threads(),
         "workers": len(client.scheduler_info()["workers"]) if client is not None else 0,   # 0: the serial run
         "run_by": _run_by(client),
+        "device": device, "compile": compile, "checkpoints": _provenance(names, user),
         "date": time.strftime("%Y-%m-%d"), "departures": departures(profile),
         "generation_seconds": {m: round(v, 1) for m, v in gen["seconds"].items()},
         "chunks": {"total": len(profile.methods) * len(chunks(cases, profile.chunk)), "made_now": len(todo)},

@@ -4,7 +4,7 @@
         evaluate("full", client=client)
     with dask_client(scheduler="tcp://head:8786"):  # an existing cluster, e.g. one dask-jobqueue started on SLURM
 
-Single-thread workers, because two one-thread processes side by side measured faster here than one
+Single-thread workers, because two one-thread processes side by side ran faster here than one
 process with two threads (docs/experiments.md, "What the evaluation costs").
 """
 from __future__ import annotations
@@ -12,6 +12,8 @@ from __future__ import annotations
 import re
 from contextlib import contextmanager
 
+DEVICES = "cpu, cuda, cuda:N or mps"
+_DEVICE = re.compile(r"cpu(?::0)?|cuda(?::\d{1,3})?|mps(?::0)?")
 CONNECT_SECONDS = 5.0  # how long a scheduler has to answer: a wrong address fails in seconds, not minutes
 _ADDRESS = re.compile(r"(?:(?:tcp|tls|ws|wss|ucx)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})|inproc://\S+")
 
@@ -23,6 +25,17 @@ def check_address(scheduler, name: str = "scheduler") -> str:
     if m is None or (m[2] is not None and not 1 <= int(m[2]) <= 65535):
         raise ValueError(f"{name}: expected an address such as 'tcp://host:8786' (a Dask scheduler's), got {scheduler!r}")
     return scheduler
+
+
+def check_device(device, name: str = "device") -> str:
+    """``device`` as torch names it (``"cuda:1"``), if it is one of :data:`DEVICES` and this machine has it
+    (:func:`~humous_lite.checks.as_device`); the check that the evaluation, its workers and
+    ``--device`` share. ``"meta"`` is refused: an evaluation needs numbers. Nothing is moved."""
+    if not (isinstance(device, str) or type(device).__name__ == "device") or not _DEVICE.fullmatch(str(device)):
+        raise ValueError(f"{name}: expected {DEVICES}, got {device!r}")  # "meta" too: an evaluation needs numbers
+    from ..checks import as_device  # lazy: a mistyped flag is answered without loading torch
+    dev = as_device(device, name)
+    return "cpu" if dev.type == "cpu" else str(dev)  # "cpu:0" is the CPU: the shipped path, the same cache
 
 
 @contextmanager

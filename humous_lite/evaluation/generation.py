@@ -13,8 +13,8 @@ import torch
 from tqdm.auto import tqdm
 
 from ..atomic import atomic_path
-from ..weights import zoo
-from .methods import METHODS, generate
+from .cluster import check_device
+from .methods import METHODS, UserCheckpoint, _model, generate
 from ..paths import PACKAGE
 from ..sampling.refine import refine
 from .protocol import Profile, chunks
@@ -38,34 +38,41 @@ def code_version(root: Path | None = None) -> str:
     return h.hexdigest()[:16]
 
 
-def _fingerprint(profile: Profile, method: str, idx: np.ndarray, data: str, code: str) -> str:
+def _fingerprint(profile: Profile, method: str, idx: np.ndarray, data: str, code: str, checkpoint: str | None = None,
+                 device: str = "cpu", compile: bool = False) -> str:
     """What decides a chunk's motions: the profile's generation settings, the method, the cases, the data
-    and the code (``code``: :func:`code_version`, hashed once per run). The run's other methods and its
-    metric settings do not, so adding a method or changing R-precision's draws reuses every stored chunk."""
+    and the code (``code``: :func:`code_version`, hashed once per run); the sha256 of a user's checkpoint
+    for the method (``checkpoint``; the shipped ones are in the code's manifest), a device other than the
+    CPU and a compiled model (float rounding, which the refinement can grow: a resumed run never mixes
+    them). The run's other methods and its metric settings do not, so adding a method or changing
+    R-precision's draws reuses every stored chunk."""
     decisive = {k: v for k, v in profile.to_dict().items() if k not in ("name", "methods", "rp_batch", "rp_draws")}
-    blob = json.dumps([decisive, method, idx.tolist(), data, code], sort_keys=True)
+    extra = {k: v for k, v in (("checkpoint", checkpoint), ("device", None if device == "cpu" else device),
+                               ("compile", compile or None)) if v is not None}
+    blob = json.dumps([decisive, method, idx.tolist(), data, code] + ([extra] if extra else []), sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def cost_estimate(profile: Profile, cases: dict, todo: list | None = None, workers: int = 1) -> dict:
+def cost_estimate(profile: Profile, cases: dict, todo: list | None = None, workers: int = 1, device="cpu",
+                  checkpoints: dict | None = None) -> dict:
     """What the profile's refinement still costs here: sample-iterations (cases x refining methods x
     iterations, over the chunks in ``todo``, default all) and minutes, from the best of two timed
     iterations on the 4 cases nearest the mean clip length (their own lengths and hints) through the
-    spatial model, with every case running every iteration (the refinement is 99 % of the measured
+    spatial model, with every case running every iteration (the refinement is 99 % of the timed
     profile; early stopping makes the run shorter). ``workers`` > 1: the time if they scaled perfectly,
-    which single-thread workers on shared cores do not (two measured 1.15x one process here)."""
+    which single-thread workers on shared cores do not (two ran 1.15x one process here)."""
     refining = {m for m in profile.methods if METHODS[m][1] == "refine"}
     if todo is None:
         todo = [(m, idx) for m in profile.methods for idx in chunks(cases, profile.chunk)]
     n_todo = sum(len(t[1]) for t in todo if t[0] in refining)
     sample_iterations = n_todo * profile.refine.steps
-    model = zoo.load("spatial_cycle")
+    model = _model("spatial_cycle", device, (checkpoints or {}).get("spatial_cycle"))  # where, and which, the run uses
     mean = float(cases["length"].float().mean())
     idx = np.argsort(np.abs(cases["length"].numpy() - mean), kind="stable")[:4]
     lengths = cases["length"][idx]
     hint = cases["hint"][idx][:, :int(lengths.max())]
     cfg = replace(profile.refine, steps=1, stop_below=0.0, init="random")
-    z = torch.zeros(len(idx), int(lengths.max()), model.model.config.feature_dim)
+    z = torch.zeros(len(idx), int(lengths.max()), model.model.config.feature_dim)  # on the CPU: refine moves it
     captions = [cases["caption"][i] for i in idx]
     refine(model, captions, lengths, hint, cfg, z_init=z, progress=False)  # warm-up
     times = []
@@ -82,18 +89,25 @@ def cost_estimate(profile: Profile, cases: dict, todo: list | None = None, worke
 
 
 def generate_chunk(method: str, captions: list[str], lengths: torch.Tensor, hint, refine_config, seeds: list[int],
-                   threads: int | None = None) -> tuple[np.ndarray, float]:
+                   threads: int | None = None, device="cpu", checkpoint: UserCheckpoint | None = None,
+                   compile: bool = False) -> tuple[np.ndarray, float]:
     """One (method, chunk): the joints ``(B, max(lengths), 22, 3)`` as float32 and the seconds they took.
 
     A task on its own: everything it needs is in its arguments and the result comes back to the caller,
     which stores it, so a Dask worker on another machine can run it without a shared file system
-    (``threads``: torch threads in that process, one per worker core)."""
+    (``threads``: torch threads in that process, one per worker core; ``device``: where it generates,
+    checked on the worker; ``checkpoint``: a user's file for the method, as bytes). The joints leave the
+    device once, at the chunk's end."""
     if threads is not None:
         torch.set_num_threads(threads)
+    if str(device) != "cpu":
+        check_device(device)
     m = int(lengths.max())
     t0 = time.time()
-    j = generate(method, captions, lengths, hint[:, :m], refine_config, seed=seeds)
-    return j[:, :m].numpy().astype(np.float32), time.time() - t0
+    j = generate(method, captions, lengths, hint[:, :m], refine_config, seed=seeds, device=device,
+                 checkpoint=checkpoint, compile=compile)
+    j = j[:, :m].cpu().numpy().astype(np.float32)
+    return j, time.time() - t0
 
 
 def _store(path: Path, key: str, joints: np.ndarray, seconds: float) -> None:
@@ -101,34 +115,45 @@ def _store(path: Path, key: str, joints: np.ndarray, seconds: float) -> None:
         np.savez_compressed(tmp, joints=joints, fingerprint=np.array(key), seconds=np.array(seconds))
 
 
-def pending(profile: Profile, cases: dict, out: Path, data: str) -> list[tuple]:
+def _user_file(checkpoints: dict | None, method: str) -> UserCheckpoint | None:
+    """The user's file for ``method``'s checkpoint, if ``checkpoints`` holds one."""
+    return (checkpoints or {}).get(METHODS[method][0])
+
+
+def pending(profile: Profile, cases: dict, out: Path, data: str, checkpoints: dict | None = None, device: str = "cpu",
+            compile: bool = False) -> list[tuple]:
     """The (method, case indices, path, fingerprint) of every chunk not yet stored under ``out/partial``
-    with the fingerprint it would have now."""
+    with the fingerprint it would have now (``checkpoints``: the user's files, by checkpoint name)."""
     partial = out / "partial"
     code = code_version()  # once per run, not per chunk
     todo = []
     for method in profile.methods:
+        user = _user_file(checkpoints, method)
         for c, idx in enumerate(chunks(cases, profile.chunk)):
-            path, key = partial / f"{method}-{c:03d}.npz", _fingerprint(profile, method, idx, data, code)
+            path = partial / f"{method}-{c:03d}.npz"
+            key = _fingerprint(profile, method, idx, data, code, user.sha256 if user else None, str(device), compile)
             stored = np.load(path) if path.is_file() else None
             if stored is None or str(stored["fingerprint"]) != key:
                 todo.append((method, idx, path, key))
     return todo
 
 
-def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: bool = True, client=None) -> dict:
+def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: bool = True, client=None,
+                 device="cpu", checkpoints: dict | None = None, compile: bool = False) -> dict:
     """Joints ``(B, N, 22, 3)`` of every method for every case, and seconds per method.
 
     Each (method, chunk) is generated once and stored under ``out/partial`` with a fingerprint of the
     profile, the method and the cases; a stored chunk with the right fingerprint is reused (resume).
     ``client``: a Dask ``distributed.Client``; the chunks still to make are then its tasks (see
     :func:`generate_chunk`), run by its workers in any order. Every case draws its noise from its own seed
-    and no method couples the samples of a batch, so the motions do not depend on which worker made a chunk."""
+    and no method couples the samples of a batch, so the motions do not depend on which worker made a chunk.
+    ``device``: where every chunk is generated (on each worker too); ``checkpoints``: the user's files by
+    checkpoint name (:func:`~humous_lite.evaluation.methods.read_checkpoints`), sent to the workers once."""
     partial = out / "partial"
     partial.mkdir(parents=True, exist_ok=True)
     n = cases["joints"].shape[1]
     groups = chunks(cases, profile.chunk)
-    todo = pending(profile, cases, out, data)
+    todo = pending(profile, cases, out, data, checkpoints, device, compile)
     bar = tqdm(total=len(profile.methods) * len(groups), initial=len(profile.methods) * len(groups) - len(todo),
                desc=f"evaluation ({profile.name})", disable=not progress)
 
@@ -138,14 +163,18 @@ def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: 
     if client is None:
         for method, idx, path, key in todo:
             bar.set_postfix(method=method)
-            _store(path, key, *generate_chunk(*args(method, idx)))
+            _store(path, key, *generate_chunk(*args(method, idx), device=device,
+                                              checkpoint=_user_file(checkpoints, method), compile=compile))
             bar.update()
     else:
         from distributed import as_completed  # optional: the scale-out extra
         threads = {w: info["nthreads"] for w, info in client.scheduler_info()["workers"].items()}
         per_worker = min(threads.values()) if threads else 1
         # pure=False: every submission is its own task (keys made by Dask, unique on a shared scheduler)
-        futures = {client.submit(generate_chunk, *args(method, idx), threads=per_worker, pure=False): (path, key)
+        # a user's file goes to every worker once, not with each task
+        sent = {name: client.scatter(c, broadcast=True) for name, c in (checkpoints or {}).items() if name != "evaluator"}
+        futures = {client.submit(generate_chunk, *args(method, idx), threads=per_worker, device=device,
+                                 checkpoint=sent.get(METHODS[method][0]), compile=compile, pure=False): (path, key)
                    for method, idx, path, key in todo}
         for f in as_completed(futures):
             _store(*futures[f], *f.result())  # a failed task raises here, with the worker's traceback

@@ -1,21 +1,18 @@
 """Physical probes: does a motion show its action's signature? Used to check text adherence.
 
-Each probe reads global joints ``(N, 22, 3)`` (the real frames only) and answers True or False. The
-cruising speed is the 90th percentile of the pelvis speed smoothed over 0.5 s (clips start and end
-standing). The thresholds were set so that the probes pass on (nearly) all ground-truth synthetic clips;
-``benchmarks/bench_t2m_quality.py`` reports that rate next to the model's.
+Each probe reads global joints ``(N, 22, 3)`` (real frames only) and answers True or False. The cruising
+speed is the 90th percentile of the pelvis speed smoothed over 0.5 s (clips start and end standing).
+Thresholds pass (nearly) all ground-truth synthetic clips (``benchmarks/bench_t2m_quality.py``):
 
-=============  ========================================================================================
-walk           cruising speed 0.25 .. 2.3 m/s, at least 0.5 m travelled, median pelvis height above 0.75 m
-run            cruising speed above 0.9 m/s, with flight phases (both toes above 2 cm in 3 frames)
-jump           the pelvis rises at least 8 cm above its median height, with both toes above 8 cm at once
-sit            the pelvis stays below 0.65 m for at least 10 frames (0.5 s)
-crouch         the pelvis stays below 0.75 m for at least 6 frames
-wave / raise   the named wrist (or both) is above its shoulder by 5 cm for at least 10 frames
-kick           the named toe rises above 0.2 m
-turn           the heading changes by at least 60 degrees between the first and last second
-spin           the accumulated heading change exceeds 270 degrees
-=============  ========================================================================================
+    walk          cruising speed 0.25 .. 2.3 m/s, at least 0.5 m travelled, median pelvis above 0.75 m
+    run           cruising speed above 0.9 m/s, with flight phases (both toes above 2 cm in 3 frames)
+    jump          the pelvis rises 8 cm above its median height, with both toes above 8 cm at once
+    sit           the pelvis stays below 0.65 m for at least 10 frames (0.5 s)
+    crouch        the pelvis stays below 0.75 m for at least 6 frames
+    wave / raise  the named wrist (or both) is above its shoulder by 5 cm for at least 10 frames
+    kick          the named toe rises above 0.2 m
+    turn          the heading changes by at least 60 degrees between the first and last second
+    spin          the accumulated heading change exceeds 270 degrees
 """
 from __future__ import annotations
 

@@ -191,7 +191,7 @@ def _provenance(results: dict) -> str:
     else:  # a resumed run: this session's wall time is not the run's
         when = (f"resumed: the last session made {chunks['made_now']} of its {chunks['total']} chunks in "
                 f"{results['wall_seconds'] / 60:.0f} minutes")
-    return (f"Measured with {how}, {results['date']}: {results['cases']} cases, {when}; the motions took "
+    return (f"Run with {how}, {results['date']}: {results['cases']} cases, {when}; the motions took "
             f"{worker_minutes:.0f} worker-minutes to generate (every chunk's time, summed over all sessions). "
             f"Values are density averages with bootstrap 95 % intervals; plots in `results/{p['name']}/`.")
 
@@ -258,26 +258,57 @@ def _budget_section(budget: dict | None, table: bool) -> list[str]:
     return lines + (["", budget_table(budget)] if table else [])
 
 
+def budget_note(results: dict, budget: dict | None) -> str:
+    """A bold warning when the curve shows the refining methods still falling past the tables' iteration
+    count, with each one's error there and at its largest budget, and the guided sampler's best; else ""."""
+    if not budget:
+        return ""
+    steps = results["profile"]["refine"]["steps"]
+    by = {}
+    for r in budget["points"]:
+        by.setdefault(r["method"], {})[r["budget"]] = r["avg_err"]
+    falling = [(m, errs[steps], max(errs), errs[max(errs)]) for m, errs in by.items()
+               if _unit(budget, m) == "iterations" and steps in errs and max(errs) > steps and errs[steps] - errs[max(errs)] > 0.01]
+    if not falling:
+        return ""
+    guided = {b: e for m, errs in by.items() if _unit(budget, m) != "iterations" for b, e in errs.items()}
+    parts = [f"{LABELS.get(m, m)} {a:.3f} m at {steps} and {b:.3f} m at {n}" for m, a, n, b in falling]
+    best = (f"; OmniControl-lite's best is {min(guided.values()):.3f} m (DDIM-{min(guided, key=guided.get)})" if guided else "")
+    return (f"**These tables stop the refinement at {steps} iterations, before it has converged.** On the budget "
+            f"curve's cases: " + "; ".join(parts) + best + ". The claims about control below are judged at "
+            f"{steps} iterations; the curve shows where the methods go with more.")
+
+
+def _unit(budget: dict, method: str) -> str:
+    return next(r["unit"] for r in budget["points"] if r["method"] == method)
+
+
+def verdicts(results: dict) -> list[str]:
+    """The claims grouped by their verdict, one markdown bullet per verdict, in the order they first appear."""
+    groups: dict[str, list[str]] = {}
+    for c in results["claims"]:
+        groups.setdefault(c["verdict"], []).append(c["claim"])
+    return [f"- **{v}** ({len(cs)}): " + "; ".join(cs) + "." for v, cs in groups.items()]
+
+
 def readme_block(results: dict, budget: dict | None = None) -> str:
-    """The README's results section: provenance, the "All" rows of both tables, the budget curve
-    (``budget``: :func:`~humous_lite.evaluation.budget.run_budget`'s summary), the claims and the
-    departures; every joint is in RESULTS.md (:func:`results_page`)."""
-    head = "| Method | R-precision (top 3) | Diversity | Foot skating | Traj. err. (50 cm) | Loc. err. (50 cm) | Avg. err. (m) |"
-    note = start_note(results)
-    lines = [README_BEGIN, _provenance(results)] + (["", note] if note else []) + ["", f"#### Table 1, \"All\" (the mean of the {_single_joints(results)} single-joint rows)", "",
-             head, "|" + "---|" * 7]
-    for m, by in results["table1"].items():
-        lines.append(f"| {LABELS[m]} | " + " | ".join(_fmt(by["All"][k]) for k in COLUMNS) + " |")
-    lines += ["", "#### Table 2, \"All\"", "", head.replace("| Method |", "| Variant |"), "|" + "---|" * 7]
-    for m, c in results["table2"].items():
-        lines.append(f"| {LABELS[m]} | " + " | ".join(_fmt(c[k]) for k in COLUMNS) + " |")
+    """The README's results section: provenance, the verdicts on the paper's claims, the budget curve's
+    figure (``budget``: :func:`~humous_lite.evaluation.budget.run_budget`'s summary) and the departures;
+    the tables are in RESULTS.md (:func:`results_page`)."""
+    notes = [n for n in (start_note(results), budget_note(results, budget)) if n]
+    lines = [README_BEGIN, _provenance(results)] + [x for n in notes for x in ("", n)]
+    lines += ["", f"The paper's {len(results['claims'])} claims, judged on \"All\" (the mean of the "
+              f"{_single_joints(results)} single-joint rows) with paired bootstrap 95 % intervals (\"not significant\": "
+              "this sample cannot tell):", "", *verdicts(results), "",
+              "Tables 1 and 2, every joint, each claim's difference and what this sample could detect, and the plots: "
+              "[RESULTS.md](RESULTS.md)."]
+    lines += _budget_section(budget, table=False)
     full = markdown_tables(results)
-    claims = full[full.index("### The paper's claims, here"):].replace("### ", "#### ")
+    departures = full[full.index("Departures from the paper's protocol: "):].rstrip()
     rest = [v for v in package_departures().values() if v not in results["departures"]]
     if rest:  # the package's other departures, so that the README states every one of them
-        claims = claims.rstrip() + "\n\nElsewhere in the package (not the evaluation): " + "; ".join(rest) + "."
-    lines += _budget_section(budget, table=False)
-    lines += ["", "Every joint and the plots: [RESULTS.md](RESULTS.md).", "", claims.rstrip(), README_END]
+        departures += "\n\nElsewhere in the package (not the evaluation): " + "; ".join(rest) + "."
+    lines += ["", departures, README_END]
     return "\n".join(lines)
 
 
@@ -287,7 +318,7 @@ def results_page(results: dict, budget: dict | None = None) -> str:
     plots = (f"\n## Plots\n\n![Average error against keyframe density]({where}/error_vs_density.png)\n\n"
              f"![Foot skating against control error]({where}/skating_vs_error.png)\n")
     return ("# Results\n\n<!-- generated by `humous reproduce --profile full --update-readme`; do not edit -->\n\n"
-            + _provenance(results) + ("\n\n" + start_note(results) if start_note(results) else "") + "\n\n"
+            + _provenance(results) + "".join("\n\n" + n for n in (start_note(results), budget_note(results, budget)) if n) + "\n\n"
             + markdown_tables(results) + "\n".join(_budget_section(budget, table=True)) + "\n" + plots)
 
 

@@ -1,43 +1,18 @@
 """The spatial branch P and its injection into a frozen MDM (paper Sec. 3.2), ControlNet-style.
 
-    hint (B, N, 22, 3) m --HintNormalizer--> (B, N, 66) ++ mask (B, N, 22) --Linear-GELU-Linear--+ (at hinted frames)
-    x_t --input_proj (copied)-----------------------------------------------------------------+--> frame tokens
-    t, text --time_mlp, text_proj (copied)--> one condition token
+    hint (B, N, 22, 3) m --HintNormalizer--> (B, N, 66) ++ mask (B, N, 22) --Linear-GELU-Linear--+ (hinted frames)
+    x_t --input_proj (copied)--+--> frame tokens;  t, text --time_mlp, text_proj (copied)--> condition token
     [condition token; frame tokens] + positions --> L encoder layers (copied from the MDM) --> b_1 .. b_L
-
     main MDM:  h = embed(x_t, t, c_t);  for i in 1..L:  h = layer_i(h);  h = h + inject_i(h, b_i)
 
-Two injections:
-
-- ``"cross_attention"`` (the paper's): after each MDM layer, the main tokens attend to the branch's output
-  of the same depth. The keys are the condition token and the frames that carry a hint; frames without
-  any valid control are masked out (the condition token keeps at least one key per query, so the
-  softmax is always defined). Pre-norm attention, residual, with a zero-initialised output projection.
-- ``"additive"`` (OmniControl's): ``h = h + Linear_i(b_i)`` with zero-initialised linear layers, at every
-  token.
-
-Zero initialisation makes the combined model *equal* to the pretrained MDM before training (a test
-checks it to 1e-6), so training starts from the text-to-motion model and only learns corrections.
-
-Where the paper is silent or loose, and what we chose:
-
-- The paper writes the branch as P(c_s, c_t). Like ControlNet's trainable copy and OmniControl's branch,
-  ours also reads the noisy motion x_t and the timestep t (its copied input projection and condition
-  token), so that a trainable part sees the hint and the current motion together (the literal
-  P(c_s, c_t), run once per motion, did no better; see docs/experiments.md).
-- "After every self-attention layer": MDM's layers are whole transformer layers (self-attention and
-  feed-forward), so the cross-attention block sits after each of them, leaving the pretrained layers
-  intact.
-- "The spatial module is initialized with zeros": only the injection outputs are zero; the hint
-  projection starts random. Zeroing both (as ControlNet does with its input and output convolutions)
-  also keeps the start exact, but slows the start: neither gets a gradient until the other moves.
-- Classifier-free guidance: the unconditional pass drops the text in both the MDM and P but keeps the
-  hint, as OmniControl does.
-
-Used alone (no refinement, no spatial guidance), the shipped branch follows a hint only a little better
-than the text-only model: the first DDIM steps set the trajectory towards the hint and the later ones
-follow x_t, which training never shows disagreeing with the hint. ``benchmarks/bench_control.py`` and
-``benchmarks/bench_branch_chain.py`` measure it; docs/experiments.md keeps the figures and what was tried.
+Injections: ``"cross_attention"`` (the paper's: main tokens attend to b_i; keys are the condition token and
+the hinted frames; pre-norm, residual, zero-initialised output) or ``"additive"`` (OmniControl's zero linear).
+Zero initialisation makes the combined model equal the pretrained MDM before training.
+Where the paper is silent: P also reads x_t and t (as ControlNet's copy and OmniControl's branch do);
+"after every self-attention layer" is after each whole transformer layer; only the injection outputs
+start at zero (the hint projection is random, so both get a gradient); the unconditional pass of
+classifier-free guidance drops the text in the MDM and P but keeps the hint, as OmniControl does.
+What was tried, and what the branch alone achieves: docs/experiments.md, "The spatial branch used alone".
 """
 from __future__ import annotations
 

@@ -1,22 +1,17 @@
 """Contrastive text and motion encoders for the evaluation metrics (in the spirit of Guo et al. 2022).
 
-HumanML3D's evaluator (Guo et al.) pairs a motion encoder (convolutions and a GRU over the 263-d features)
-with a text encoder (a GRU over word vectors and POS tags) trained with a contrastive hinge loss; the
-R-precision, multimodal distance, diversity and FID of the paper's tables are computed in its embedding
-space. We cannot ship that evaluator (it is trained on real HumanML3D), so we train a small one on the
-synthetic training split:
+HumanML3D's evaluator (Guo et al.: convolutions and a GRU over the features, a GRU over word vectors,
+a contrastive hinge loss) defines the R-precision, multimodal distance, diversity and FID of the paper's
+tables. It is trained on real HumanML3D, so we train a small one on the synthetic training split:
 
     features (B, N, 263), normalised --Linear--> + positional encoding --> 2 encoder layers (padding masked)
         --> mean over the real frames --> Linear --> unit vector (B, 128)
     caption --frozen all-MiniLM-L6-v2--> (B, 384) --MLP--> unit vector (B, 128)
 
-trained with the symmetric InfoNCE loss of CLIP (Radford et al. 2021) with a learned temperature.
-Embeddings are unit vectors, so distances lie in [0, 2]: the *scale* of our multimodal distance,
-diversity and FID is not that of Guo's evaluator (the paper's diversity of about 9.5), only the
-comparisons between methods carry over.
-
-The motions are normalised with the evaluator's own Mean/Std (those of its training data), whatever
-model generated them.
+trained with CLIP's symmetric InfoNCE loss (Radford et al. 2021) with a learned temperature.
+Embeddings are unit vectors, so distances lie in [0, 2]: the scale of our multimodal distance, diversity
+and FID is not Guo's (the paper's diversity is about 9.5); only comparisons between methods carry over.
+Motions are normalised with the evaluator's own Mean/Std, whatever model generated them.
 """
 from __future__ import annotations
 

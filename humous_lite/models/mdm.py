@@ -4,34 +4,15 @@
     t --sinusoid--> MLP --+--> one condition token (B, 1, d)      text (B, d_text) --Linear--> +
     [cond token; frames] + positional encoding --> L encoder layers (padding masked) --> Linear --> x0_hat
 
-Condition dropout: during training the text embedding of a random ``cond_drop_prob`` of the samples is
-replaced by the null condition (zeros), so the same network is also the unconditional model that
-classifier-free guidance needs.
-
-Sizing (the default ``MDMConfig``, measured on a 2-core CPU in ``benchmarks/bench_mdm.py``): d = 128,
-4 layers, 4 heads, feed-forward 512: 0.94 M parameters, about 0.42 GFLOP per forward pass of a 196-frame
-clip (2 x parameters x tokens for the linear layers plus 4 N^2 d per layer for attention), so about 1.3
-GFLOP per training sample. MDM itself uses d = 512 and 8 layers (17.9 M parameters, about 20x the cost);
-every later stage multiplies this cost (the spatial branch doubles it, refinement back-propagates through
-10 DDIM steps 400 times), so the small size is deliberate. Training crops each batch to its longest clip
-(see ``train``), which removes most of the padding cost.
-
-Options where this small model departs from MDM (each measured in docs/experiments.md, "The text-to-motion
-model"; all off in ``MDMConfig()``, on in the shipped ``mdm_t2m``):
-
-- ``frame_condition``: the condition token is also added to every frame's input, as diffusion U-Nets add
-  their timestep embedding to every feature map. MDM reads the condition only through its extra token,
-  which this small model learnt slowly (jumps and kicks came out as standing).
-- ``text_norm``: a LayerNorm after the text projection. The sentence embeddings have norm 1, so without it
-  the text is the weakest part of the condition token and different actions sit close together.
-- ``output_filter``: :class:`OutputFilter`, a per-channel 5-tap temporal filter on x0_hat whose strength is a
-  function of the timestep, zero at the start. At high noise the x0 estimate copies part of the noise,
-  which DDIM turns into shaking joints; the filter gives the network a cheap way to drop that
-  frame-to-frame change. It acts on the output because the copied noise reaches x0_hat through the
-  residual stream of every layer.
-
-Why x0 and not v or a skip connection: both leave the 263-channel noise for the 128-channel network to
-cancel, which runs here did not learn (docs/experiments.md).
+Condition dropout: a random ``cond_drop_prob`` of the samples train with the null condition (zeros), so the
+same network is the unconditional model that classifier-free guidance needs (Eq. 2).
+``MDMConfig()`` (d = 128, 4 layers, 0.94 M parameters) is small on purpose: refinement differentiates the sampler.
+Options where it departs from MDM, off in ``MDMConfig()`` and on in the shipped ``mdm_t2m``:
+``frame_condition`` (the condition token also added to every frame, as U-Nets add their timestep),
+``text_norm`` (a LayerNorm on the projected text, the weakest part of the token otherwise) and
+``output_filter`` (:class:`OutputFilter`: a timestep-gated temporal filter on x0_hat, so that noise copied
+into the estimate at high noise does not become shaking joints). Why each, and why x0 rather than v:
+docs/experiments.md, "The text-to-motion model".
 """
 from __future__ import annotations
 
@@ -47,9 +28,8 @@ from ..representation import FEATURE_DIM
 class no_fastpath:
     """Runs the block with PyTorch's fused inference path of nn.TransformerEncoderLayer and
     nn.MultiheadAttention switched off (restored afterwards). Under ``torch.no_grad`` with a padding mask
-    that path runs a masked softmax that measured 1.6-2x slower on a 2-core CPU than the regular layers,
-    which call scaled_dot_product_attention (DDIM-10 sampling of 32 motions: 4.3 s -> 2.1-2.5 s for
-    ``mdm_t2m``, 9.6 s -> 5.8-6.1 s for ``spatial_cycle``; same numbers to 1e-6)."""
+    that path runs a masked softmax slower than the regular layers, which call scaled_dot_product_attention
+    (same numbers; the timings are in docs/experiments.md, "Speed on this machine")."""
 
     def __enter__(self):
         self.before = torch.backends.mha.get_fastpath_enabled()
@@ -90,7 +70,7 @@ def sinusoidal_table(length: int, dim: int) -> torch.Tensor:
 
 class OutputFilter(nn.Module):
     """x0_hat + g(t) * (k * x0_hat): a per-channel temporal filter whose strength depends on the noise level
-    (see the module docstring for why the shipped model needs it and what it measured).
+    (docs/experiments.md, "The text-to-motion model", says why the shipped model needs it).
 
     ``k`` is a depthwise convolution over frames, initialised to a binomial low-pass minus the identity
     (so g = 1 is a plain smoothing, g = 0 the unfiltered estimate), and ``g(t) (B, 263)`` comes from an MLP

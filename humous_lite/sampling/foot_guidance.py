@@ -1,45 +1,18 @@
 """Foot-contact guidance: planting the feet while sampling. A sampler option; the model is unchanged.
 
-Why. The shipped text-to-motion model's walks slide, and the sliding is made by the sampling chain rather
-than by one denoising step: the first estimates are the posterior mean of a walk whose gait phase is still
-unknown, in which the feet travel with the body, and every later step keeps that layout. Other samplers do
-not undo it (docs/experiments.md, "Foot-contact guidance", has the figures).
+Inside every denoising step with t <= ``t_max`` the x0 estimate is corrected before the sampler uses it
+(an instance of :func:`humous_lite.sampling.guidance.with_guidance`), with MDM's foot-contact term
+(Tevet et al. 2023, L_foot) as the objective and the estimate's own contact labels as weights:
 
-What. Inside every denoising step with t <= ``t_max`` the x0 estimate is corrected before the sampler
-uses it, as OmniControl's spatial guidance corrects toward a hint (both are instances of
-:func:`humous_lite.sampling.guidance.with_guidance`), but with MDM's foot-contact term (Tevet et al. 2023, L_foot)
-as the objective and the model's *own* contact labels as the weights, since there is no ground truth at
-sampling time:
+    S(x) = mean over real frame pairs (t, t+1), feet 7, 10, 8, 11 of  c_t * ||p_{t+1} - p_t||^2 * 20^2
+    c_t = contact channels 259..262 clamped to [0, 1], detached;  p = T(denormalise(x)), horizontal only
 
-    S(x) = mean over real frame pairs (t, t+1) and the foot joints 7, 10, 8, 11 of
-           c_t * ||p_{t+1} - p_t||^2 * 20^2              (m/s)^2, p = T(denormalise(x)), horizontal only
-
-    c_t = the estimate's contact channels 259..262 clamped to [0, 1] and held constant (detached: otherwise
-          the cheapest way down is to switch the labels off).
-
-``iterations`` gradient steps x <- x - eta * g~ + 0.8 (x - x_previous), where g~ is the gradient
-low-passed along time (Gaussian, ``sigma`` frames, over each sample's own frames) with the root channels
-0..3 zeroed, and eta is Polyak's step for the linearised objective, eta = ``strength`` * S / <grad S, g~>:
-each iteration aims to remove that fraction of what is left, whatever the scale of the gradient. Each of
-the choices is measured (docs/experiments.md and below):
-- Polyak's step, because a fixed-length step overshoots;
-- the low-pass, because without it the correction makes the feet shake instead of plant;
-- the root held, because with it free the cheapest way to stop a sliding foot is to stop the body;
-- eta at most 1 / lambda, lambda the largest eigenvalue of the low-passed Hessian of S (power iteration,
-  :func:`~humous_lite.sampling.guidance.largest_curvature`). As S flattens, Polyak's step grows past 2 / lambda (up
-  to 8 times on the shipped model's walks), where each iteration multiplies the stiffest components by
-  |1 - eta lambda| > 1: a 1e-6 change of the starting noise then moved the joints of a DDIM-10 walk by
-  9 cm, so a caption's motion depended on the round-off of its batch. With the cap it moves them by microns;
-- heavy-ball momentum (0.8) on the capped steps, because the cap alone is slow along the flat directions
-  (locomotion skating 0.10 instead of 0.03, 64 held-out captions, DDIM-50, CFG 3.0); with it 0.011, the
-  probes unchanged (0.766).
-
-Every quantity is per sample: S, its gradient, eta, lambda, and the low-pass, which holds a clip's last
-real frame into its padding, so that a caption sampled alone gets the correction it gets in any batch.
-
-``t2m.sample(captions, lengths, cfg_scale=3.0, foot_guidance=FootGuidance())`` is the setting that meets
-both text-to-motion targets (probes >= 0.80, locomotion skating < 0.08) in ``bench_t2m_quality.py``; planted
-feet and walking speed trade against each other at every setting tried.
+``iterations`` steps x <- x - eta g~ + 0.8 (x - x_prev): g~ the gradient low-passed along time (``sigma``
+frames) with the root channels 0..3 zeroed, eta = ``strength`` * S / <grad S, g~> (Polyak's step) capped
+at 1 / lambda (lambda: the largest curvature, :func:`~humous_lite.sampling.guidance.largest_curvature`),
+plus heavy-ball momentum. Each choice, and why the walks slide at all: docs/experiments.md,
+"Foot-contact guidance". Every quantity is per sample, and the low-pass holds a clip's last real frame
+into its padding, so a caption gets the same correction alone as in any batch.
 """
 from __future__ import annotations
 
@@ -120,6 +93,18 @@ def _objective(normalizer, mask):
     return s
 
 
+def gaussian_nearest(x: torch.Tensor, sigma: float) -> torch.Tensor:
+    """scipy's ``gaussian_filter1d(x, sigma, axis=1, mode="nearest")`` (truncated at 4 sigma) for ``x (B, N, C)``,
+    on x's device, summed in float64; it agrees with scipy to float32 round-off."""
+    radius = int(4.0 * sigma + 0.5)
+    offsets = torch.arange(-radius, radius + 1, dtype=torch.float64, device=x.device)
+    weights = torch.exp(-0.5 * offsets ** 2 / sigma ** 2)
+    b, n, c = x.shape
+    rows = torch.nn.functional.pad(x.transpose(1, 2).reshape(b * c, 1, n).double(), (radius, radius), mode="replicate")
+    out = torch.nn.functional.conv1d(rows, (weights / weights.sum())[None, None])
+    return out.reshape(b, c, n).transpose(1, 2).to(x.dtype)
+
+
 def _direction(mask: torch.Tensor, config: FootGuidance):
     """The gradient low-passed along time over each sample's own frames (scipy's Gaussian, the clip's edges
     held: unfiltered, the fix makes the feet shake), zero on padding and, unless ``move_root``, on the root
@@ -127,10 +112,12 @@ def _direction(mask: torch.Tensor, config: FootGuidance):
     at a clip's end what it sees when the clip is sampled alone, whatever the batch's longest length."""
     from scipy.ndimage import gaussian_filter1d  # scipy is imported only when foot guidance is used
     last = (mask.sum(1) - 1).clamp_min(0)                                   # (B,) last real frame
-    held = torch.minimum(torch.arange(mask.shape[1])[None], last[:, None])   # (B, N) frame to read
+    held = torch.minimum(torch.arange(mask.shape[1], device=mask.device)[None], last[:, None])   # (B, N) frame to read
     def d(g):
         gs = g
-        if config.sigma > 0:  # only the channels with a gradient (a dozen of 263) are filtered, each on its own
+        if config.sigma > 0 and g.device.type != "cpu":  # on an accelerator: the same filter, on the device
+            gs = gaussian_nearest(g.gather(1, held[..., None].expand(-1, -1, g.shape[-1])), config.sigma)
+        elif config.sigma > 0:  # only the channels with a gradient (a dozen of 263) are filtered, each on its own
             live = (g != 0).flatten(0, 1).any(0).nonzero().flatten()
             edge = g[..., live].gather(1, held.to(g.device)[..., None].expand(-1, -1, len(live)))
             gs = torch.zeros_like(g)

@@ -1,25 +1,18 @@
 """Guidance while sampling: gradient steps on an objective, applied to what one sampler call returns.
 
-Two of the package's samplers steer a pretrained model at test time without changing it, and both are
-the same hook, :func:`with_guidance`, with a different objective, direction and step:
+    g = grad_y sum_b objective(y)_b,   d = direction(g),   y <- y - step_size(t, objective(y), g, d) * d
+
+:func:`with_guidance` runs ``iterations(t)`` such rounds; two samplers are this hook with their own parts:
 
 ====================  ==================================  =========================================
-                      OmniControl's spatial guidance      foot-contact guidance
-                      (:mod:`humous_lite.sampling.omnicontrol`)    (:mod:`humous_lite.sampling.foot_guidance`)
+                      OmniControl's spatial guidance      foot-contact guidance (``foot_guidance``)
 ====================  ==================================  =========================================
 wraps                 one DDIM step, x_t -> mu = x_{t-1}  the denoiser, x_t -> x0_hat
 objective             G: distance of the joints to hint   S: speed of the feet labelled planted
 direction             the gradient, frame 0 zeroed        the gradient low-passed, root zeroed
-step size             s * sigma_t^2 (fixed per step)      Polyak's step, strength * S / <grad S, d>,
-                                                          at most 1 / lambda (``stable``)
+step size             s * sigma_t^2 (fixed per step)      Polyak's, at most 1 / lambda (``stable``)
 ====================  ==================================  =========================================
-
-Classifier-free guidance (:func:`humous_lite.diffusion.guided`, public name ``cfg_scale``) is a
-different thing, a mix of two model calls, and takes no gradient.
-
-The hook, for ``iterations(t)`` rounds on the wrapped call's output y (B, ...):
-
-    g = grad_y sum_b objective(y)_b,   d = direction(g),   y <- y - step_size(t, objective(y), g, d) * d
+Classifier-free guidance (:func:`humous_lite.diffusion.guided`) mixes two model calls, with no gradient.
 """
 from __future__ import annotations
 

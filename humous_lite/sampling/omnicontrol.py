@@ -18,15 +18,13 @@ from __future__ import annotations
 import torch
 from tqdm.auto import tqdm
 
-from ..checks import (MAX_NOISE, as_bool, as_captions, as_int, as_lengths, check_hint_range, finite_number, float_tensor,
-                     guidance_scale)
-from ..data.hints import Hint, validate_hint
-from ..diffusion import DDIMScheduler, guided
+from ..checks import as_bool, as_captions, as_int, as_lengths, finite_number, guidance_scale
+from ..data.hints import Hint
 from .guidance import gradient_steps, with_guidance
 from ..losses import safe_sqrt
 from .pipeline import TextToMotion
 from ..representation import features_to_joints
-from ..seeding import generators, randn_tensor
+from .setup import CFG_SCALE, prepare
 
 #: the largest guidance ``scale`` accepted: OmniControl's is 20 / keyframes, at most 20
 MAX_SCALE = 1e3
@@ -55,7 +53,7 @@ def guidance_step(mu: torch.Tensor, hint: Hint, normalizer, step_size, iteration
 
 
 @torch.no_grad()
-def guided_ddim_sample(model, captions, lengths, hint: Hint, steps: int = 10, cfg_scale: float = 2.5,
+def guided_ddim_sample(model, captions, lengths, hint: Hint, steps: int = 10, cfg_scale: float = CFG_SCALE,
                        iterations: tuple[int, int] = (10, 500), scale: float | None = None, floor: float = 0.01,
                        x_T: torch.Tensor | None = None, seed: int | list[int] = 0, progress: bool = False):
     """DDIM sampling of ``model`` (a spatial model: the hint also goes through its branch, as in
@@ -71,8 +69,6 @@ def guided_ddim_sample(model, captions, lengths, hint: Hint, steps: int = 10, cf
     captions, lengths = as_captions(captions), as_lengths(lengths)
     if len(lengths) != len(captions):
         raise ValueError(f"lengths: expected one length per caption ({len(captions)}), got {lengths.tolist()}")
-    if (lengths > model.model.config.max_frames).any():
-        raise ValueError(f"lengths: expected frames in 1..{model.model.config.max_frames}, got {lengths.tolist()}")
     as_int(steps, "steps", minimum=1)
     guidance_scale(cfg_scale, "cfg_scale")
     if isinstance(iterations, (str, bytes)) or not hasattr(iterations, "__len__") or len(iterations) != 2:
@@ -85,31 +81,18 @@ def guided_ddim_sample(model, captions, lengths, hint: Hint, steps: int = 10, cf
     if not 0 <= finite_number(floor, "floor") <= 1:
         raise ValueError(f"floor: expected a variance floor in [0, 1], got {floor!r}")
     as_bool(progress, "progress")
-    g = generators(seed, len(captions))
-    n = int(lengths.max())
-    shape = (len(captions), n, model.model.config.feature_dim)
-    if x_T is not None:
-        x_T = float_tensor(x_T, "x_T", f"{shape} (the starting noise)", bound=MAX_NOISE)
-        if tuple(x_T.shape) != shape:
-            raise ValueError(f"x_T: expected shape {shape} (captions, longest length, features), got {tuple(x_T.shape)}")
-    hint = validate_hint(hint, lengths)[:, :n]
-    check_hint_range(hint)
-    model.check_weights()
-    mask = torch.arange(n)[None] < lengths[:, None]
+    s = prepare(model, captions, lengths, hint, steps=steps, cfg_scale=cfg_scale, seed=seed, x_T=x_T)
+    hint, sched = s.hint, s.scheduler
     if scale is None:
         per_joint = hint.mask.sum(1).amax(1).clamp_min(1)  # (B,): each sample's most constrained joint
         scale = (20.0 / per_joint.float())[:, None, None]
-    text = model.encoder().encode(list(captions))
-    den = guided(model.denoiser(text, mask, hint if model.spatial else None), cfg_scale)
-    sched = DDIMScheduler(model.diffusion)
-    sched.set_timesteps(steps)
-    ac = model.diffusion.alphas_cumprod
-    if x_T is None:
-        x_T = randn_tensor(shape, g, lengths)
-    frame_mask = mask[..., None].to(x_T.dtype)
+    den = s.denoiser
+    ac = model.diffusion.alphas_cumprod  # on the CPU: the schedule's constants are Python numbers in the loop
+    x_T = s.x_T
+    frame_mask = s.mask[..., None].to(x_T.dtype)
 
     def ddim_step(x, tt):  # x_t -> mu = x_{t-1}: the guidance acts on the step's output, as in OmniControl
-        return sched.step(den(x, tt), int(tt[0]), x).prev_sample * frame_mask
+        return sched.step(den(x, tt), t, x).prev_sample * frame_mask
 
     def variance(t):  # DDPM's posterior variance of the jump t -> t_prev, floored
         prev = sched.previous_timestep(t)
@@ -117,10 +100,11 @@ def guided_ddim_sample(model, captions, lengths, hint: Hint, steps: int = 10, cf
         return max((1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev), floor)
 
     step = with_guidance(ddim_step, lambda y: guidance_objective(y, hint, model.normalizer),
-                         step_size=lambda tt, v, g, d: scale * variance(int(tt[0])),
-                         iterations=lambda tt: iterations[1] if sched.previous_timestep(int(tt[0])) < 10 else iterations[0],
+                         step_size=lambda tt, v, g, d: scale * variance(t),
+                         iterations=lambda tt: iterations[1] if sched.previous_timestep(t) < 10 else iterations[0],
                          direction=_keep_frame0)
     x = x_T
+    # t, a Python int, is the step's timestep in the closures above: nothing is read back from the device
     for t in tqdm(sched.timesteps.tolist(), desc="guided DDIM", disable=not progress, leave=False):
-        x = step(x, torch.full((len(x),), t, dtype=torch.long)) * frame_mask
+        x = step(x, torch.full((len(x),), t, dtype=torch.long, device=x.device)) * frame_mask
     return x, features_to_joints(model.normalizer.denormalize(x))

@@ -15,17 +15,17 @@ from dataclasses import dataclass
 
 import torch
 
-from ..checks import MAX_NOISE, as_bool, as_captions, as_int, as_lengths, check_hint_range, float_tensor, guidance_scale
-from ..data.hints import Hint, validate_hint
-from ..diffusion import (DDIMScheduler, DDPMScheduler, GaussianDiffusion, check_eta, ddim_sample, ddpm_sample, dual_guided,
-                        guided)
+from ..checks import as_bool, as_captions, as_int, as_lengths, guidance_scale
+from ..data.hints import Hint
+from ..diffusion import GaussianDiffusion, check_eta, ddim_sample, ddpm_sample
 from .foot_guidance import FootGuidance, with_foot_guidance
 from ..models.controlnet import SpatialMDM
 from ..models.mdm import MDM
 from ..representation import Normalizer
 from ..representation_abs import to_joints
-from ..seeding import generators, randn_tensor
 from ..text import BagOfWordsEncoder, get_text_encoder
+from ..checks import as_device
+from .setup import CFG_SCALE, SAMPLERS, prepare
 
 
 @dataclass
@@ -44,10 +44,22 @@ class TextToMotion:
         if self.text_encoder.startswith("bow"):
             enc = BagOfWordsEncoder(self.meta["text_vocab"], self.model.config.text_dim)
             enc.load_state_dict(self.text_state)
-            return enc.eval()
+            return enc.to(self.device).eval()
         if self.text_encoder.startswith("all-MiniLM"):
             return get_text_encoder("minilm")
         return get_text_encoder("clip")
+
+    @property
+    def device(self) -> torch.device:
+        """Where the model's weights are (and every tensor the samplers make)."""
+        return next(self.model.parameters()).device
+
+    def to(self, device) -> "TextToMotion":
+        """Move the model (the MDM and its spatial branch) to ``device`` ("cpu", "cuda", "cuda:N", "mps",
+        "meta"); returns self. The normaliser's statistics and a bag-of-words encoder follow the model
+        when used; a frozen sentence encoder keeps its cache on the CPU and its embeddings are moved."""
+        self.model.to(as_device(device))
+        return self
 
     @property
     def representation(self) -> str:
@@ -82,7 +94,7 @@ class TextToMotion:
         """A spatial model sampled without a hint runs with an empty one (text only): say so, once per model."""
         if not getattr(self, "_warned_no_hint", False):
             warnings.warn("hint: this model has a spatial branch but no hint was given; sampling with an empty hint "
-                          "(no constrained joint), i.e. text only", stacklevel=3)
+                          "(no constrained joint), i.e. text only", stacklevel=4)
             self._warned_no_hint = True
 
     def check_weights(self) -> None:
@@ -91,6 +103,8 @@ class TextToMotion:
         tensors = [(f"normalizer.{k}", torch.as_tensor(getattr(self.normalizer, k))) for k in ("mean", "std")]
         tensors += [(f"model.{k}", v) for k, v in self.model.state_dict().items() if v.is_floating_point()]
         for name, v in tensors:
+            if v.device.type == "meta":
+                continue  # a meta tensor holds no values to check
             if not torch.isfinite(v).all():
                 raise ValueError(f"model: the checkpoint's {name} holds {int((~torch.isfinite(v)).sum())} NaN or infinite "
                                  f"values of {v.numel()} (checkpoint trained on {self.meta.get('data')!r}, step "
@@ -102,14 +116,14 @@ class TextToMotion:
         guidance_scale(cfg_scale, "cfg_scale")
         guidance_scale(hint_cfg_scale, "hint_cfg_scale")
         check_eta(eta)
-        if sampler not in ("ddim", "ddpm"):
+        if sampler not in SAMPLERS:
             raise ValueError(f"sampler: expected 'ddim' or 'ddpm', got {sampler!r}")
         if sampler == "ddpm" and eta != 0:
             raise ValueError(f"eta: applies to sampler='ddim' only (DDPM's noise is fixed), got eta={eta!r} with sampler='ddpm'")
         as_bool(progress, "progress")
 
     @torch.no_grad()
-    def sample(self, captions: list[str], lengths, steps: int = 50, cfg_scale: float = 2.5, seed: int | list[int] = 0,
+    def sample(self, captions: list[str], lengths, steps: int = 50, cfg_scale: float = CFG_SCALE, seed: int | list[int] = 0,
                sampler: str = "ddim", eta: float = 0.0, progress: bool = False, x_T: torch.Tensor | None = None,
                hint: Hint | None = None, foot_guidance=None, hint_cfg_scale: float = 1.0):
         """Generate motions for ``captions`` with ``lengths`` (frames): returns normalised features
@@ -139,49 +153,21 @@ class TextToMotion:
         float32), hint positions within +-1000 m. Every check runs before any work."""
         captions, lengths = as_captions(captions), as_lengths(lengths)
         self._check_sampling(steps, cfg_scale, eta, hint_cfg_scale, sampler, progress)
-        g = generators(seed, len(captions))
         if hint_cfg_scale != 1.0 and not self.spatial:
             raise ValueError(f"hint_cfg_scale: expected 1.0 for a text-only model (it has no hint to guide with), got {hint_cfg_scale}")
-        if len(lengths) != len(captions):
-            raise ValueError(f"lengths: expected one length per caption ({len(captions)}), got {lengths.tolist()}")
-        if (lengths < 1).any() or (lengths > self.model.config.max_frames).any():
-            raise ValueError(f"lengths: expected frames in 1..{self.model.config.max_frames}, got {lengths.tolist()}")
         if foot_guidance is not None and not isinstance(foot_guidance, FootGuidance):
             raise ValueError(f"foot_guidance: expected a FootGuidance or None, got {type(foot_guidance).__name__}")
-        n = int(lengths.max())
-        shape = (len(captions), n, self.model.config.feature_dim)
-        if x_T is not None:
-            x_T = float_tensor(x_T, "x_T", f"{shape} (the starting noise)", bound=MAX_NOISE)
-            if tuple(x_T.shape) != shape:
-                raise ValueError(f"x_T: expected shape {shape} (captions, longest length, features), got {tuple(x_T.shape)}")
-        mask = torch.arange(n)[None] < lengths[:, None]
-        if hint is not None:
-            if not self.spatial:
-                raise ValueError("hint: this is a text-only model (no spatial branch); load a spatial_* checkpoint")
-            hint = validate_hint(hint, lengths)
-            hint = hint[:, :n] if hint.positions.shape[1] >= n else hint
-            if hint.positions.shape[:2] != (len(captions), n):
-                raise ValueError(f"hint.positions: expected ({len(captions)}, >= {n}, 22, 3), got {tuple(hint.positions.shape)}")
-            check_hint_range(hint)
-        elif self.spatial:
-            self._warn_no_hint()
-            hint = Hint(torch.zeros(len(captions), n, 22, 3), torch.zeros(len(captions), n, 22, dtype=torch.bool))
-        self.check_weights()
-        text = self.encoder().encode(list(captions))
-        if x_T is None:
-            x_T = randn_tensor(shape, g, lengths)
-        den = dual_guided(self.denoiser(text, mask, hint), cfg_scale, hint_cfg_scale) if self.spatial \
-            else guided(self.denoiser(text, mask, hint), cfg_scale)
+        if hint is not None and not self.spatial:
+            raise ValueError("hint: this is a text-only model (no spatial branch); load a spatial_* checkpoint")
+        s = prepare(self, captions, lengths, hint, steps=steps, cfg_scale=cfg_scale, hint_cfg_scale=hint_cfg_scale,
+                    seed=seed, x_T=x_T, sampler=sampler)
+        den = s.denoiser
         if foot_guidance is not None:
-            den = with_foot_guidance(den, self.normalizer, mask, foot_guidance)
+            den = with_foot_guidance(den, self.normalizer, s.mask, foot_guidance)
         if sampler == "ddim":
-            sch = DDIMScheduler(self.diffusion)
-            sch.set_timesteps(steps)
-            x0 = ddim_sample(den, x_T, sch, eta=eta, generator=g, progress=progress, lengths=lengths)
+            x0 = ddim_sample(den, s.x_T, s.scheduler, eta=eta, generator=s.generators, progress=progress, lengths=s.lengths)
         else:
-            sch = DDPMScheduler(self.diffusion)
-            sch.set_timesteps(steps)
-            x0 = ddpm_sample(den, x_T, sch, generator=g, progress=progress, lengths=lengths)
-        x0 = x0 * mask[..., None]
+            x0 = ddpm_sample(den, s.x_T, s.scheduler, generator=s.generators, progress=progress, lengths=s.lengths)
+        x0 = x0 * s.mask[..., None]
         joints = to_joints(self.representation)(self.normalizer.denormalize(x0))
         return x0, joints

@@ -3,35 +3,16 @@
     z (B, N, 263) --G: K-step DDIM of the spatial model (differentiable)--> x0 --denormalise, T--> joints
     loss(z) = reward(T(G(z)), c_s)  +  gamma * L_reg(z)                 Adam on z, per-sample unit gradients
 
-The pieces:
-
-- :func:`ddim_chain` is G: the deterministic (eta = 0) DDIM sampler with classifier-free guidance,
-  differentiable end to end, with optional gradient checkpointing per DDIM step (same numbers, less
-  memory).
-- :func:`reward`: Eq. 7 writes ``||m_s * T(G(z)) - c_s||_2``. We compute, per sample, the Euclidean
-  distance between generated and target joint (metres) averaged over the constrained entries ("l2"; the
-  same quantity as the "average error" metric), and offer motion DNO's L1 ("l1") and the squared error
-  ("mse").
-- :func:`probability_regularizer`: Eq. 8 with its sign corrected (it must *penalise* improbable noise)
-  and the block statistics of Tang et al. 2024 spelled out (see the function); minimum 4 ln 2.
-- :func:`decorrelation_regularizer`: motion DNO's multi-scale lag-1 autocorrelation penalty, for comparison.
-- :func:`initial_noise`: the paper's initialisation, DDIM inversion of the spatial model's own sample with
-  the text off (``init_text``: the null condition by default, or the caption "" or the real one; chosen
-  by ``benchmarks/bench_refine_start.py``), or random noise (the ablation).
-- :func:`refine`: the whole F(c_s, c_t), returning the motion and a history.
-
-The paper's optimiser settings are incomplete: "Adam ... learning rate from 1e-5" is a fine-tuning rate
-(ControlNet++ and OmniControl fine-tune with 1e-5). Optimising a noise tensor whose entries are O(1) with
-1e-5 moves it by at most 4e-3 in 400 steps, which changes nothing; we follow motion DNO instead (linear
-warm-up, cosine decay, each sample's gradient normalised to unit norm) with twice its lr 5e-2, which
-measured better at every budget tried (``benchmarks/bench_refine.py``; docs/experiments.md has the
-figures).
-
-Cost. Every iteration runs G forward and backward: 10 DDIM steps x 2 (guidance) calls of the spatial
-model. What keeps it down: the spatial branch's cross-attention reads only the condition token and the
-hinted frames (``SpatialMDM.key_tokens``), the regulariser's permutations are drawn once per call for
-the whole batch, and ``stop_below`` takes each sample out of the batch once its reward is under a
-threshold (the sparse hints are met within tens of iterations, the dense ones take all of them).
+:func:`ddim_chain` is G (eta = 0, classifier-free guidance, optional checkpointing per step);
+:func:`reward` is Eq. 7, read as the mean Euclidean distance over the constrained entries ("l2", the
+"average error" metric; motion DNO's "l1" and "mse" offered); :func:`probability_regularizer` is Eq. 8
+with its sign corrected (it must penalise improbable noise; minimum 4 ln 2);
+:func:`decorrelation_regularizer` is motion DNO's, for comparison; :func:`initial_noise` is the paper's
+DDIM inversion with the text off (``init_text``: the null condition by default) or random noise;
+:func:`refine` is the whole F(c_s, c_t). Where the paper is silent or off: its "lr from 1e-5" is a
+fine-tuning rate that cannot move O(1) noise, so we follow motion DNO (warm-up, cosine decay, unit
+per-sample gradients) at twice its lr; ``stop_below`` takes each sample out once its reward is met.
+Figures and the optimiser's choice: docs/experiments.md, "The refinement's optimiser".
 """
 from __future__ import annotations
 
@@ -43,13 +24,13 @@ import torch
 from torch.utils.checkpoint import checkpoint
 from tqdm.auto import tqdm
 
-from ..checks import MAX_NOISE, as_captions, as_int, as_lengths, check_hint_range, finite_number, float_tensor, guidance_scale
+from ..checks import MAX_NOISE, as_int, check_hint_range, finite_number, float_tensor, guidance_scale
 from ..data.hints import Hint, validate_hint
 from ..diffusion import DDIMInverseScheduler, DDIMScheduler, ddim_invert, ddim_sample, guided
 from ..losses import foot_contact_loss, planted_labels, safe_sqrt
 from ..representation import features_to_joints
 from ..schedules import warmup_cosine
-from ..seeding import generators, randn_tensor
+from .setup import CFG_SCALE, prepare
 
 LN2 = math.log(2.0)
 INITS = ("inversion", "random")
@@ -63,28 +44,31 @@ MAX_PERMUTATIONS = 10_000
 
 @dataclass
 class RefineConfig:
-    steps: int = 400                 # Adam iterations (the paper's 400; stop_below makes most samples leave early)
-    ddim_steps: int = 10             # K of G(z) (the paper's 10)
-    lr: float = 0.1                  # twice motion DNO's 5e-2 (measured better at 40, 200 and 400 iterations)
-    warmup: int = 50                 # linear warm-up iterations, then cosine decay to 0
-    gamma: float = 0.01              # weight of the regulariser
-    regularizer: str = "probability"  # "probability" (Tang et al.), "decorrelation" (motion DNO) or "none"
-    init: str = "inversion"          # "inversion" (the paper's: G's own sample, DDIM-inverted) or "random" (x_T)
-    init_text: str = "null"          # the inversion's text: "null" (the null condition: text off), "empty" ("") or "caption"
-    init_cfg_scale: float | None = None  # guidance scale of the inversion (None: cfg_scale; 1: no guidance)
-    cfg_scale: float = 2.5           # classifier-free guidance scale inside G
-    reward: str = "l2"               # "l2" (metres, per entry), "l1" (motion DNO) or "mse"
-    normalize_grad: bool = True      # each sample's gradient to unit norm before Adam (motion DNO)
-    checkpointing: bool = False      # recompute each DDIM step in the backward pass (less memory)
-    num_permutations: int = 100      # S of Eq. 8
-    block: int = 4                   # k of Eq. 8
-    early_stop_tol: float = 0.0      # stop when the mean reward improved by less than this fraction ...
-    early_stop_every: int = 20       # ... over the last this many iterations (0 tolerance: never stop)
-    stop_below: float = 0.005        # per sample: freeze a sample once its reward is below this (m; 0: never)
-    inversion_steps: int = 0         # K of the DDIM inversion (0: the same K as G)
-    skate_weight: float = 0.3        # weight of MDM's foot-contact term (0: the paper's loss, Eq. 9)
-    inversion_first_step: str = "skip"   # diffusion.ddim_invert: "skip" (from the chain's state at t_1), "model", "zero_eps"
-    seed: int = 0
+    # The fields keep their historical order: ``to_dict`` is written into the evaluation's results.json and
+    # fingerprints its cached motions. The tag after each says its concern: [loop] the Adam iterations,
+    # [chain] G(z), [loss] Eq. 9's terms, [init] the starting noise, [stop] leaving the loop early.
+    steps: int = 400                 # [loop] Adam iterations (the paper's 400; stop_below makes most samples leave early)
+    ddim_steps: int = 10             # [chain] K of G(z) (the paper's 10)
+    lr: float = 0.1                  # [loop] twice motion DNO's 5e-2 (better at 40, 200 and 400 iterations)
+    warmup: int = 50                 # [loop] linear warm-up iterations, then cosine decay to 0
+    gamma: float = 0.01              # [loss] weight of the regulariser
+    regularizer: str = "probability"  # [loss] "probability" (Tang et al.), "decorrelation" (motion DNO) or "none"
+    init: str = "inversion"          # [init] "inversion" (the paper's: G's own sample, DDIM-inverted) or "random" (x_T)
+    init_text: str = "null"          # [init] the inversion's text: "null" (the null condition: text off), "empty" ("") or "caption"
+    init_cfg_scale: float | None = None  # [init] guidance scale of the inversion (None: cfg_scale; 1: no guidance)
+    cfg_scale: float = CFG_SCALE     # [chain] classifier-free guidance scale inside G
+    reward: str = "l2"               # [loss] "l2" (metres, per entry), "l1" (motion DNO) or "mse"
+    normalize_grad: bool = True      # [loop] each sample's gradient to unit norm before Adam (motion DNO)
+    checkpointing: bool = False      # [chain] recompute each DDIM step in the backward pass (less memory)
+    num_permutations: int = 100      # [loss] S of Eq. 8
+    block: int = 4                   # [loss] k of Eq. 8
+    early_stop_tol: float = 0.0      # [stop] stop when the mean reward improved by less than this fraction ...
+    early_stop_every: int = 20       # [stop] ... over the last this many iterations (0 tolerance: never stop)
+    stop_below: float = 0.005        # [stop] per sample: freeze a sample once its reward is below this (m; 0: never)
+    inversion_steps: int = 0         # [init] K of the DDIM inversion (0: the same K as G)
+    skate_weight: float = 0.3        # [loss] weight of MDM's foot-contact term (0: the paper's loss, Eq. 9)
+    inversion_first_step: str = "skip"   # [init] diffusion.ddim_invert: "skip" (from the chain's state at t_1), "model", "zero_eps"
+    seed: int = 0                    # [init] x_T per caption (seeding), and the regularisers' draws (seed + 1)
 
     def to_dict(self):
         return asdict(self)
@@ -112,15 +96,16 @@ def ddim_chain(denoise, z: torch.Tensor, scheduler: DDIMScheduler, checkpointing
 
 
 # -------------------------------------------------------------------------------------------- reward
-def reward(joints: torch.Tensor, hint: Hint, kind: str = "l2") -> torch.Tensor:
+def reward(joints: torch.Tensor, hint: Hint, kind: str = "l2", check: bool = True) -> torch.Tensor:
     """Per-sample distance ``(B,)`` between joints ``(B, N, 22, 3)`` and the hint, over its constrained entries.
 
     "l2": mean Euclidean distance (m); "l1": mean absolute coordinate error (m, motion DNO);
-    "mse": mean squared Euclidean distance (m^2).
+    "mse": mean squared Euclidean distance (m^2). ``check``: refuse a sample with no constrained entry
+    (a read-back from the device; :func:`refine` checks once, before its loop, and passes False).
     """
     m = hint.mask.to(joints.dtype)
     count = m.flatten(1).sum(1)
-    if (count == 0).any():
+    if check and (count == 0).any():
         raise ValueError(f"hint.mask: samples {(count == 0).nonzero()[:, 0].tolist()} have no constrained entry; "
                          "refinement needs at least one target per sample")
     diff = (joints - hint.positions) * m[..., None]
@@ -183,13 +168,14 @@ def probability_regularizer(z: torch.Tensor, lengths=None, k: int = 4, num_permu
     d_max = max(sizes) if size is None else int(size)
     if d_max < max(sizes):
         raise ValueError(f"size: expected at least the largest sample's {max(sizes)} values, got {d_max}")
-    shared = torch.stack([torch.randperm(d_max, generator=generator) for _ in range(num_permutations)]).to(z.device)
-    subsets = {d_max: shared}
+    # Drawn and cut on the CPU (the generator's stream is the same on every device), then moved.
+    shared = torch.stack([torch.randperm(d_max, generator=generator) for _ in range(num_permutations)])
+    subsets = {d_max: shared.to(z.device)}
     out = []
     for i, (length, d) in enumerate(zip(lengths, sizes)):
         flat = z[i, :length].reshape(-1)[:d]
         if d not in subsets:
-            subsets[d] = shared[shared < d].reshape(num_permutations, d)
+            subsets[d] = shared[shared < d].reshape(num_permutations, d).to(z.device)
         perms = subsets[d]
         rows = torch.cat([flat[None], _permute(flat, perms)], 0)  # identity first, then the permutations
         lp = _log_p(rows, k)
@@ -301,21 +287,6 @@ def _check_config(config: RefineConfig):
             raise ValueError(f"config.{name}: expected one of {allowed}, got {getattr(config, name)!r}")
 
 
-def _raw_denoiser(model, text, mask, hint, spatial: bool):
-    """``denoise(x_t, t, uncond) -> x0_hat`` of ``model``: with the hint through the branch, or text only."""
-    if spatial or not model.spatial:
-        return model.denoiser(text, mask, hint if spatial else None)
-
-    def base(x, t, uncond=False):  # a spatial model with its branch unused is its frozen MDM
-        return model.model.base(x, t, text, mask, uncond=uncond)
-    return base
-
-
-def _denoiser(model, text, mask, hint, cfg_scale, spatial: bool):
-    """The guided x0 predictor of ``model``: with the hint through the branch, or text only."""
-    return guided(_raw_denoiser(model, text, mask, hint, spatial), cfg_scale)
-
-
 def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, spatial: bool = True,
                   progress: bool = False, x_T: torch.Tensor | None = None) -> torch.Tensor:
     """z_0 for the refinement (Sec. 3.4, "Initialization"), ``(B, N, 263)``.
@@ -334,24 +305,16 @@ def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, sp
     in :func:`~humous_lite.diffusion.ddim_invert`.
     """
     _check_config(config)
-    lengths = torch.as_tensor(lengths)
-    n = int(lengths.max())
-    if x_T is None:
-        x_T = randn_tensor((len(captions), n, model.model.config.feature_dim), generators(config.seed, len(captions)), lengths)
-    if config.init == "random":
-        return x_T
-    use_hint = model.spatial and spatial
-    mask = torch.arange(n)[None] < lengths[:, None]
-    enc = model.encoder()
     k = config.inversion_steps or config.ddim_steps
-    sched = DDIMScheduler(model.diffusion)
-    sched.set_timesteps(k)
+    s = prepare(model, captions, lengths, hint, steps=k, cfg_scale=config.cfg_scale, seed=config.seed, x_T=x_T,
+                spatial=spatial)
+    if config.init == "random":
+        return s.x_T
     with torch.no_grad():
-        x0, states = ddim_sample(_denoiser(model, enc.encode(list(captions)), mask, hint, config.cfg_scale, use_hint),
-                                 x_T, sched, progress=False, return_states=True)
-        start = states[-2] if config.inversion_first_step == "skip" else x0 * mask[..., None]
-        text = enc.encode(list(captions) if config.init_text == "caption" else [""] * len(captions))
-        raw = _raw_denoiser(model, text, mask, hint, use_hint)
+        x0, states = ddim_sample(s.denoiser, s.x_T, s.scheduler, progress=False, return_states=True)
+        start = states[-2] if config.inversion_first_step == "skip" else x0 * s.mask[..., None]
+        text = s.text if config.init_text == "caption" else model.encoder().encode([""] * len(s.captions)).to(s.device)
+        raw = s.raw_denoiser(text)
         if config.init_text == "null":
             def den(x, t):
                 return raw(x, t, True)
@@ -376,58 +339,93 @@ class RefineResult:
     history: list = field(default_factory=list)   # per iteration: reward, reg, z_norm (mean per sample), seconds
 
 
+def refine_step(model, z: torch.Tensor, optimizer: torch.optim.Optimizer, it: int, denoise, scheduler: DDIMScheduler,
+                target: Hint, lengths: torch.Tensor, mask: torch.Tensor, config: RefineConfig,
+                generator: torch.Generator | None = None, rows: torch.Tensor | None = None):
+    """One iteration of Eq. 9 on the noise ``z (B, N, D)``, a leaf that ``optimizer`` (Adam) holds.
+
+    G(z) -> joints -> reward to ``target`` + gamma L_reg(z) (+ the foot term) -> each sample's gradient at unit
+    norm -> Adam at the learning rate of iteration ``it``. ``rows`` (CPU indices): only these samples run
+    the chain (``denoise``, ``target`` and ``lengths`` are theirs; ``mask (B, N)`` is the whole batch's).
+    The model's weights should not require gradients. Returns the reward, L_reg and foot term ``(B_rows,)``."""
+    z_a = z if rows is None else z[rows]
+    frame_mask = mask[..., None].to(z.dtype)
+    x0 = ddim_chain(denoise, z_a, scheduler, config.checkpointing) * (frame_mask if rows is None else frame_mask[rows])
+    feats = model.normalizer.denormalize(x0)
+    joints = features_to_joints(feats)
+    r = reward(joints, target, config.reward, check=False)
+    skate = foot_contact_loss(joints, planted_labels(feats), lengths) if config.skate_weight > 0 else torch.zeros_like(r)
+    if config.regularizer == "probability" and config.gamma > 0:
+        reg = probability_regularizer(z_a, lengths, config.block, config.num_permutations, generator,
+                                      size=permutation_size(model, config.block))
+    elif config.regularizer == "decorrelation" and config.gamma > 0:
+        reg = decorrelation_regularizer(z_a, lengths, generator, max_length=model.model.config.max_frames)
+    else:
+        reg = torch.zeros_like(r)
+    loss = (r + config.gamma * reg + config.skate_weight * skate).sum()  # a sum: each sample's gradient is its own
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    with torch.no_grad():
+        grad = z.grad * frame_mask  # padding frames are not part of the motion
+        if config.normalize_grad:
+            grad = grad / grad.flatten(1).norm(dim=1).clamp_min(1e-12)[:, None, None]
+        z.grad.copy_(grad)
+    for group in optimizer.param_groups:
+        group["lr"] = lr_at(it, config)
+    optimizer.step()
+    return r.detach(), reg.detach(), skate.detach()
+
+
 def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineConfig(), spatial: bool = True,
            z_init: torch.Tensor | None = None, progress: bool = True, target: Hint | None = None) -> RefineResult:
     """F(c_s, c_t): optimise the noise of ``model`` so that its motions meet ``hint`` (Eq. 9).
 
-    ``spatial=False`` refines through the text-only path (the DNO baseline of Table 1): a text-only model,
-    or a spatial model with its branch unused. ``z_init`` overrides :func:`initial_noise`. ``target``: what
-    the reward measures, when it differs from what the spatial branch reads (default: the hint itself).
-    Chaining (Eq. 10) needs it: its dense target covers all 22 joints, while the branch was trained on
-    the six controllable ones and gets only those.
+    The batch driver around :func:`refine_step`: a sample whose reward is under ``stop_below`` leaves the
+    batch at the noise that reached it, the mean reward may stop the loop (``early_stop_tol``), and the
+    history records every iteration. ``spatial=False`` refines through the text-only path (the DNO
+    baseline of Table 1): a text-only model, or a spatial model with its branch unused. ``z_init``
+    overrides :func:`initial_noise`. ``target``: what the reward measures, when it differs from what the
+    spatial branch reads (default: the hint itself). Chaining (Eq. 10) needs it: its dense target covers
+    all 22 joints, while the branch was trained on the six controllable ones and gets only those.
     """
     _check_model(model, spatial)
     _check_config(config)
-    captions, lengths = as_captions(captions), as_lengths(lengths)
-    if len(lengths) != len(captions):
-        raise ValueError(f"lengths: expected one length per caption ({len(captions)}), got {lengths.tolist()}")
-    n = int(lengths.max())
     if hint is None:
         raise ValueError("hint: expected a Hint(positions, mask) with the targets to refine towards, got None")
-    hint = validate_hint(hint, lengths)[:, :n]
-    goal = hint if target is None else validate_hint(target, lengths, controllable=None)[:, :n]
-    check_hint_range(hint, "hint.positions")
-    if target is not None:
-        check_hint_range(goal, "target.positions")
-    model.check_weights()
-    if (goal.mask.flatten(1).sum(1) == 0).any():
-        raise ValueError(f"hint.mask: samples {(goal.mask.flatten(1).sum(1) == 0).nonzero()[:, 0].tolist()} have no "
+    s = prepare(model, captions, lengths, hint, steps=config.ddim_steps, cfg_scale=config.cfg_scale, seed=config.seed,
+                spatial=spatial)
+    captions, lengths, hint, n = s.captions, s.lengths, s.hint, s.mask.shape[1]
+    if target is None:
+        target = hint
+    else:
+        target = validate_hint(target.to("cpu") if isinstance(target, Hint) else target, lengths, controllable=None)[:, :n]
+        check_hint_range(target, "target.positions")
+        target = target.to(s.device)
+    empty = (target.mask.flatten(1).sum(1) == 0).cpu()
+    if empty.any():
+        raise ValueError(f"hint.mask: samples {empty.nonzero()[:, 0].tolist()} have no "
                          "constrained entry; refinement needs at least one target per sample")
-    sched = DDIMScheduler(model.diffusion)
-    sched.set_timesteps(config.ddim_steps)  # raises for K outside 1..num_train_timesteps
+    shape = s.shape
     if z_init is None:
         z_init = initial_noise(model, captions, lengths, hint, config, spatial, progress=False)
-    shape = (len(captions), n, model.model.config.feature_dim)
     z_init = float_tensor(z_init, "z_init", f"{shape} (the initial noise)", bound=MAX_NOISE)
     if z_init.shape != shape:
         raise ValueError(f"z_init: expected shape {shape}, got {tuple(z_init.shape)}")
-    mask = torch.arange(n)[None] < lengths[:, None]
-    text = model.encoder().encode(list(captions))
-    den = _denoiser(model, text, mask, hint, config.cfg_scale, spatial)
+    z_init = z_init.to(s.device)
+    den, sched = s.denoiser, s.scheduler
     # The regularisers' draws: one stream for the batch, of a fixed size per iteration (that of the
     # model's longest clip), so that a sample's refinement does not depend on the rest of its batch.
     gen = torch.Generator().manual_seed(config.seed + 1)
-    max_frames, perm_size = model.model.config.max_frames, permutation_size(model, config.block)
     z = z_init.clone().requires_grad_(True)
     opt = torch.optim.Adam([z], lr=config.lr)
-    frame_mask = mask[..., None].to(z.dtype)
     history, last_check = [], None
     # Per-sample stopping (``stop_below``): a sample whose reward is under the threshold is frozen at the
     # noise that reached it and leaves the batch, so the chain runs on the samples still moving only.
+    # ``active`` lives on the CPU: which rows run is decided on the host, from one (B,) read-back per iteration.
     active = torch.arange(len(captions))
     frozen = z_init.new_zeros(z_init.shape)
-    last_r, last_reg, last_skate = (torch.full((len(captions),), float("nan")) for _ in range(3))
-    sub = None  # (denoiser, goal, lengths, frame mask) of the active rows, rebuilt when the set shrinks
+    last_r, last_reg, last_skate = (torch.full((len(captions),), float("nan"), device=s.device) for _ in range(3))
+    sub = None  # (denoiser, target, lengths) of the active rows, rebuilt when the set shrinks
     params = [p for p in model.model.parameters()]
     flags = [p.requires_grad for p in params]
     for p in params:
@@ -436,49 +434,30 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
         bar = tqdm(range(config.steps), desc="refining noise", disable=not progress)
         for it in bar:
             t0 = time.perf_counter()
+            everyone = len(active) == len(captions)
             if sub is None:
-                a = active
-                sub = (den, goal, lengths, frame_mask) if len(a) == len(captions) else \
-                    (_denoiser(model, text[a], mask[a], hint[a], config.cfg_scale, spatial), goal[a], lengths[a], frame_mask[a])
-            den_a, goal_a, len_a, fm_a = sub
-            z_a = z if len(active) == len(captions) else z[active]
-            x0 = ddim_chain(den_a, z_a, sched, config.checkpointing) * fm_a
-            feats = model.normalizer.denormalize(x0)
-            joints = features_to_joints(feats)
-            r = reward(joints, goal_a, config.reward)
-            skate = foot_contact_loss(joints, planted_labels(feats), len_a) if config.skate_weight > 0 else torch.zeros_like(r)
-            if config.regularizer == "probability" and config.gamma > 0:
-                reg = probability_regularizer(z_a, len_a, config.block, config.num_permutations, gen, size=perm_size)
-            elif config.regularizer == "decorrelation" and config.gamma > 0:
-                reg = decorrelation_regularizer(z_a, len_a, gen, max_length=max_frames)
-            else:
-                reg = torch.zeros_like(r)
-            loss = (r + config.gamma * reg + config.skate_weight * skate).sum()  # a sum: each sample's gradient is its own
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
+                sub = (den, target, lengths) if everyone else (s.guided_denoiser(rows=active), target[active], lengths[active])
+            before = z.detach().clone() if config.stop_below > 0 else None  # the noise whose reward is computed
+            den_a, target_a, len_a = sub
+            r, reg, skate = refine_step(model, z, opt, it, den_a, sched, target_a, len_a, s.mask, config, gen,
+                                        rows=None if everyone else active)
             with torch.no_grad():
-                grad = z.grad * frame_mask  # padding frames are not part of the motion
-                if config.normalize_grad:
-                    grad = grad / grad.flatten(1).norm(dim=1).clamp_min(1e-12)[:, None, None]
-                z.grad.copy_(grad)
-                last_r[active], last_reg[active], last_skate[active] = r.detach(), reg.detach(), skate.detach()
-                done = active[r.detach() < config.stop_below] if config.stop_below > 0 else active[:0]
-                frozen[done] = z[done]  # the noise whose reward was just measured
-            for group in opt.param_groups:
-                group["lr"] = lr_at(it, config)
-            opt.step()
-            with torch.no_grad():
+                last_r[active], last_reg[active], last_skate[active] = r, reg, skate
+                done = active[(r < config.stop_below).cpu()] if config.stop_below > 0 else active[:0]
                 if len(done):
+                    frozen[done] = before[done]
                     active = active[~torch.isin(active, done)]
                     sub = None
                 if len(active) < len(captions):  # Adam's momentum would still move the frozen rows
                     keep = torch.ones(len(captions), dtype=torch.bool)
                     keep[active] = False
-                    z[keep] = frozen[keep]
+                    rows = keep.nonzero()[:, 0]
+                    z[rows] = frozen[rows]
                 z_norm = torch.stack([z[i, :lengths[i]].std() for i in range(len(z))])
-            history.append({"step": it, "reward": last_r.tolist(), "reg": last_reg.tolist(), "skate": last_skate.tolist(),
-                            "z_std": z_norm.tolist(), "active": len(r), "seconds": time.perf_counter() - t0})
-            bar.set_postfix(reward=f"{float(last_r.mean()):.4f}", active=len(r))
+            history.append({"step": it, "reward": last_r.clone(), "reg": last_reg.clone(), "skate": last_skate.clone(),
+                            "z_std": z_norm, "active": len(r), "seconds": time.perf_counter() - t0})
+            if progress:
+                bar.set_postfix(reward=f"{float(last_r.mean()):.4f}", active=len(r))
             if not len(active):
                 break
             if config.early_stop_tol > 0 and (it + 1) % config.early_stop_every == 0:
@@ -489,7 +468,9 @@ def refine(model, captions, lengths, hint: Hint, config: RefineConfig = RefineCo
     finally:
         for p, f in zip(params, flags):
             p.requires_grad_(f)
+    for h in history:  # read back once, after the loop
+        h.update({k: h[k].tolist() for k in ("reward", "reg", "skate", "z_std")})
     with torch.no_grad():
-        x0 = ddim_chain(den, z.detach(), sched) * frame_mask
+        x0 = ddim_chain(den, z.detach(), sched) * s.mask[..., None].to(z.dtype)
         joints = features_to_joints(model.normalizer.denormalize(x0))
     return RefineResult(x0, joints, z.detach(), z_init, history)

@@ -16,12 +16,11 @@ from dataclasses import replace
 
 import torch
 
-from ..data.hints import validate_hint
-from ..diffusion import DDIMScheduler
 from ..losses import foot_contact_loss, planted_labels
-from .refine import (RefineConfig, _check_config, _denoiser, ddim_chain, initial_noise, permutation_size,
-                     probability_regularizer, reward)
+from .refine import (RefineConfig, _check_config, ddim_chain, initial_noise, permutation_size, probability_regularizer,
+                     reward)
 from ..representation import features_to_joints
+from .setup import prepare
 
 #: the starts of the sweep: label -> RefineConfig overrides (the steps are added per K)
 START_TEXTS = {"null": "null condition", "empty": '""', "caption": "real caption"}
@@ -50,16 +49,12 @@ def start_stats(model, captions, lengths, hint, config: RefineConfig, x_T: torch
     """Per-sample figures of one start (see the module docstring): a dict of ``(B,)`` tensors, plus
     ``joints`` of G(z_init) and ``unrefined`` of G(x_T), each ``(B, N, 22, 3)``."""
     _check_config(config)
-    lengths = torch.as_tensor(lengths)
-    n = int(lengths.max())
-    hint = validate_hint(hint, lengths)[:, :n]
+    s = prepare(model, captions, lengths, hint, steps=config.ddim_steps, cfg_scale=config.cfg_scale, seed=config.seed,
+                x_T=x_T, spatial=spatial)
+    lengths, hint, mask, x_T = s.lengths, s.hint, s.mask, s.x_T
     z0 = initial_noise(model, captions, lengths, hint, config, spatial, x_T=x_T)
-    mask = torch.arange(n)[None] < lengths[:, None]
     fm = mask[..., None].to(z0.dtype)
-    text = model.encoder().encode(list(captions))
-    den = _denoiser(model, text, mask, hint, config.cfg_scale, spatial)
-    sched = DDIMScheduler(model.diffusion)
-    sched.set_timesteps(config.ddim_steps)
+    den, sched = s.denoiser, s.scheduler
     params = list(model.model.parameters())
     flags = [p.requires_grad for p in params]
     for p in params:
@@ -87,7 +82,7 @@ def start_stats(model, captions, lengths, hint, config: RefineConfig, x_T: torch
     if config.normalize_grad:
         total = total / total.flatten(1).norm(dim=1).clamp_min(1e-12)[:, None, None]
     step = -(total / (total.abs() + 1e-8)) * fm  # Adam's first step, up to lr (eps 1e-8 of torch's Adam)
-    dist = ((joints.detach() - unrefined).norm(dim=-1).mean(-1) * mask).sum(1) / lengths
+    dist = ((joints.detach() - unrefined).norm(dim=-1).mean(-1) * mask).sum(1) / lengths.to(s.device)
     zs = [z0[i, :lengths[i]].flatten() for i in range(len(lengths))]
     xs = [x_T[i, :lengths[i]].flatten() for i in range(len(lengths))]
     return {"hint_error": terms["reward"].detach(), "distance_to_unrefined": dist, "l_reg": l_reg.detach(),

@@ -1,27 +1,17 @@
 """From action points to per-segment hints: A* paths, waypoints 2 s apart, and canonical frames.
 
 The paper's rule (Sec. 3.5): an obstacle-free path between action points is found with A*, longer paths
-are cut into waypoints, and the root of frames 2 s apart is constrained to successive waypoints. What the
-paper leaves open, and what we chose:
-
-- *Clearance.* The planner runs on the occupancy grid inflated by a further ``clearance`` (default 15 cm),
-  so that a root that misses a waypoint by a few centimetres still stays out of the body-radius grid,
-  which is the one the checks use.
-- *Corners.* Waypoints 2 s apart can skip a corner of the path, and a root interpolating between them
-  would cut through the obstacle the corner goes round. Each corner of the smoothed path is therefore
-  also a keyframe, at the frame the walk reaches it.
-- *Segments.* One generated motion holds at most ``max_frames`` frames (196, as in HumanML3D). An action
-  point's segment walks along its path piece and then performs the action for ``ActionPoint.frames``
-  frames; a path too long for that is first cut into walk-only segments of whole 2 s intervals.
-- *Standing spot.* The root walks to the free cell nearest to the action point's floor position (for a
-  pelvis target such as sitting, the point itself when it is free). The named joint is held at the
-  action position for ``ActionPoint.hold`` frames (9, about half a second) around the middle of the
-  action: a single frame would be one entry among the root's many in the reward's mean, and is easily
-  traded away.
-- *Canonical frames.* The model only makes motions that start at the xz origin facing +Z (the HumanML3D
-  features integrate the root from there), so each segment's scene-space hint is expressed in the frame
-  where the segment starts at the origin facing along its first path leg: canonical = R_y(-yaw)(p - o).
-  The result is mapped back with :func:`humous_lite.representation.place` (scene = R_y(yaw) c + o).
+are cut into waypoints, and the root of frames 2 s apart is constrained to successive waypoints.
+Where the paper is silent, what we chose:
+- clearance: A* runs on the occupancy grid inflated by ``clearance`` (15 cm), so a root that misses a
+  waypoint by a few centimetres still stays out of the body-radius grid the checks use;
+- corners: each corner of the smoothed path is also a keyframe, so roots do not cut through obstacles;
+- segments: at most ``max_frames`` (196) frames each; an action point's segment walks its path piece, then
+  acts for ``ActionPoint.frames``; a longer path is first cut into walk-only segments of whole 2 s;
+- standing spot: the free cell nearest the action's floor position; the named joint is held for
+  ``ActionPoint.hold`` frames (9) around the action's middle, since one frame is easily traded away;
+- canonical frames: the model makes motions starting at the origin facing +Z, so each segment's hint is
+  canonical = R_y(-yaw)(p - o) and the result goes back with :func:`humous_lite.representation.place`.
 """
 from __future__ import annotations
 

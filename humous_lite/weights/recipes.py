@@ -13,9 +13,12 @@ noise on the sentence embedding, for prompts worded unlike the templates) after 
 """
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 
+from ..checks import as_int
 from ..data import stub_path
+from ..data.spec import check_training_folder
 from ..models.evaluator import EvaluatorTrainConfig
 from ..models.evaluator import train_evaluator as _train_evaluator
 from ..models.mdm import MDMConfig
@@ -95,22 +98,79 @@ RECIPES["abs_t2m"] = {
 RECIPES["abs_spatial"] = {p: (TrainConfig(**{**c.to_dict(), **_ABS, "base": "abs_t2m"}), m)
                           for p, (c, m) in _spatial_recipes("cross_attention", 0.0).items()}
 
+# The paper's scale: each recipe with the model size and budget of MDM (Tevet et al. 2023) and OmniControl
+# (Xie et al. 2024), trained on the real HumanML3D folder given as ``data`` (``humous zoo-train NAME --profile
+# paper --data PATH``). Sources: MDM = GuyTevet/motion-diffusion-model, OC = neu-vi/OmniControl.
+PAPER_DATA = "humanml3d"  # no default folder: recipe() asks for one
+PAPER_MDM = replace(
+    _T2M,
+    d_model=512,          # MDM utils/parser_util.py --latent_dim 512 (OC utils/parser_util.py: the same)
+    num_layers=8,         # MDM utils/parser_util.py --layers 8 (OC: the same)
+    num_heads=4,          # MDM utils/model_util.py num_heads 4 (OC utils/model_util.py: the same)
+    ff_size=1024,         # MDM utils/model_util.py ff_size 1024 (OC: the same)
+    dropout=0.1,          # MDM utils/model_util.py dropout 0.1 (OC: the same)
+    cond_drop_prob=0.1)   # MDM utils/parser_util.py --cond_mask_prob 0.1 (OC: the same)
+PAPER_T2M = dict(
+    steps=600_000,        # MDM utils/parser_util.py --num_steps 600_000
+    batch_size=64,        # MDM utils/parser_util.py --batch_size 64
+    lr=1e-4,              # MDM utils/parser_util.py --lr 1e-4
+    weight_decay=0.0,     # MDM utils/parser_util.py --weight_decay 0.0
+    ema_decay=0.9999,     # MDM utils/parser_util.py --avg_model_beta 0.9999
+    schedule="cosine",    # MDM utils/parser_util.py --noise_schedule cosine
+    warmup=1000, log_every=1000)  # ours: MDM keeps the rate constant (--lr_anneal_steps 0); MDM logs every 1,000
+PAPER_SPATIAL = dict(
+    steps=400_000,        # OC README.md, "Train your own OmniControl": --num_steps 400000
+    batch_size=64,        # OC README.md: --batch_size 64
+    lr=1e-5,              # OC README.md: --lr 1e-5
+    weight_decay=0.0,     # OC utils/parser_util.py --weight_decay 0.0
+    warmup=1000, log_every=1000)  # ours, as for the text-to-motion models
+# The second stages have no counterpart in either paper: they keep the shares of stage 1 that the full
+# profile gives them (mdm_t2m 1,000 of 4,000 steps, mdm_t2m_wide 500 of 4,000).
+PAPER_STAGE_STEPS = {"mdm_t2m": 150_000, "mdm_t2m_wide": 75_000}
 
-def recipe(name: str, profile: str) -> tuple[TrainConfig, MDMConfig]:
-    """The training and model configs of checkpoint ``name`` in ``profile`` ("smoke": on the data stub)."""
+
+def _paper(name: str) -> tuple[TrainConfig, MDMConfig]:
+    cfg, mcfg = RECIPES[name]["full"]
+    budget = PAPER_SPATIAL if cfg.base else {**PAPER_T2M, **({"steps": PAPER_STAGE_STEPS[name]} if name in PAPER_STAGE_STEPS else {})}
+    size = replace(PAPER_MDM, output_filter=mcfg.output_filter, feature_dim=mcfg.feature_dim)
+    return replace(cfg, data=PAPER_DATA, **budget), size
+
+
+for _name in list(RECIPES):
+    RECIPES[_name]["paper"] = _paper(_name)
+
+
+def recipe(name: str, profile: str, data=None, steps: int | None = None, base=None) -> tuple[TrainConfig, MDMConfig]:
+    """The training and model configs of checkpoint ``name`` in ``profile`` ("smoke": on the data stub;
+    "paper": the papers' scale, on the HumanML3D folder ``data``). ``data`` trains on another folder (its
+    Mean.npy / Std.npy normalise the motions), ``steps`` shortens or lengthens the run, ``base`` (a zoo name or
+    a checkpoint file) replaces the model the recipe builds on (its ``init`` or ``base``)."""
     if name not in RECIPES:
         raise KeyError(f"name: expected one of {sorted(RECIPES)}, got {name!r}")
     if profile not in RECIPES[name]:
         raise KeyError(f"profile: expected one of {sorted(RECIPES[name])}, got {profile!r}")
     cfg, mcfg = RECIPES[name][profile]
+    if data is not None:
+        cfg = replace(cfg, data=os.fspath(check_training_folder(data, "data")))
+    elif cfg.data == PAPER_DATA:
+        raise ValueError(f"data: expected the HumanML3D folder to train {name!r} on at the papers' scale "
+                         "(the paper profile has no default data), got none")
+    if steps is not None:
+        cfg = replace(cfg, steps=as_int(steps, "steps", minimum=1))
+    if base is not None:
+        if not (cfg.init or cfg.base):
+            raise ValueError(f"base: expected nothing for {name!r}, which trains from scratch, got {str(base)!r}")
+        cfg = replace(cfg, **{"init" if cfg.init else "base": os.fspath(base)})
     if cfg.data == "stub":
         cfg = TrainConfig(**{**cfg.to_dict(), "data": str(stub_path())})
     return cfg, mcfg
 
 
-def train_recipe(name: str, profile: str = "smoke", out=None, progress: bool = True, **kwargs) -> dict:
-    """Retrain checkpoint ``name`` with its recorded recipe (``profile`` "smoke" or "full")."""
-    cfg, mcfg = recipe(name, profile)
+def train_recipe(name: str, profile: str = "smoke", out=None, progress: bool = True, data=None,
+                 steps: int | None = None, base=None, **kwargs) -> dict:
+    """Retrain checkpoint ``name`` with its recorded recipe (``profile`` "smoke", "full" or "paper"; ``data``
+    and ``steps`` as in :func:`recipe`; the rest, such as ``device`` and ``resume``, go to ``train``)."""
+    cfg, mcfg = recipe(name, profile, data=data, steps=steps, base=base)
     return _train_loop(cfg, mcfg, out=out, progress=progress, **kwargs)
 
 

@@ -54,7 +54,7 @@ def speed() -> dict:
     return {"sample_seconds": round(sample_seconds(), 3), "matmul_gflops": round(matmul_gflops(), 1)}
 
 
-def record_timings(done: list[dict], measured: dict, profile: str = "full", *, complete: bool) -> Path | None:
+def record_timings(done: list[dict], timed: dict, profile: str = "full", *, complete: bool) -> Path | None:
     """Store the seconds of a run of ``profile`` (records of ``runner.run_notebooks``) with the machine's
     :func:`speed`; notebooks not run keep their earlier figure. Only runs without a failure count.
 
@@ -66,9 +66,9 @@ def record_timings(done: list[dict], measured: dict, profile: str = "full", *, c
     if not done or any(r["error"] for r in done):
         return None
     old = json.loads(TIMINGS.read_text()) if TIMINGS.is_file() else {}
-    if old.get("sample_seconds") and abs(old["sample_seconds"] / measured["sample_seconds"] - 1) > 0.25:
+    if old.get("sample_seconds") and abs(old["sample_seconds"] / timed["sample_seconds"] - 1) > 0.25:
         if not complete:
-            print(f"timings not recorded: this machine samples in {measured['sample_seconds']:.2f} s against the recorded "
+            print(f"timings not recorded: this machine samples in {timed['sample_seconds']:.2f} s against the recorded "
                   f"{old['sample_seconds']:.2f} s (another machine or a busy one), and a partial run cannot replace the record")
             return None
         old = {}              # another machine: do not mix its figures with these
@@ -76,7 +76,7 @@ def record_timings(done: list[dict], measured: dict, profile: str = "full", *, c
     entry[profile] = {"seconds": dict(sorted({**entry[profile]["seconds"],
                                               **{r["notebook"].name: round(r["seconds"], 1) for r in done}}.items())),
                       "date": datetime.date.today().isoformat()}
-    entry.update(measured, cores=os.cpu_count(),
+    entry.update(timed, cores=os.cpu_count(),
                  machine=f"{platform.machine()} CPU ({os.cpu_count()} cores), torch {torch.__version__}, "
                          f"{torch.get_num_threads()} threads")
     return write_text(TIMINGS, json.dumps(entry, indent=2) + "\n")
@@ -98,11 +98,11 @@ def time_line(name: str) -> str | None:
     if name in smoke.get("seconds", {}):
         line += f", smoke profile {_duration(smoke['seconds'][name])}"
     cores = t.get("cores", "?")
-    return line + f" on a {cores}-core CPU (stored figures, measured {full['date']}; `humous doctor` estimates them for your machine)."
+    return line + f" on a {cores}-core CPU (stored figures of {full['date']}; `humous doctor` estimates them for your machine)."
 
 
 def update_headers(paths=None) -> list[Path]:
-    """Write each notebook's measured times (:func:`time_line`) into its first cell, replacing an earlier
+    """Write each notebook's recorded times (:func:`time_line`) into its first cell, replacing an earlier
     ``**Time:**`` sentence; returns the notebooks changed."""
 
     from ..atomic import write_text  # lazy: see the module docstring
@@ -127,7 +127,7 @@ def update_headers(paths=None) -> list[Path]:
 
 def readme_times(text: str) -> str:
     """``text`` (the README) with the time column of its notebook table, ``| `stem` | time | ... |``, written
-    from :data:`TIMINGS` ("3.8 min / 33 s": full / smoke profile; "-" until measured), and the date and core
+    from :data:`TIMINGS` ("3.8 min / 33 s": full / smoke profile; "-" until recorded), and the date and core
     count of the sentence that follows the table."""
     t = json.loads(TIMINGS.read_text()) if TIMINGS.is_file() else {}
     full, smoke = t.get("full", {}).get("seconds", {}), t.get("smoke", {}).get("seconds", {})
@@ -138,8 +138,8 @@ def readme_times(text: str) -> str:
     text = re.sub(r"^\| `(?P<stem>(?:\d\d|appendix)_\w+)` \| [^|]* \|",
                   lambda m: f"| `{m['stem']}` | {cell(m['stem'])} |", text, flags=re.M)
     date, cores = t.get("full", {}).get("date"), t.get("cores", "?")
-    return text if date is None else re.sub(r"stored figures from the last recorded run(?: \(measured [\d-]+\))?(?: on a \S+-core CPU)?",
-                                            f"stored figures from the last recorded run (measured {date}) on a {cores}-core CPU", text)
+    return text if date is None else re.sub(r"stored figures from the last recorded run(?: \([^)]*\d\d\))?(?: on a \S+-core CPU)?",
+                                            f"stored figures from the last recorded run ({date}) on a {cores}-core CPU", text)
 
 
 def update_readme_times(readme: Path | None = None) -> bool:
@@ -153,7 +153,7 @@ def update_readme_times(readme: Path | None = None) -> bool:
     return new != old
 
 
-def _checks(measured: dict) -> list[tuple[str, str, str]]:
+def _checks(timed: dict) -> list[tuple[str, str, str]]:
     """(status, what, advice) for each check."""
     out = []
     py = platform.python_version_tuple()
@@ -165,8 +165,8 @@ def _checks(measured: dict) -> list[tuple[str, str, str]]:
     threads = torch.get_num_threads()
     out.append((OK if threads >= 2 else WARN, f"{os.cpu_count()} CPU cores, torch uses {threads} threads",
                 "" if threads >= 2 else "one thread: every notebook takes about twice as long"))
-    out.append((OK, f"one small sampling (4 motions, DDIM-10) in {measured['sample_seconds']:.2f} s; float32 matrix "
-                    f"multiply {measured['matmul_gflops']:.0f} GFLOP/s", ""))
+    out.append((OK, f"one small sampling (4 motions, DDIM-10) in {timed['sample_seconds']:.2f} s; float32 matrix "
+                    f"multiply {timed['matmul_gflops']:.0f} GFLOP/s", ""))
     for module, why, want in [("jupyterlab", "make lab", None), ("jupyterlab_widgets", "the widgets in JupyterLab", None),
                               ("ipywidgets", "the 3D player", "8.1.1"), ("pythreejs", "the 3D player", "2.4.2"),
                               ("papermill", "make / humous notebooks", None), ("trimesh", "notebook 05", None),
@@ -195,10 +195,22 @@ def _checks(measured: dict) -> list[tuple[str, str, str]]:
         out.append((OK, f"the notebooks' dataset is built ({data[-1].name})", ""))
     else:
         out.append((WARN if free > 2 * DATA_BYTES else FAIL, "the notebooks' 2,000-motion dataset is not built yet",
-                    "run `make data` before the workshop (about 290 MB); otherwise notebook 01 builds it on first use"))
+                    "run `make data` before the workshop (about 290 MB; `make` builds it before the notebooks); otherwise "
+                    f"notebook {dataset_notebook()} builds it in the full profile, inside a timed cell"))
     out.append((OK if free > 1e9 else WARN, f"{free / 1e9:.1f} GB free on the disk of the checkout",
                 "" if free > 1e9 else "keep at least 1 GB free (data, executed notebooks, results)"))
     return out
+
+
+def dataset_notebook() -> str:
+    """The key ("02") of the first notebook, in order, whose code builds the notebooks' dataset on first use
+    (it calls ``resolve_data``); "-" when none does."""
+    from .runner import notebook_key, notebook_paths  # lazy: see the module docstring
+    for path in notebook_paths(NOTEBOOKS):
+        cells = json.loads(path.read_text())["cells"]
+        if any(c["cell_type"] == "code" and "resolve_data(" in "".join(c["source"]) for c in cells):
+            return notebook_key(path)
+    return "-"
 
 
 def _installed_version(module: str) -> str:
@@ -264,23 +276,23 @@ def _checkpoint_checks() -> list[tuple[str, str, str]]:
     return [(OK, f"{len(names)} shipped checkpoints, sha256 as in the manifest", "")]
 
 
-def estimates(measured: dict) -> dict[str, dict[str, float]] | None:
+def estimates(timed: dict) -> dict[str, dict[str, float]] | None:
     """Seconds each notebook should take here, ``{profile: {notebook: seconds}}``, from :data:`TIMINGS`;
     None until a run is recorded."""
     if not TIMINGS.is_file():
         return None
     t = json.loads(TIMINGS.read_text())
-    scale = measured["sample_seconds"] / t["sample_seconds"]
+    scale = timed["sample_seconds"] / t["sample_seconds"]
     out = {p: {name: s * scale for name, s in t.get(p, {}).get("seconds", {}).items()} for p in ("full", "smoke")}
     return out if out["full"] or out["smoke"] else None
 
 
-def report(measured: dict | None = None) -> tuple[str, int]:
+def report(timed: dict | None = None) -> tuple[str, int]:
     """The doctor's text and exit code (1 when a check fails)."""
-    measured = speed() if measured is None else measured
-    rows = _checks(measured)
+    timed = speed() if timed is None else timed
+    rows = _checks(timed)
     lines = [f"{status} {what}" + (f"\n     {advice}" if advice else "") for status, what, advice in rows]
-    est = estimates(measured)
+    est = estimates(timed)
     if est:
         t = json.loads(TIMINGS.read_text())
         names = sorted(set(est["full"]) | set(est["smoke"]))

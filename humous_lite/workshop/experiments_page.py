@@ -1,4 +1,4 @@
-"""``docs/experiments.md``'s measured blocks, generated from the benchmarks' own JSON.
+"""``docs/experiments.md``'s record blocks, generated from the benchmarks' own JSON.
 
 A benchmark prints one JSON object (``emit`` of ``benchmarks/benchlib.py``) that carries its command, the
 date and the machine. Saved under ``docs/records/`` (``python benchmarks/bench_mdm.py >
@@ -36,7 +36,7 @@ def _mdm(r: dict) -> str:
     rows = [[k.replace("_", " "), v.get("samples_per_s", ""), v.get("seconds", ""), f"{v['fraction_of_matmul']:.3f}"]
             for k, v in r.items() if isinstance(v, dict) and "fraction_of_matmul" in v]
     return (f"MDM, {r['parameters'] / 1e6:.2f} M parameters, {r['threads']} thread(s); shares of the {r['matmul_gflops_per_s']} GFLOP/s "
-            "matmul rate the benchmark measured before its runs:\n\n"
+            "matmul rate the benchmark timed before its runs:\n\n"
             + _table(["measure", "training samples/s", "seconds", "share of the matmul rate"], rows))
 
 
@@ -96,10 +96,44 @@ def _budget(r: dict) -> str:
             "means with bootstrap 95 % intervals, cost the chunks' worker-seconds per motion:\n\n" + budget_table(r))
 
 
+def _evaluation_speed(r: dict) -> str:
+    """``bench_evaluation_speed.py --compile``: eager against ``torch.compile``."""
+    c = r["compile"]
+    rows = [[s["frames"], s["batch"], f"{s['eager']['seconds_per_sample_iteration']:.4f}",
+             f"{s['compiled']['seconds_per_sample_iteration']:.4f}", f"{s['speedup']:.2f}x",
+             f"{s['compiled']['first_call_seconds']:.1f}", f"{s['max_abs_difference_m']:.1e}"] for s in c["settings"]]
+    k = c["chunk"]
+    return ("The refinement through `spatial_cycle`, eager against `torch.compile` (inductor), seconds per "
+            "sample-iteration with every sample running every iteration; the first call of the compiled model "
+            "includes its compilation:\n\n"
+            + _table(["frames", "batch", "eager (s)", "compiled (s)", "speed-up", "compiled first call (s)",
+                      "largest difference (m)"], rows)
+            + f"\n\nOne full-profile chunk (`ours`, {k['cases']} cases of up to {k['frames']} frames, {k['iterations']} "
+            f"iterations, early stopping as in the evaluation), compilation included: eager {k['eager_seconds']} s, "
+            f"compiled {k['compiled_seconds']} s ({k['speedup']:.2f}x), largest difference {k['max_abs_difference_m']:.1e} m "
+            f"(the default needs at most {c['tolerance_m']:g} m and a speed-up): "
+            + ("compiled kernels pay." if k["compile_pays"] else "eager stays the default."))
+
+
+def _accelerator(r: dict) -> str:
+    """``accelerator_check.py``: the branch trained for longer, screened, and the device's speed."""
+    t, s, sr, ch = r["training"], r["screening"], r["sample_and_refine"], r["evaluation_chunk"]
+    g = s["trained_vs_mdm_t2m_avg_err_reduction"]
+    return (f"On {r['device_name']}: `spatial_cycle` trained for {t['steps']:,} steps ({t['times_shipped']}x the shipped "
+            f"{t['shipped_steps']:,}) in {t['seconds'] / 60:.1f} min ({t['seconds_per_step'] * 1000:.1f} ms a step). The "
+            f"screening set: text only {s['avg_err']['mdm_t2m']:.3f} m, the new branch alone {s['avg_err']['trained']:.3f} m, "
+            f"a reduction of {g['gain']:+.1%} (95 % interval {g['ci95'][0]:+.1%} to {g['ci95'][1]:+.1%}; OmniControl's "
+            f"branch alone: about 30 %). One batch of {sr['batch']}: DDIM-10 in {sr['sample_seconds']} s, the full "
+            f"profile's refinement at {sr['sample_iterations_per_s']} sample-iterations/s; device against CPU, largest "
+            f"difference {sr['device_vs_cpu_max_abs_difference_m']['sample']:.1e} m (sample). A full-profile chunk "
+            f"({ch['cases']} cases, `ours`): {ch['seconds']} s, so about {ch['profile_minutes_if_every_chunk_took_this']} min "
+            f"for the profile's {ch['profile_cases']} cases x {ch['refining_methods']} refining methods, one chunk at a time.")
+
+
 #: benchmark script -> how its JSON becomes markdown
 RENDERERS = {"bench_mdm.py": _mdm, "bench_control.py": _control, "bench_scene.py": _scene,
              "bench_omnicontrol_scale.py": _guidance_scale, "bench_refine_start.py": _refine_start,
-             "budget": _budget}
+             "budget": _budget, "bench_evaluation_speed.py": _evaluation_speed, "accelerator_check.py": _accelerator}
 
 
 def render(record: dict) -> str:
@@ -110,7 +144,7 @@ def render(record: dict) -> str:
     m = record["machine"]
     where = (f"{m['cpus_usable']} of {m['cpu_count']} cores, torch {m['torch']}, {m['torch_threads']} thread(s), "
              f"float32 matmul {m['matmul_gflops_per_s']} GFLOP/s")
-    return (RENDERERS[script](record) + f"\n\nCommand: `{record['command']}` (measured {record['date']}; {where}).\n")
+    return (RENDERERS[script](record) + f"\n\nCommand: `{record['command']}` (run {record['date']}; {where}).\n")
 
 
 def rendered(page: str, records: Path = RECORDS) -> str:

@@ -26,13 +26,15 @@ MARKER = ".humous-handout"
 
 
 def student_copy(path):
-    """The notebook at ``path`` with its outputs and solutions cleared (nbgrader's ClearSolutions)."""
+    """The notebook at ``path`` with its outputs and solutions cleared (nbgrader's ClearSolutions), and its
+    self-checks (nbgrader's grade cells) read-only and undeletable in JupyterLab (nbgrader's LockCells)."""
     import nbformat  # optional: the notebooks extra
     from nbconvert.preprocessors import ClearOutputPreprocessor
-    from nbgrader.preprocessors import ClearSolutions
+    from nbgrader.preprocessors import ClearSolutions, LockCells
     nb = nbformat.read(str(path), as_version=4)
     nb, resources = ClearOutputPreprocessor().preprocess(nb, {})
-    nb, _ = ClearSolutions().preprocess(nb, resources)
+    nb, resources = ClearSolutions().preprocess(nb, resources)
+    nb, _ = LockCells().preprocess(nb, resources)
     return nb
 
 

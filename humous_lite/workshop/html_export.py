@@ -1,21 +1,17 @@
 """Executed notebooks as self-contained HTML handouts whose 3D players play offline.
 
-nbconvert's HTML (lab template) keeps the widget state that the run saved; by default it then loads the
-widget JavaScript from a CDN when the page is opened. Here that JavaScript is vendored beside the pages::
+nbconvert's HTML (lab template) keeps the widget state the run saved, and would load the widget
+JavaScript from a CDN; here that JavaScript is vendored beside the pages::
 
-    OUT/NN_*.html                    one page per executed notebook
-    OUT/widgets/require.js           npm "requirejs"
+    OUT/NN_*.html                     one page per executed notebook
+    OUT/widgets/require.js            npm "requirejs"
     OUT/widgets/embed-amd.js (+fonts) npm "@jupyter-widgets/html-manager" (renders the saved widget state)
-    OUT/widgets/jupyter-threejs/     pythreejs' AMD bundle and three.js, as pip installed them
-    OUT/widgets/jupyter-datawidgets/ the same for its array widgets
+    OUT/widgets/jupyter-threejs/, jupyter-datawidgets/   pythreejs' AMD bundles and three.js, as pip installed
 
-The two npm packages are fetched once, when exporting, with ``npm pack`` into a cache folder; nothing is
-fetched when a page is viewed. The html-manager asks require.js for a widget module before it would try a
-CDN, so a ``require.config`` naming the local bundles keeps it offline. Formulas are typeset by MathJax,
-which nbconvert loads from its CDN: offline they show as TeX source.
-
-The export is staged beside ``OUT`` and swapped in whole, under a lock, so a failure leaves what was there.
-``OUT/.humous-html`` lists the files it wrote; a re-export replaces the folder only if it holds nothing else.
+The npm packages are fetched once, at export, with ``npm pack`` into a cache; a ``require.config`` naming
+the local bundles keeps the html-manager offline. MathJax comes from nbconvert's CDN (offline: TeX source).
+The export is staged beside ``OUT`` and swapped in whole, under a lock, so a failure leaves what was there;
+``OUT/.humous-html`` lists the files it wrote, and a re-export replaces only a folder holding nothing else.
 """
 from __future__ import annotations
 

@@ -2,18 +2,15 @@
 
 ``TrainConfig.base`` empty trains a text-to-motion MDM from scratch. ``base`` naming a text-to-motion
 checkpoint (a zoo name or a file) trains the spatial branch of :class:`~humous_lite.models.controlnet.SpatialMDM`
-on top of that frozen MDM, with OmniControl's training hints (one random controllable joint, a random
-number of keyframes, see :func:`~humous_lite.data.hints.training_hints`) and optionally the cycle loss
-(:func:`cycle_loss`).
+on that frozen MDM, with OmniControl's training hints (:func:`~humous_lite.data.hints.training_hints`)
+and optionally the cycle loss (:func:`cycle_loss`).
 
-Every random draw of the loop (batch indices, timesteps, noise, condition dropout, the dataset's crops
-and captions, dropout masks) comes from generators whose state is saved in the checkpoint, so
-``train(resume=ckpt)`` continues bit for bit where the run stopped (on CPU).
-
-Batch layout: with ``length_buckets`` a batch is a random window of the training clips sorted by length,
-and it is cropped to its longest clip (rounded up to a multiple of 4) instead of the full 196 frames. The
-synthetic clips average 5.5 s, so this roughly halves the cost of a step compared with random batches,
-whose longest clip is almost always near 196 frames.
+Every random draw of the loop (batch indices, timesteps, noise, condition dropout, the dataset's crops and
+captions, dropout masks) comes from generators saved in the checkpoint, so ``train(resume=ckpt)``
+continues bit for bit (on CPU).
+Batches: with ``length_buckets`` a batch is a random window of the clips sorted by length, cropped to its
+longest clip (rounded up to a multiple of 4) rather than 196 frames; the synthetic clips average 5.5 s,
+so this roughly halves a step's cost against random batches, whose longest clip is nearly always ~196.
 """
 from __future__ import annotations
 
@@ -28,23 +25,25 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from .weights import zoo
-from .weights.io import load_checkpoint
-from .weights.io import save_checkpoint
-from .data.hints import Hint, hint_statistics, protocol_hints, training_hints
-from .data.humanml3d import HumanML3D, collate
-from .data.spec import resolve_data
-from .diffusion import GaussianDiffusion
-from .losses import contact_labels, foot_contact_loss
-from .models.controlnet import SpatialMDM
-from .models.mdm import MDM, MDMConfig
-from .representation import (Normalizer, features_to_joints,
+from ..weights import zoo
+from ..weights.io import load_checkpoint
+from ..weights.io import save_checkpoint
+from ..data.hints import Hint, hint_statistics, protocol_hints, training_hints
+from ..data.humanml3d import HumanML3D, collate
+from ..data.spec import resolve_data
+from ..diffusion import GaussianDiffusion
+from ..losses import contact_labels, foot_contact_loss
+from ..models.controlnet import SpatialMDM
+from ..models.mdm import MDM, MDMConfig
+from ..representation import (Normalizer, features_to_joints,
                              features_to_joints_np)
-from .representation_abs import (REPRESENTATIONS, abs_normalizer,
+from ..representation_abs import (REPRESENTATIONS, abs_normalizer,
                                  joints_batch_to_abs, to_joints)
-from .schedules import warmup_cosine
-from .skeleton import FPS
-from .text import get_text_encoder
+from ..schedules import warmup_cosine
+from ..skeleton import FPS
+from ..text import get_text_encoder
+from . import ddp
+from ..checks import as_device
 
 
 @dataclass
@@ -114,9 +113,12 @@ def load_resumable(path, expect_config: MDMConfig | None = None, sha256: str | N
     return ckpt
 
 
-def lr_at(step: int, cfg: TrainConfig) -> float:
-    """Linear warm-up, then cosine decay to 10 % of the peak (``schedules.warmup_cosine``)."""
+def lr_cosine_after_warmup(step: int, cfg: TrainConfig) -> float:
+    """Linear warm-up, then cosine decay to 10 % of the peak (``schedules.warmup_cosine``, "warmup_end")."""
     return warmup_cosine(step, cfg.steps, cfg.warmup, cfg.lr, floor=0.1)
+
+
+lr_at = lr_cosine_after_warmup  # the name older callers import
 
 
 T_SAMPLINGS = ("uniform", "cubic")
@@ -130,12 +132,7 @@ def sample_timesteps(batch_size: int, num_timesteps: int, kind: str = "uniform",
     al. 2023, Sec. 3.4), t = (1 - u^3) T with u uniform, so P(t >= T/2) = 0.79 instead of 0.5. The reason
     carries over: the layout (here, where the body goes) is fixed by the first, high-noise steps of
     sampling, and at low noise x_t already says where the body is, so a control branch learns little there.
-
-    Measured (800 more steps on the shipped ``spatial_cycle``, lambda = 10, 32 test motions): the one-step
-    estimate at t = 999 with the pelvis given at every frame lands 0.200 m from it (uniform: 0.343 m; the
-    shipped branch 0.375 m, the text-only model 0.537 m), but sampled motions follow hints no better (DDIM-10,
-    five joint/density settings: 0.409 m against 0.401 m), because the later steps lose what the first one
-    got (see ``models/controlnet.py``). No shipped recipe uses it.
+    No shipped recipe uses it (docs/experiments.md, "Where the hint is lost along the sampling chain").
     """
     if kind == "uniform":
         return torch.randint(0, num_timesteps, (batch_size,), generator=generator)
@@ -146,7 +143,7 @@ def sample_timesteps(batch_size: int, num_timesteps: int, kind: str = "uniform",
 
 
 def cycle_loss(x0_hat: torch.Tensor, hint: Hint, normalizer: Normalizer, t: torch.Tensor, t_thre: int = 200,
-               lift=features_to_joints) -> torch.Tensor:
+               lift=features_to_joints, gated: float | None = None) -> torch.Tensor:
     """L_cycle of Eq. 5 with the gate of Eq. 6, as one scalar for the batch.
 
     ``x0_hat (B, N, 263)`` is the single-step prediction D(c_s, c_t, x_t, t) (normalised). It is
@@ -167,13 +164,16 @@ def cycle_loss(x0_hat: torch.Tensor, hint: Hint, normalizer: Normalizer, t: torc
 
     ``lift`` is T of the model's representation (``representation_abs.to_joints``); for the absolute
     twin it is a reshape, and the loss is a reweighted part of the x0 loss on the hinted channels.
+
+    ``gated``: the number of samples with ``t <= t_thre`` in the whole batch, when this is one rank's shard
+    of it (``train.ddp``); by default the count of this batch.
     """
     joints = lift(normalizer.denormalize(x0_hat))
     m = hint.mask.to(joints.dtype)
     dist = torch.linalg.norm((joints - hint.positions) * m[..., None], dim=-1)  # (B, N, 22), zero off the mask
     per_sample = (dist * m).flatten(1).sum(1) / m.flatten(1).sum(1).clamp_min(1.0)
     gate = (t <= t_thre).to(joints.dtype)
-    return (per_sample * gate).sum() / (gate.sum() + 1e-10)
+    return (per_sample * gate).sum() / ((gate.sum() if gated is None else gated) + 1e-10)
 
 
 def geometric_losses(x0_hat: torch.Tensor, x0: torch.Tensor, mask: torch.Tensor, normalizer: Normalizer) -> dict:
@@ -228,14 +228,37 @@ def _text_table(dataset: HumanML3D, encoder) -> dict:
     return {c: e for c, e in zip(captions, emb)}
 
 
-def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConfig(), out: str | os.PathLike | None = None,
-          resume: str | os.PathLike | None = None, progress: bool = True, data_cache: Path | None = None,
-          save_every: int = 1000, stop_after: int | None = None) -> dict:
-    """Train (or resume) a text-to-motion MDM. Returns the final checkpoint payload (also written to ``out``).
+@dataclass
+class Run:
+    """What one training run holds between steps (built by :func:`_setup`)."""
+    config: TrainConfig
+    model_config: MDMConfig
+    dataset: HumanML3D
+    encoder: object
+    diffusion: GaussianDiffusion
+    state: TrainState
+    params: list
+    gen: torch.Generator          # every draw of the loop (CPU: the same draws on every device and rank)
+    model_gen: torch.Generator    # the model's own draws (condition dropout)
+    spatial: dict | None
+    out_norm: Normalizer
+    texts: dict | None
+    by_length: list
+    device: torch.device
+    ranks: ddp.Ranks
 
-    ``stop_after`` ends the run early after that many total steps (the schedule still follows
-    ``config.steps``), which is how a run is interrupted and resumed in the tests.
-    """
+    @property
+    def absolute(self) -> bool:
+        return self.config.representation == "absolute"
+
+    @property
+    def per_step_seeds(self) -> bool:
+        """Off the one-process CPU run, the model's own draws (condition dropout, dropout masks) come from
+        seeds of (seed, step, rank), so that a resumed run needs no device generator's state."""
+        return self.device.type != "cpu" or self.ranks.world > 1
+
+
+def _check_config(config: TrainConfig, ranks: ddp.Ranks):
     if config.hint_sampling not in HINT_SAMPLINGS:
         raise ValueError(f"hint_sampling: expected one of {tuple(HINT_SAMPLINGS)}, got {config.hint_sampling!r}")
     if config.t_sampling not in T_SAMPLINGS:
@@ -246,10 +269,18 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         raise ValueError("train_base: only for spatial training, where base names the MDM under the branch; base is empty")
     if config.representation not in REPRESENTATIONS:
         raise ValueError(f"representation: expected one of {tuple(REPRESENTATIONS)}, got {config.representation!r}")
-    absolute = config.representation == "absolute"
-    if absolute and (config.pos_weight or config.vel_weight or config.foot_weight):
+    geometric = config.pos_weight or config.vel_weight or config.foot_weight
+    if config.representation == "absolute" and geometric:
         raise ValueError("pos_weight/vel_weight/foot_weight: MDM's geometric losses are for representation='humanml3d' "
                          "(on absolute positions they are the x0 loss itself); set them to 0")
+    ddp.check_world(config.batch_size, ranks.world, "world size (torchrun --nproc-per-node)")
+    if geometric and ranks.world > 1:
+        raise ValueError(f"pos_weight/vel_weight/foot_weight: MDM's geometric losses train in one process only "
+                         f"(their normalisers are per batch), got a world size of {ranks.world}; set them to 0")
+
+
+def _setup(config: TrainConfig, model_config: MDMConfig, data_cache, device: torch.device, ranks: ddp.Ranks) -> Run:
+    """The data, text encoder, model (on ``device``), EMA copy and optimiser of a run, before its first step."""
     root = resolve_data(config.data, data_cache)
     dataset = HumanML3D(root, "train", seed=config.seed)
     torch.manual_seed(config.seed)  # a trainable text encoder's initialisation
@@ -267,126 +298,234 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
         model_config = spatial["base"].model.config
         model = SpatialMDM(spatial["base"].model, spatial["hint_mean"], spatial["hint_std"], config.injection,
                            train_base=config.train_base)
-        params = model.trainable_parameters()
         out_norm = spatial["base"].normalizer
     else:
         model = MDM(model_config)
         out_norm = _load_init(model, config, encoder, dataset) if config.init else \
-            abs_normalizer(joints_of(dataset)) if absolute else dataset.normalizer
-        if config.train_only:
-            for name, p in model.named_parameters():
-                p.requires_grad_(name.startswith(config.train_only))
-            params = [p for p in model.parameters() if p.requires_grad]
-            if not params:
-                raise ValueError(f"train_only: no parameter of the model starts with {config.train_only!r}")
-        else:
-            params = list(model.parameters()) + (list(encoder.parameters()) if encoder.trainable else [])
-    if spatial is not None and config.new_layer_lr_scale != 1.0:
-        # The zero-initialised injections and the hint projection start from nothing, while the branch's
-        # copied layers start from the pretrained MDM: a rate that moves the new layers quickly wrecks the
-        # copies, a rate safe for the copies leaves the new layers near zero for thousands of steps.
-        new = model.new_parameters()
-        ids = {id(p) for p in new}
-        groups = [{"params": [p for p in params if id(p) not in ids], "lr_scale": 1.0},
-                  {"params": new, "lr_scale": config.new_layer_lr_scale}]
-    else:
-        groups = [{"params": params, "lr_scale": 1.0}]
+            abs_normalizer(joints_of(dataset)) if config.representation == "absolute" else dataset.normalizer
+    model.to(device)
+    if encoder.trainable:
+        encoder.to(device)
+    params, groups = _parameters(model, config, encoder, spatial is not None)
     optimizer = torch.optim.AdamW(groups, lr=config.lr, weight_decay=config.weight_decay)
     gen = torch.Generator().manual_seed(config.seed)
     ema = copy.deepcopy(model).eval()
     for p in ema.parameters():
         p.requires_grad_(False)
-    state = TrainState(model, ema, optimizer)
-    if resume is not None:
-        ckpt = load_resumable(resume, model_config)
-        theirs = {**TrainConfig().to_dict(), **ckpt["train_config"]}  # fields added since: their defaults
-        if theirs != config.to_dict():
-            raise CheckpointMismatch("resume: the training recipe differs:\n  " + "\n  ".join(
-                config_differences(theirs, config.to_dict())))
-        model.load_state_dict(ckpt["model"])
-        ema.load_state_dict(ckpt["ema"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        if encoder.trainable:
-            encoder.load_state_dict(ckpt["text_encoder_state"])
-        gen.set_state(ckpt["generator"])
-        torch.set_rng_state(ckpt["torch_rng"])
-        state.step, state.history = ckpt["step"], list(ckpt["history"])
-    texts = _text_table(dataset, encoder) if not encoder.trainable else None
+    run = Run(config, model_config, dataset, encoder, diffusion, TrainState(model, ema, optimizer), params, gen, gen,
+              spatial, out_norm, None, [], device, ranks)
+    if run.per_step_seeds:
+        run.model_gen = torch.Generator(device) if device.type != "meta" else torch.Generator()
+    return run
 
+
+def _parameters(model, config: TrainConfig, encoder, spatial: bool) -> tuple[list, list]:
+    """The trained parameters, and the optimiser's groups (with their learning-rate factors)."""
+    if spatial:
+        params = model.trainable_parameters()
+    elif config.train_only:
+        for name, p in model.named_parameters():
+            p.requires_grad_(name.startswith(config.train_only))
+        params = [p for p in model.parameters() if p.requires_grad]
+        if not params:
+            raise ValueError(f"train_only: no parameter of the model starts with {config.train_only!r}")
+    else:
+        params = list(model.parameters()) + (list(encoder.parameters()) if encoder.trainable else [])
+    if spatial and config.new_layer_lr_scale != 1.0:
+        # The zero-initialised injections and the hint projection start from nothing, while the branch's
+        # copied layers start from the pretrained MDM: a rate that moves the new layers quickly wrecks the
+        # copies, a rate safe for the copies leaves the new layers near zero for thousands of steps.
+        new = model.new_parameters()
+        ids = {id(p) for p in new}
+        return params, [{"params": [p for p in params if id(p) not in ids], "lr_scale": 1.0},
+                        {"params": new, "lr_scale": config.new_layer_lr_scale}]
+    return params, [{"params": params, "lr_scale": 1.0}]
+
+
+def _resume(run: Run, resume):
+    """The run's weights, optimiser, generators, step and history from checkpoint ``resume``."""
+    config, state = run.config, run.state
+    ckpt = load_resumable(resume, run.model_config)
+    theirs = {**TrainConfig().to_dict(), **ckpt["train_config"]}  # fields added since: their defaults
+    if theirs != config.to_dict():
+        raise CheckpointMismatch("resume: the training recipe differs:\n  " + "\n  ".join(
+            config_differences(theirs, config.to_dict())))
+    state.model.load_state_dict(ckpt["model"])
+    state.ema.load_state_dict(ckpt["ema"])
+    state.optimizer.load_state_dict(ckpt["optimizer"])
+    if run.encoder.trainable:
+        run.encoder.load_state_dict(ckpt["text_encoder_state"])
+    run.gen.set_state(ckpt["generator"])
+    torch.set_rng_state(ckpt["torch_rng"])
+    state.step, state.history = ckpt["step"], list(ckpt["history"])
+
+
+def _draw_batch(run: Run, step: int) -> dict:
+    """The global batch of ``step``, built on the host with every draw from ``run.gen``, and this rank's
+    shard of it on the run's device."""
+    config, dataset, gen, n = run.config, run.dataset, run.gen, len(run.dataset)
+    dataset.set_epoch(step)  # each step's crops and captions are a pure function of (seed, step)
+    if config.length_buckets:
+        # a random window of the clips sorted by length: little padding in a batch
+        start = int(torch.randint(0, max(n - config.batch_size, 0) + 1, (1,), generator=gen))
+        idx = run.by_length[start:start + config.batch_size]
+        idx = (idx * (config.batch_size // len(idx) + 1))[: config.batch_size]
+    else:
+        idx = torch.randint(0, n, (config.batch_size,), generator=gen).tolist()
+    batch = collate([dataset[i] for i in idx])
+    frames = int(math.ceil(int(batch["length"].max()) / 4) * 4)
+    x0, mask = batch["motion"][:, :frames], batch["mask"][:, :frames]
+    gt = None
+    if run.absolute or run.spatial is not None:  # the clip's joints: the hints, and an absolute model's target
+        with torch.no_grad():
+            gt = features_to_joints(dataset.normalizer.denormalize(x0))
+    if run.absolute:
+        x0 = joints_batch_to_abs(gt, mask, run.out_norm)
+    text = run.encoder.encode(batch["caption"]) if run.encoder.trainable else \
+        torch.stack([run.texts[c] for c in batch["caption"]])
+    if config.text_noise:  # drawn only when on, so that every other recipe keeps its random stream
+        noisy = text + config.text_noise * torch.randn(text.shape, generator=gen).to(text.device)
+        text = noisy * (text.norm(dim=-1, keepdim=True) / noisy.norm(dim=-1, keepdim=True))
+    t = sample_timesteps(config.batch_size, run.diffusion.num_train_timesteps, config.t_sampling, gen)
+    noise = torch.randn(x0.shape, generator=gen)
+    hint = HINT_SAMPLINGS[config.hint_sampling](gt, batch["length"], generator=gen) if run.spatial is not None else None
+    part, dev = run.ranks.shard(config.batch_size), run.device
+    x0_here = x0[part].to(dev)
+    out = {"x0": x0_here, "mask": mask[part].to(dev), "text": text[part].to(dev), "t": t[part].to(dev),
+           "xt": run.diffusion.q_sample(x0_here, t[part], noise[part].to(dev)),  # t indexes the schedule's host table
+           "hint": hint[part].to(dev) if hint is not None else None}
+    if run.ranks.world > 1:  # the global normalisers of the losses (see ddp)
+        out["frames"], out["frames_here"] = float(mask.sum()), float(mask[part].sum())
+        out["gated"] = float((t <= config.t_thre).sum())
+    return out
+
+
+def _text_loss(run: Run, b: dict) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """A text-to-motion model's step loss: Eq. 3, plus MDM's geometric losses where weighted."""
+    config = run.config
+    pred = run.state.model(b["xt"], b["t"], b["text"], b["mask"], generator=run.model_gen)
+    loss = diff_loss = _sharded(run, b, GaussianDiffusion.x0_loss(pred, b["x0"], b["mask"]))
+    logged = {}
+    if config.pos_weight or config.vel_weight or config.foot_weight:
+        geo = geometric_losses(pred, b["x0"], b["mask"], run.dataset.normalizer)
+        loss = loss + config.pos_weight * geo["pos"] + config.vel_weight * geo["vel"] + config.foot_weight * geo["foot"]
+        logged = {f"{k}_loss": geo[k].detach() for k in ("pos", "vel", "foot")}
+    return loss, diff_loss, logged
+
+
+def _spatial_loss(run: Run, b: dict) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """The spatial branch's step loss: Eq. 3, plus the cycle loss of Eq. 4-6 where weighted."""
+    config = run.config
+    pred = run.state.model(b["xt"], b["t"], b["text"], b["mask"], hint=b["hint"], generator=run.model_gen)
+    loss = diff_loss = _sharded(run, b, GaussianDiffusion.x0_loss(pred, b["x0"], b["mask"]))
+    if config.cycle_weight <= 0:
+        return loss, diff_loss, {}
+    world = run.ranks.world
+    cyc = cycle_loss(pred, b["hint"], run.out_norm, b["t"], config.t_thre, to_joints(config.representation),
+                     gated=b["gated"] if world > 1 else None)
+    if world > 1:
+        cyc = cyc * world
+    return diff_loss + config.cycle_weight * cyc, diff_loss, {"cycle_loss": cyc.detach()}
+
+
+def _sharded(run: Run, b: dict, shard_loss: torch.Tensor) -> torch.Tensor:
+    """A shard's frame-averaged loss as its share of the global batch's, times the world size (the ranks'
+    mean gradient is then the one-process gradient; see ddp)."""
+    if run.ranks.world == 1:
+        return shard_loss
+    return shard_loss * (run.ranks.world * b["frames_here"] / b["frames"])
+
+
+def _update(run: Run, loss: torch.Tensor, step: int) -> torch.Tensor:
+    """One AdamW step on ``loss`` (gradients averaged over the ranks, clipped) and the EMA update; the
+    gradient norm (a tensor: read only when logged)."""
+    config, state = run.config, run.state
+    for g in state.optimizer.param_groups:
+        g["lr"] = lr_cosine_after_warmup(step, config) * g.get("lr_scale", 1.0)
+    state.optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    ddp.average_gradients(run.params, run.ranks)
+    grad_norm = torch.nn.utils.clip_grad_norm_(run.params, config.grad_clip)
+    state.optimizer.step()
+    with torch.no_grad():
+        for pe, pm in zip(state.ema.parameters(), state.model.parameters()):
+            pe.lerp_(pm, 1 - config.ema_decay)
+    return grad_norm
+
+
+def train_step(run: Run) -> dict:
+    """One optimisation step of ``run``: its batch, loss and update. Tensors only (no host sync)."""
+    step = run.state.step
+    if run.per_step_seeds:
+        seed = int(np.random.SeedSequence([run.config.seed, step, run.ranks.rank]).generate_state(1)[0])
+        run.model_gen.manual_seed(seed)
+        torch.manual_seed(seed)
+    b = _draw_batch(run, step)
+    loss, diff_loss, logged = (_text_loss if run.spatial is None else _spatial_loss)(run, b)
+    grad_norm = _update(run, loss, step)
+    run.state.step += 1
+    return {"loss": diff_loss.detach(), "grad_norm": grad_norm, **logged}
+
+
+def _log_entry(run: Run, running: list[dict], seconds: float, seen: int, step: int) -> dict:
+    """The history line of the steps in ``running``: their losses read from the device in one transfer (and,
+    with several ranks, summed over them in one all-reduce), averaged as the one-process loop averages."""
+    keys = list(running[0])
+    values = ddp.sum_over_ranks(torch.stack([torch.stack([r[k].float() for k in keys]) for r in running]), run.ranks)
+    if run.ranks.world > 1:
+        values = values / run.ranks.world
+    columns = dict(zip(keys, zip(*values.tolist())))
+    entry = {"step": run.state.step, "loss": float(np.mean(columns["loss"])), "lr": lr_cosine_after_warmup(step, run.config),
+             "grad_norm": float(running[-1]["grad_norm"]), "samples_per_s": seen / seconds}
+    if "cycle_loss" in columns:
+        entry["cycle_loss"] = float(np.mean(columns["cycle_loss"]))
+    if "pos_loss" in columns:
+        per_step = list(zip(*(columns[k] for k in ("pos_loss", "vel_loss", "foot_loss"))))  # (steps, 3)
+        entry.update(zip(("pos_loss", "vel_loss", "foot_loss"), np.mean(per_step, 0).tolist()))
+    return entry
+
+
+def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConfig(), out: str | os.PathLike | None = None,
+          resume: str | os.PathLike | None = None, progress: bool = True, data_cache: Path | None = None,
+          save_every: int = 1000, stop_after: int | None = None, device="cpu") -> dict:
+    """Train (or resume) a text-to-motion MDM. Returns the final checkpoint payload (also written to ``out``).
+
+    ``stop_after`` ends the run early after that many total steps (the schedule still follows
+    ``config.steps``), which is how a run is interrupted and resumed in the tests. ``device``: where the
+    model trains (``checks.as_device``). Inside an initialised ``torch.distributed`` process
+    group (``torchrun -m humous_lite.train``), each rank trains on its shard of every batch and rank 0
+    alone writes ``out`` (see ``train.ddp``).
+    """
+    dev, ranks = as_device(device, "device"), ddp.current()
+    if dev.type == "meta":
+        raise ValueError("device: expected a device with data, got 'meta' (shapes only: the losses cannot be logged; "
+                         "train_step runs one step there)")
+    _check_config(config, ranks)
+    run = _setup(config, model_config, data_cache, dev, ranks)
+    if resume is not None:
+        _resume(run, resume)
+    state = run.state
+    run.texts = _text_table(run.dataset, run.encoder) if not run.encoder.trainable else None
     last = min(config.steps, stop_after or config.steps)
-    n = len(dataset)
-    by_length = sorted(range(n), key=lambda i: (len(dataset.entries[i].features), i))
-    _train_mode(model, config)
-    desc = "training MDM" if spatial is None else f"training spatial branch ({config.injection}, cycle {config.cycle_weight:g})"
-    bar = tqdm(total=last, initial=state.step, desc=desc, disable=not progress)
-    t0, seen, running, running_cycle, running_geo = time.perf_counter(), 0, [], [], []
+    run.by_length = sorted(range(len(run.dataset)), key=lambda i: (len(run.dataset.entries[i].features), i))
+    _train_mode(state.model, config)
+    desc = "training MDM" if run.spatial is None else f"training spatial branch ({config.injection}, cycle {config.cycle_weight:g})"
+    bar = tqdm(total=last, initial=state.step, desc=desc, disable=not progress or not ranks.main)
+    t0, seen, running = time.perf_counter(), 0, []
     while state.step < last:
         step = state.step
-        dataset.set_epoch(step)  # each step's crops and captions are a pure function of (seed, step)
-        if config.length_buckets:
-            # a random window of the clips sorted by length: little padding in a batch
-            start = int(torch.randint(0, max(n - config.batch_size, 0) + 1, (1,), generator=gen))
-            idx = by_length[start:start + config.batch_size]
-            idx = (idx * (config.batch_size // len(idx) + 1))[: config.batch_size]
-        else:
-            idx = torch.randint(0, n, (config.batch_size,), generator=gen).tolist()
-        batch = collate([dataset[i] for i in idx])
-        frames = int(math.ceil(int(batch["length"].max()) / 4) * 4)
-        x0, mask = batch["motion"][:, :frames], batch["mask"][:, :frames]
-        if absolute or spatial is not None:  # the clip's joints: the hints, and an absolute model's target
-            with torch.no_grad():
-                gt = features_to_joints(dataset.normalizer.denormalize(x0))
-        if absolute:
-            x0 = joints_batch_to_abs(gt, mask, out_norm)
-        text = encoder.encode(batch["caption"]) if encoder.trainable else torch.stack([texts[c] for c in batch["caption"]])
-        if config.text_noise:  # drawn only when on, so that every other recipe keeps its random stream
-            noisy = text + config.text_noise * torch.randn(text.shape, generator=gen)
-            text = noisy * (text.norm(dim=-1, keepdim=True) / noisy.norm(dim=-1, keepdim=True))
-        t = sample_timesteps(config.batch_size, diffusion.num_train_timesteps, config.t_sampling, gen)
-        noise = torch.randn(x0.shape, generator=gen)
-        xt = diffusion.q_sample(x0, t, noise)
-        if spatial is None:
-            pred = model(xt, t, text, mask, generator=gen)
-            loss = diff_loss = GaussianDiffusion.x0_loss(pred, x0, mask)
-            if config.pos_weight or config.vel_weight or config.foot_weight:
-                geo = geometric_losses(pred, x0, mask, dataset.normalizer)
-                loss = loss + config.pos_weight * geo["pos"] + config.vel_weight * geo["vel"] + config.foot_weight * geo["foot"]
-                running_geo.append([geo[k].item() for k in ("pos", "vel", "foot")])
-        else:
-            hint = HINT_SAMPLINGS[config.hint_sampling](gt, batch["length"], generator=gen)
-            pred = model(xt, t, text, mask, hint=hint, generator=gen)
-            loss = diff_loss = GaussianDiffusion.x0_loss(pred, x0, mask)
-            if config.cycle_weight > 0:
-                cyc = cycle_loss(pred, hint, out_norm, t, config.t_thre, to_joints(config.representation))
-                loss = diff_loss + config.cycle_weight * cyc
-                running_cycle.append(cyc.item())
-        for g in optimizer.param_groups:
-            g["lr"] = lr_at(step, config) * g.get("lr_scale", 1.0)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
-        optimizer.step()
-        with torch.no_grad():
-            for pe, pm in zip(ema.parameters(), model.parameters()):
-                pe.lerp_(pm, 1 - config.ema_decay)
-        state.step += 1
+        running.append(train_step(run))
         seen += config.batch_size
-        running.append(diff_loss.item())
         if state.step % config.log_every == 0 or state.step == last:
-            state.history.append({"step": state.step, "loss": float(np.mean(running)), "lr": lr_at(step, config),
-                                  "grad_norm": float(grad_norm), "samples_per_s": seen / (time.perf_counter() - t0)})
-            if running_cycle:
-                state.history[-1]["cycle_loss"] = float(np.mean(running_cycle))
-            if running_geo:
-                state.history[-1].update(zip(("pos_loss", "vel_loss", "foot_loss"), np.mean(running_geo, 0).tolist()))
-            running, running_cycle, running_geo = [], [], []
+            state.history.append(_log_entry(run, running, time.perf_counter() - t0, seen, step))
+            running = []
             bar.set_postfix(loss=f"{state.history[-1]['loss']:.4f}")
         bar.update(1)
-        if out is not None and (state.step % save_every == 0 or state.step == last):
-            save_checkpoint(out, _payload(state, config, model_config, dataset, encoder, gen, spatial, out_norm))
+        if out is not None and ranks.main and (state.step % save_every == 0 or state.step == last):
+            save_checkpoint(out, _payload(run))
     bar.close()
-    payload = _payload(state, config, model_config, dataset, encoder, gen, spatial, out_norm)
-    if out is not None:
+    payload = _payload(run)
+    if out is not None and ranks.main:
         save_checkpoint(out, payload)
     return payload
 
@@ -446,7 +585,9 @@ def _spatial_extras(config: TrainConfig, dataset: HumanML3D, encoder) -> dict:
     return {"base": base, "hint_mean": mean, "hint_std": std}
 
 
-def _payload(state: TrainState, config, model_config, dataset, encoder, gen, spatial, out_norm: Normalizer) -> dict:
+def _payload(run: Run) -> dict:
+    state, config, model_config, dataset, encoder, gen, spatial, out_norm = (
+        run.state, run.config, run.model_config, run.dataset, run.encoder, run.gen, run.spatial, run.out_norm)
     extra = {} if spatial is None else {
         "kind": "spatial", "injection": config.injection, "hint_mean": spatial["hint_mean"], "hint_std": spatial["hint_std"],
         "base_step": spatial["base"].meta["step"]}
