@@ -156,7 +156,7 @@ def sample_and_refine(args, checkpoint: Path) -> dict:
            "sample_iterations_per_s": round(len(tb.captions) * config.steps / t_refine, 2)}
     short = dataclasses.replace(config, steps=2, warmup=1)
     here = _sample_refine(zoo.load(path=checkpoint), tb, hint, short, args.device)
-    cpu = here if args.device == "cpu" else _sample_refine(zoo.load(path=checkpoint), tb, hint, short, "cpu")
+    cpu = _sample_refine(zoo.load(path=checkpoint), tb, hint, short, "cpu")  # on the CPU too: a second, independent run
     out["device_vs_cpu_max_abs_difference_m"] = {"sample": float((here[0] - cpu[0]).abs().max()),
                                                  "refined_2_iterations": float((here[1] - cpu[1]).abs().max())}
     return out

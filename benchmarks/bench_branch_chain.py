@@ -17,7 +17,7 @@ the pelvis at every frame):
   remaining error can be put on the channels that hold it.
 
 A text-only model gets no hint (its errors say how far the text alone lands). The measures are
-:mod:`humous_lite.diagnostics` (tested in tests/test_bench_branch_chain.py). About 30 s on one CPU
+`benchmarks/branch_chain_diagnostics.py` (tested in tests/test_bench_branch_chain.py). About 30 s on one CPU
 thread for two models at 32 motions and DDIM-10 (CFG 1; CFG 2.5 doubles the passes).
 
     python benchmarks/bench_branch_chain.py [--models mdm_t2m spatial_cycle] [--n 32] [--steps 10]

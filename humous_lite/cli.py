@@ -245,16 +245,21 @@ def _headers(args):
         print("updated the README's notebook times")
 
 
-def _experiments_page(args):
-    from .workshop import experiments_page as page  # lazy: see the module docstring
-    if args.check:
+def _generated_page(page, command: str, check: bool, current: str) -> None:
+    """``--check``: exit naming the stale blocks of ``page`` (a module with PAGE, stale(), update()); else rewrite them."""
+    if check:
         names = page.stale()
         if names:
-            raise SystemExit(f"{page.PAGE} is stale in: {', '.join(names)}; run `humous experiments-page`")
-        print(f"{page.PAGE}: every record block matches its JSON")
+            raise SystemExit(f"{page.PAGE} is stale in: {', '.join(names)}; run `humous {command}`")
+        print(f"{page.PAGE}: {current}")
         return
     names = page.update()
     print(f"rewrote {', '.join(names)} in {page.PAGE}" if names else f"{page.PAGE} is current")
+
+
+def _experiments_page(args):
+    from .workshop import experiments_page as page  # lazy: see the module docstring
+    _generated_page(page, "experiments-page", args.check, "every record block matches its JSON")
 
 
 def _handout(args):
@@ -288,14 +293,7 @@ def _wheelhouse(args):
 
 def _instructors_page(args):
     from .workshop import instructors  # lazy: see the module docstring
-    if args.check:
-        names = instructors.stale()
-        if names:
-            raise SystemExit(f"{instructors.PAGE} is stale in: {', '.join(names)}; run `humous instructors-page`")
-        print(f"{instructors.PAGE}: every generated block matches the record")
-        return
-    names = instructors.update()
-    print(f"rewrote {', '.join(names)} in {instructors.PAGE}" if names else f"{instructors.PAGE} is current")
+    _generated_page(instructors, "instructors-page", args.check, "every generated block matches the record")
 
 
 def _verify_full(args):
@@ -381,6 +379,9 @@ def _reproduce(args):
     if args.update_readme and args.checkpoints is not None:
         raise ValueError(f"--update-readme: the README's block holds the shipped checkpoints' results; got --checkpoints "
                          f"{args.checkpoints}")
+    if args.update_readme and (args.device != "cpu" or args.compile):
+        raise ValueError(f"--update-readme: the README's block holds the eager CPU run's results; got "
+                         f"{'--compile' if args.compile else '--device ' + str(args.device)}")
     _cluster_flags(args)
     device = _device("--device", args.device)
     if args.checkpoints is not None:
@@ -424,12 +425,28 @@ def _zoo_train(args):
     device = as_device(args.device, "--device")
     if args.nproc > 1 and device.type not in ("cpu", "cuda"):
         raise ValueError(f"--device: expected 'cpu' (gloo) or 'cuda' (nccl) with --nproc {args.nproc}, got {args.device!r}")
+    if args.nproc > 1 and device.index is not None:
+        raise ValueError(f"--device: expected 'cuda' with --nproc {args.nproc} (each process takes the GPU of its "
+                         f"local rank), got {args.device!r}")
+    if args.base is not None and not str(args.base).endswith(".pt") and args.base not in zoo.manifest():
+        raise ValueError(f"--base: expected a shipped model ({', '.join(sorted(zoo.manifest()))}) or a .pt file, "
+                         f"got {args.base!r}")
     if args.nproc > 1 and device.type == "cuda":
         import torch
         if args.nproc > torch.cuda.device_count():
             raise ValueError(f"--nproc: expected at most {torch.cuda.device_count()} (one process per GPU), got {args.nproc}")
+    if args.export:
+        changed = [f for f, v in (("--data", args.data), ("--steps", args.steps), ("--base", args.base)) if v is not None]
+        if changed or args.profile != "full":
+            raise ValueError(f"--export: expected only with the recorded recipe (--profile full, no --data, --steps or "
+                             f"--base: the notebooks and tables read the shipped files), got it with "
+                             f"{changed[0] if changed else '--profile ' + args.profile}")
     cfg, _ = recipes.recipe(args.name, args.profile, data=args.data, steps=args.steps, base=args.base)
     ddp.check_world(cfg.batch_size, args.nproc, "--nproc")
+    from .data.spec import resolve_data  # lazy: see the module docstring
+    resolve_data(cfg.data)  # built here, once, before any rank reads it
+    if args.data is not None and (cfg.init or cfg.base):
+        _check_base_statistics(cfg.init or cfg.base, cfg.data)
     out = _out_path("--out", args.out, folder=False) if args.out is not None else \
         REPO / "build" / "zoo" / f"{args.name}-{args.profile}.pt"
     if args.nproc == 1:
@@ -442,6 +459,21 @@ def _zoo_train(args):
     print(f"trained {args.name} ({args.profile}): {payload['step']} steps, final loss {payload['history'][-1]['loss']:.4f}; {out}")
     if args.export:
         print("exported", zoo.export(args.name, payload, where=args.where))
+
+
+def _check_base_statistics(base, data) -> None:
+    """The model a recipe builds on normalises with its own Mean/Std: refuse a ``--data`` folder whose
+    statistics differ, naming ``--base``, before any training (a branch on it would learn the wrong scale)."""
+    import numpy as np
+    from .data.spec import resolve_data
+    from .weights import zoo
+    model = zoo.load(path=base) if str(base).endswith(".pt") else zoo.load(str(base))
+    folder = Path(resolve_data(data))
+    same = all(np.allclose(np.asarray(getattr(model.normalizer, k)), np.load(folder / f), atol=1e-6)
+               for k, f in (("mean", "Mean.npy"), ("std", "Std.npy")))
+    if not same:
+        raise ValueError(f"--base: expected a model normalised with {folder}'s Mean.npy / Std.npy (train one on that "
+                         f"folder first and pass it as --base), got {str(base)!r}, trained on {model.meta.get('data')!r}")
 
 
 def _torchrun(args, out: Path) -> dict | int:

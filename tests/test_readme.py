@@ -19,8 +19,8 @@ def test_the_readme_holds_the_front_doors_parts():
     for part in ("make            #", "make test       #", "## The notebooks, in reading order", "## At the paper's scale",
                  "## Where to go next", "docs/instructors.md", "docs/design.md", "docs/scale.md", "RESULTS.md"):
         assert part in text, part
-    for cmd in ("humous zoo-train NAME --data PATH --device cuda --nproc N --out DIR",
-                "torchrun --nproc-per-node N -m humous_lite.train", "humous reproduce --checkpoints DIR --device cuda"):
+    for cmd in ("humous zoo-train NAME --data PATH --device cuda --nproc N --out ckpt/NAME.pt",
+                "torchrun --nproc-per-node N -m humous_lite.train NAME", "humous reproduce --checkpoints ckpt --device cuda"):
         assert cmd in text, cmd
 
 

@@ -125,6 +125,12 @@ def test_the_cpu_fingerprint_is_the_one_stored_before_devices_existed():
     from humous_lite.evaluation.generation import _fingerprint
     base = _fingerprint(profile, "ours", idx, "synthetic:2000:1", "abc")
     assert base == _fingerprint(profile, "ours", idx, "synthetic:2000:1", "abc", None, "cpu", False)
+    # the key as it was computed before devices, checkpoints and compile existed: CPU runs resume their chunks
+    import hashlib
+    import json
+    decisive = {k: v for k, v in profile.to_dict().items() if k not in ("name", "methods", "rp_batch", "rp_draws")}
+    before = json.dumps([decisive, "ours", idx.tolist(), "synthetic:2000:1", "abc"], sort_keys=True)
+    assert base == hashlib.sha256(before.encode()).hexdigest()[:16]
     others = {_fingerprint(profile, "ours", idx, "synthetic:2000:1", "abc", *kw)
               for kw in ((("f" * 64), "cpu", False), (None, "cuda:0", False), (None, "cpu", True))}
     assert base not in others and len(others) == 3
@@ -248,3 +254,20 @@ def test_seconds_per_step_drops_the_setup():
     # 8 samples a step, 10 s of set-up, then 0.5 s a step: the cumulative rates at steps 10 and 30
     history = [{"step": 10, "samples_per_s": 10 * 8 / (10 + 10 * 0.5)}, {"step": 30, "samples_per_s": 30 * 8 / (10 + 30 * 0.5)}]
     assert accelerator_check.seconds_per_step(history, 8) == pytest.approx(0.5)
+
+
+def test_checkpoints_links_and_misspelled_names_are_refused(tmp_path):
+    from humous_lite.evaluation.methods import read_checkpoints
+    from humous_lite.weights import zoo
+    outside = zoo.CHECKPOINTS / "spatial_cycle.pt"
+    linked = tmp_path / "linked"
+    linked.mkdir()
+    (linked / "spatial_cycle.pt").symlink_to(outside)
+    with pytest.raises(ValueError, match=r"^checkpoints: expected a plain checkpoint file .* for spatial_cycle"):
+        read_checkpoints(linked)
+    typo = tmp_path / "typo"
+    typo.mkdir()
+    (typo / "spatial_cycel.pt").write_bytes(outside.read_bytes())
+    with pytest.raises(ValueError, match=r"^checkpoints: expected only .*got spatial_cycel\.pt"):
+        read_checkpoints(typo)
+    assert sorted(p.name for p in typo.iterdir()) == ["spatial_cycel.pt"]

@@ -32,10 +32,10 @@ def test_bad_shapes_are_refused():
 
 def test_the_trainers_use_it():
     cfg = train.TrainConfig(steps=1000, warmup=100, lr=3e-4)
-    assert train.lr_at(550, cfg) == warmup_cosine(550, 1000, 100, 3e-4, floor=0.1)
+    assert train.lr_cosine_after_warmup(550, cfg) == warmup_cosine(550, 1000, 100, 3e-4, floor=0.1)
     rc = refine.RefineConfig(steps=400, warmup=100)
-    assert refine.lr_at(123, rc) == warmup_cosine(123, 400, 100, rc.lr, cosine_from="start")
+    assert refine.lr_warmup_times_cosine(123, rc) == warmup_cosine(123, 400, 100, rc.lr, cosine_from="start")
     ec = evaluator.EvaluatorTrainConfig(steps=300, warmup=30)
-    assert [evaluator.lr_at(s, ec) for s in (0, 29, 150, 299)] == \
+    assert [evaluator.lr_warmup_times_cosine(s, ec) for s in (0, 29, 150, 299)] == \
         [warmup_cosine(s, 300, 30, ec.lr, cosine_from="start") for s in (0, 29, 150, 299)]
-    assert evaluator.lr_at(150, ec) != warmup_cosine(150, 300, 30, ec.lr)    # the other shape differs there
+    assert evaluator.lr_warmup_times_cosine(150, ec) != warmup_cosine(150, 300, 30, ec.lr)    # the other shape differs there

@@ -253,3 +253,19 @@ def test_zoo_train_refuses_bad_input_in_one_line_before_any_work(case, tmp_path,
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and re.search(message, err), err
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_zoo_train_keeps_the_shipped_files_and_the_bases_scale(tmp_path, capsys):
+    """``--export`` overwrites the shipped checkpoint only with the recorded recipe, and a recipe that builds on
+    a model refuses a ``--data`` folder whose Mean/Std differ from that model's, before any training."""
+    from humous_lite import cli
+    before = {p.name: p.stat().st_mtime_ns for p in zoo.CHECKPOINTS.iterdir()}
+    for extra, said in ((["--profile", "smoke", "--export"], "--export: expected only with the recorded recipe"),
+                        (["--profile", "full", "--steps", "2", "--export"], "got it with --steps"),
+                        (["--profile", "smoke", "--data", str(stub_path()), "--steps", "1"],
+                         "--base: expected a model normalised with")):
+        assert cli.main(["zoo-train", "spatial_cycle", "--out", str(tmp_path / "s.pt")] + extra) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and said in err, err
+    assert not (tmp_path / "s.pt").exists()
+    assert {p.name: p.stat().st_mtime_ns for p in zoo.CHECKPOINTS.iterdir()} == before

@@ -81,3 +81,15 @@ def test_bad_folders_and_pins_are_refused(tmp_path, capsys):
         with pytest.raises(ValueError, match="requirements: expected"):
             wheelhouse.build(tmp_path / "wh", bad)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "mine"]
+
+
+def test_a_planted_marker_link_is_refused_and_its_target_left_alone(tmp_path):
+    from humous_lite.workshop.wheelhouse import MARKER, build
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me\n")
+    folder = tmp_path / "wh"
+    folder.mkdir()
+    (folder / MARKER).symlink_to(victim)
+    with pytest.raises(FileExistsError, match="a link or another kind of file"):
+        build(folder)
+    assert victim.read_text() == "keep me\n" and sorted(p.name for p in folder.iterdir()) == [MARKER]

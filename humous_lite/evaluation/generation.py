@@ -23,7 +23,8 @@ from .protocol import Profile, chunks
 GENERATING_CODE = ("sampling/refine.py", "evaluation/methods.py", "diffusion.py", "sampling/guidance.py", "sampling/omnicontrol.py",
                    "representation.py", "sampling/pipeline.py", "weights/io.py", "weights/zoo.py", "losses.py", "skeleton.py",
                    "schedules.py", "sampling/foot_guidance.py", "seeding.py", "text.py", "models/mdm.py", "models/controlnet.py",
-                   "data/hints.py", "evaluation/protocol.py", "evaluation/generation.py", "weights/checkpoints/manifest.json")
+                   "data/hints.py", "evaluation/protocol.py", "evaluation/generation.py", "weights/checkpoints/manifest.json",
+                   "sampling/setup.py", "representation_abs.py", "checks.py")
 
 
 def code_version(root: Path | None = None) -> str:

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import torch
 
+from ..atomic import UnsafeFileError, read_small
 from ..weights import zoo
 from ..weights.io import load_checkpoint, recorded_sha256, sidecar
 from ..models.evaluator import load_evaluator
@@ -58,6 +59,7 @@ LEARNING = ("unrefined_nocycle", "unrefined_spatial", "unrefined_text")
 #: the checkpoints the methods load; a user's file may stand in for any of them, and for the metrics' evaluator
 CHECKPOINT_NAMES = tuple(sorted({c for c, *_ in METHODS.values()}))
 USER_NAMES = CHECKPOINT_NAMES + ("evaluator",)
+MAX_CHECKPOINT_BYTES = 4 << 30  # a paper-size MDM with its optimiser state is a few hundred MB
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,10 @@ def read_checkpoints(spec, names=USER_NAMES) -> dict[str, UserCheckpoint]:
         if not folder.is_dir():
             raise FileNotFoundError(f"checkpoints: expected {expected}, got {str(spec)!r}, which is "
                                     f"{'a file' if folder.exists() else 'not there'}")
+        unknown = sorted(p.name for p in folder.glob("*.pt") if p.stem not in names)
+        if unknown:  # a misspelled name would otherwise leave the shipped file in its place
+            raise ValueError(f"checkpoints: expected only {', '.join(n + '.pt' for n in names)} in {str(spec)!r}, got "
+                             f"{', '.join(unknown[:8])}: rename them, or give NAME=PATH pairs")
         pairs = [(n, str(folder / f"{n}.pt")) for n in names if (folder / f"{n}.pt").is_file()]
         if not pairs:
             held = sorted(p.name for p in folder.glob("*.pt"))[:8]
@@ -105,7 +111,11 @@ def read_checkpoints(spec, names=USER_NAMES) -> dict[str, UserCheckpoint]:
         if not file.is_file():  # a folder, a FIFO or a device is never opened
             raise FileNotFoundError(f"checkpoints: expected a checkpoint file for {name}, got {path!r}, which is "
                                     f"{'not a regular file' if file.exists() else 'not there'}")
-        data = file.read_bytes()
+        try:  # no link followed, no FIFO waited for, a bounded size
+            data = read_small(file, limit=MAX_CHECKPOINT_BYTES)
+        except UnsafeFileError as e:
+            raise ValueError(f"checkpoints: expected a plain checkpoint file of at most {MAX_CHECKPOINT_BYTES >> 30} GiB "
+                             f"for {name}, got {path!r}: {e}") from None
         digest = hashlib.sha256(data).hexdigest()
         if sidecar(file).is_file() and recorded_sha256(file) != digest:
             raise ValueError(f"checkpoints: {path} has a sha256 ({digest[:12]}...) that differs from the one "

@@ -134,7 +134,7 @@ def contrastive_loss(text_emb: torch.Tensor, motion_emb: torch.Tensor, logit_sca
     return 0.5 * (nn.functional.cross_entropy(logits, target) + nn.functional.cross_entropy(logits.T, target))
 
 
-def lr_at(step: int, config: EvaluatorTrainConfig) -> float:
+def lr_warmup_times_cosine(step: int, config: EvaluatorTrainConfig) -> float:
     """Motion DNO's schedule (``schedules.warmup_cosine``, cosine from the start), as the refinement uses."""
     return warmup_cosine(step, config.steps, config.warmup, config.lr, cosine_from="start")
 
@@ -163,7 +163,7 @@ def train_evaluator(config: EvaluatorTrainConfig = EvaluatorTrainConfig(), model
         motion = torch.stack([it["motion"][:n] for it in items])
         lengths = torch.tensor([it["length"] for it in items])
         text = enc.encode([it["caption"] for it in items])
-        lr = lr_at(step, config)
+        lr = lr_warmup_times_cosine(step, config)
         for g in opt.param_groups:
             g["lr"] = lr
         t_emb = nn.functional.normalize(model.text(text), dim=-1)

@@ -325,7 +325,7 @@ def initial_noise(model, captions, lengths, hint: Hint, config: RefineConfig, sp
         return ddim_invert(den, start, inv, progress=progress, first_step=config.inversion_first_step)
 
 
-def lr_at(step: int, config: RefineConfig) -> float:
+def lr_warmup_times_cosine(step: int, config: RefineConfig) -> float:
     """motion DNO's schedule: linear warm-up over ``warmup`` iterations times a cosine decay over all of them."""
     return warmup_cosine(step, config.steps, config.warmup, config.lr, cosine_from="start")
 
@@ -371,7 +371,7 @@ def refine_step(model, z: torch.Tensor, optimizer: torch.optim.Optimizer, it: in
             grad = grad / grad.flatten(1).norm(dim=1).clamp_min(1e-12)[:, None, None]
         z.grad.copy_(grad)
     for group in optimizer.param_groups:
-        group["lr"] = lr_at(it, config)
+        group["lr"] = lr_warmup_times_cosine(it, config)
     optimizer.step()
     return r.detach(), reg.detach(), skate.detach()
 

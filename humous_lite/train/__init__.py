@@ -118,8 +118,6 @@ def lr_cosine_after_warmup(step: int, cfg: TrainConfig) -> float:
     return warmup_cosine(step, cfg.steps, cfg.warmup, cfg.lr, floor=0.1)
 
 
-lr_at = lr_cosine_after_warmup  # the name older callers import
-
 
 T_SAMPLINGS = ("uniform", "cubic")
 

@@ -40,10 +40,13 @@ def main(argv=None) -> int:
         return 2
     out = Path(args.out)
     try:
+        resume = ddp.from_rank0(bool(args.resume and out.is_file()))  # one decision: every rank starts at the same step
+        if resume and not out.is_file():
+            raise FileNotFoundError(f"--resume: rank {ranks.rank} cannot read {out}, which rank 0 resumes from "
+                                    "(resuming on several machines needs --out on a disk they share)")
         payload = recipes.train_recipe(args.name, args.profile, out=out, progress=not args.no_progress, data=args.data,
-                                       steps=args.steps, base=args.base, device=device,
-                                       resume=out if args.resume and out.is_file() else None)
-    except (ValueError, KeyError, FileNotFoundError) as e:
+                                       steps=args.steps, base=args.base, device=device, resume=out if resume else None)
+    except (ValueError, KeyError, OSError) as e:
         print(f"humous_lite.train: error (rank {ranks.rank}): {e}", file=sys.stderr)
         return 2
     finally:

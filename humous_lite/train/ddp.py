@@ -47,6 +47,15 @@ def check_world(batch_size: int, world: int, name: str = "world size"):
                          f"world size samples of every batch), got {world}")
 
 
+def from_rank0(value):
+    """Rank 0's ``value`` (a small picklable object) on every rank; ``value`` itself outside a process group."""
+    if not (dist.is_available() and dist.is_initialized()):
+        return value
+    box = [value]
+    dist.broadcast_object_list(box, src=0)
+    return box[0]
+
+
 def init_from_env(device: str = "cpu") -> tuple[Ranks, torch.device]:
     """Join the process group that ``torchrun`` describes in the environment (gloo on CPU, nccl on CUDA);
     each CUDA rank takes the GPU of its local rank. Without torchrun's variables: one process."""
@@ -67,14 +76,20 @@ def average_gradients(params: list[torch.Tensor], ranks: Ranks):
     """Every parameter's gradient replaced by its mean over the ranks: one all-reduce of the flat gradients."""
     if ranks.world == 1:
         return
-    grads = [p.grad for p in params if p.grad is not None]
-    flat = torch.cat([g.reshape(-1) for g in grads])
+    # every rank sends every parameter (zeros where it has no gradient), and a flag per parameter, so that
+    # the layouts agree; a parameter no rank has a gradient for keeps None, as in one process
+    flat = torch.cat([(p.grad if p.grad is not None else torch.zeros_like(p)).reshape(-1) for p in params])
+    has = torch.tensor([p.grad is not None for p in params], dtype=flat.dtype, device=flat.device)
     dist.all_reduce(flat, op=dist.ReduceOp.SUM)
+    dist.all_reduce(has, op=dist.ReduceOp.SUM)
     flat /= ranks.world
     offset = 0
-    for g in grads:
-        g.copy_(flat[offset:offset + g.numel()].view_as(g))
-        offset += g.numel()
+    for p, n in zip(params, has.tolist()):
+        if n > 0:
+            if p.grad is None:
+                p.grad = torch.zeros_like(p)
+            p.grad.copy_(flat[offset:offset + p.numel()].view_as(p))
+        offset += p.numel()
 
 
 def sum_over_ranks(x: torch.Tensor, ranks: Ranks) -> torch.Tensor:

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..atomic import atomic_paths, recover
+from ..atomic import atomic_paths, read_small, recover
 from ..text import file_sha256
 
 # what one pickled ndarray refers to: its reconstructor, its class and its dtype (nothing that runs code)
@@ -70,8 +70,7 @@ def recorded_sha256(path) -> str:
     if not side.is_file():
         raise CheckpointError(f"path: expected a checkpoint with its sha256 beside it ({side.name}, written by "
                               f"save_checkpoint), got {path} without one; pass sha256= if you know the file's checksum")
-    with open(side, "rb") as f:
-        words = f.read(4096).decode("utf-8", "replace").split()
+    words = read_small(side, limit=4096).decode("utf-8", "replace").split()  # no link followed, no FIFO waited for
     digest = _sha256_form(words[0]) if words else None
     if digest is None:
         got = repr(words[0][:80]) if words else "an empty file"

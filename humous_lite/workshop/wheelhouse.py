@@ -82,11 +82,15 @@ def build(folder, requirements: list[str] | None = None, quiet: bool = False) ->
             raise ValueError(f"requirements: expected pinned requirements such as tqdm==4.67.1, got {text!r} ({e})") from None
         if len(req.specifier) != 1 or next(iter(req.specifier)).operator != "==":
             raise ValueError(f"requirements: expected pinned requirements such as tqdm==4.67.1, got {text!r}")
-    if folder.is_dir() and any(folder.iterdir()) and not (folder / MARKER).is_file():
+    marker = folder / MARKER
+    if marker.is_symlink() or (marker.exists() and not marker.is_file()):
+        raise FileExistsError(f"folder: expected {MARKER} in {str(folder)!r} to be the plain file `humous wheelhouse` "
+                              "writes, got a link or another kind of file: nothing was written")
+    if folder.is_dir() and any(folder.iterdir()) and not marker.is_file():
         raise FileExistsError(f"folder: expected a new or empty folder, or an earlier wheelhouse, got {str(folder)!r}, "
                               "which holds other files")
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / MARKER).write_text("written by `humous wheelhouse`\n")
+    write_text(marker, "written by `humous wheelhouse`\n")  # atomic: a rename, never a write through a link
     reqs = write_text(folder / REQUIREMENTS, "\n".join(pins) + "\n")
     try:
         subprocess.run(download_command(folder, reqs) + (["--quiet"] if quiet else []), check=True)
