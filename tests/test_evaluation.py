@@ -339,3 +339,26 @@ def test_evaluate_refuses_bad_data_before_making_its_folder(tmp_path, data, matc
     with pytest.raises((ValueError, FileNotFoundError), match=match):
         ev.evaluate("smoke", out=out, data=data, progress=False)
     assert not out.exists()
+
+
+def test_a_chunk_on_the_cpu_counts_its_own_cpu_time_not_the_wall(monkeypatch):
+    """Another job sharing the cores (here: a chunk that waits) does not add to a chunk's seconds."""
+    import time
+    from humous_lite.evaluation import generation
+
+    def waits(method, captions, lengths, hint, config, **kw):
+        time.sleep(0.5)
+        return torch.zeros(len(captions), int(lengths.max()), 22, 3)
+    monkeypatch.setattr(generation, "generate", waits)
+    lengths = torch.tensor([8, 6])
+    joints, seconds = generation.generate_chunk("ours", ["a", "b"], lengths, torch.zeros(2, 8, 22, 3), None, [0, 1])
+    assert joints.shape == (2, 8, 22, 3) and 0 <= seconds < 0.2
+    assert generation.clock_of("cpu") == "cpu" and generation.clock_of("cuda:0") == "wall"
+
+
+def test_the_provenance_names_the_clock_the_chunks_were_timed_with():
+    from humous_lite.evaluation.reports import _provenance
+    base = {"profile": {"name": "full"}, "machine": "m", "threads": 2, "workers": 2, "date": "d", "cases": 3,
+            "wall_seconds": 60.0, "generation_seconds": {"ours": 120.0, "dno_lite": 60.0}}
+    assert "3 CPU-minutes to generate (every chunk's CPU time" in _provenance({**base, "clock": "cpu"})
+    assert "3 worker-minutes to generate (every chunk's time," in _provenance(base)   # runs before the clock key

@@ -27,6 +27,17 @@ GENERATING_CODE = ("sampling/refine.py", "evaluation/methods.py", "diffusion.py"
                    "sampling/setup.py", "representation_abs.py", "checks.py")
 
 
+#: what a chunk's seconds count: "cpu", the generating process's CPU time (every thread's; on one-thread
+#: workers the worker-seconds of a machine they have to themselves), or "wall" on an accelerator, whose
+#: kernels run outside the process's CPU time
+CLOCKS = ("cpu", "wall")
+
+
+def clock_of(device) -> str:
+    """The clock a chunk generated on ``device`` is timed with (one of :data:`CLOCKS`)."""
+    return "cpu" if str(device) == "cpu" else "wall"
+
+
 def code_version(root: Path | None = None) -> str:
     """sha256 (16 hex digits) of the package files in ``GENERATING_CODE``: a change to refinement, the
     samplers, the models or the shipped weights (their sha256 is in the manifest) changes it, so a resumed
@@ -92,7 +103,8 @@ def cost_estimate(profile: Profile, cases: dict, todo: list | None = None, worke
 def generate_chunk(method: str, captions: list[str], lengths: torch.Tensor, hint, refine_config, seeds: list[int],
                    threads: int | None = None, device="cpu", checkpoint: UserCheckpoint | None = None,
                    compile: bool = False) -> tuple[np.ndarray, float]:
-    """One (method, chunk): the joints ``(B, max(lengths), 22, 3)`` as float32 and the seconds they took.
+    """One (method, chunk): the joints ``(B, max(lengths), 22, 3)`` as float32 and the seconds they took:
+    on the CPU, this process's CPU time (:data:`CLOCKS`), so another job sharing the cores does not count.
 
     A task on its own: everything it needs is in its arguments and the result comes back to the caller,
     which stores it, so a Dask worker on another machine can run it without a shared file system
@@ -104,11 +116,12 @@ def generate_chunk(method: str, captions: list[str], lengths: torch.Tensor, hint
     if str(device) != "cpu":
         check_device(device)
     m = int(lengths.max())
-    t0 = time.time()
+    clock = time.process_time if clock_of(device) == "cpu" else time.perf_counter
+    t0 = clock()
     j = generate(method, captions, lengths, hint[:, :m], refine_config, seed=seeds, device=device,
                  checkpoint=checkpoint, compile=compile)
     j = j[:, :m].cpu().numpy().astype(np.float32)
-    return j, time.time() - t0
+    return j, clock() - t0
 
 
 def _store(path: Path, key: str, joints: np.ndarray, seconds: float) -> None:

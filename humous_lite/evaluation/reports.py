@@ -183,6 +183,7 @@ def _provenance(results: dict) -> str:
     else:
         how = f"`{cmd} --scheduler ADDRESS` on a cluster of {run['workers']} workers (the client on {results['machine']})"
     worker_minutes = sum(results["generation_seconds"].values()) / 60
+    unit, clock = (("CPU-minutes", "CPU time") if results.get("clock") == "cpu" else ("worker-minutes", "time"))
     chunks = results.get("chunks")
     if chunks is None or chunks["made_now"] == chunks["total"]:
         when = f"in {results['wall_seconds'] / 60:.0f} minutes"
@@ -192,7 +193,7 @@ def _provenance(results: dict) -> str:
         when = (f"resumed: the last session made {chunks['made_now']} of its {chunks['total']} chunks in "
                 f"{results['wall_seconds'] / 60:.0f} minutes")
     return (f"Run with {how}, {results['date']}: {results['cases']} cases, {when}; the motions took "
-            f"{worker_minutes:.0f} worker-minutes to generate (every chunk's time, summed over all sessions). "
+            f"{worker_minutes:.0f} {unit} to generate (every chunk's {clock}, summed over all sessions). "
             f"Values are density averages with bootstrap 95 % intervals; plots in `results/{p['name']}/`.")
 
 
