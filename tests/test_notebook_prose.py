@@ -63,3 +63,54 @@ def test_the_prose_check_can_fail(tmp_path):
     path.write_text(json.dumps(nb))
     found = unmarked_figures(path)
     assert len(found) == 1 and "0.123" in found[0]
+
+
+#: a comparison a run decides: in a promise or a Summary it must be rendered from the run (a code cell's
+#: ``display(Markdown(f"..."))``) or stand in a paragraph marked as stored figures with their date
+COMPARATIVE = re.compile(r"\b(better|worse|lower|higher|beats?|wins?|loses?|closer|farther|outperforms?|improves?|"
+                         r"improved|reduces|removes?|halves|more accurate|less accurate|onto|stays?|stayed|falls?|rises?)\b", re.I)
+
+#: comparisons no run changes, with why
+FACTS = {
+    "shrinks the motion and adds noise": "the forward process's definition, Eq. 1",
+}
+
+
+def static_comparisons(path) -> list[str]:
+    """The sentences of a notebook's promise and Summary (static markdown) that state a comparison."""
+    found = []
+    for i, cell in enumerate(json.loads(path.read_text())["cells"]):
+        src = "".join(cell["source"])
+        if cell["cell_type"] != "markdown":
+            continue
+        paras = [p for p in re.split(r"\n\s*\n", src) if p.lstrip().startswith("**Promise:**")]
+        if re.match(r"\s*## Summary", src):
+            paras += re.split(r"\n(?=\s*[*-] )|\n\s*\n", src)
+        for para in paras:
+            if MARKED.search(para):
+                continue
+            for sentence in re.split(r"(?<=[.;:])\s+", para):
+                m = COMPARATIVE.search(sentence)
+                if m and not any(fact in " ".join(sentence.split()) for fact in FACTS):
+                    found.append(f"{path.name} cell {i}: {m.group(0)!r} in {' '.join(sentence.split())[:120]!r}")
+    return found
+
+
+@pytest.mark.parametrize("nb", notebook_paths(), ids=lambda p: p.stem)
+def test_no_static_comparison_in_a_promise_or_summary(nb):
+    found = static_comparisons(nb)
+    assert not found, ("a promise or Summary states a result the run decides: render it from the run's variables "
+                       "(display(Markdown(f'...'))), phrase it so any profile's outputs bear it out, or mark it stored with its date:\n"
+                       + "\n".join(found))
+
+
+def test_the_comparison_check_can_fail(tmp_path):
+    nb = json.loads(notebook_paths()[0].read_text())
+    nb["cells"][0]["source"] = ["# T\n\n**Promise:** you will see the branch pull motions onto the targets.\n"]
+    nb["cells"].append({"cell_type": "markdown", "id": "s", "metadata": {}, "source": [
+        "## Summary\n\n* The cycle branch follows the hints better.\n* The forward process shrinks the motion and adds noise.\n"
+        "* It was lower (stored figures, full profile, measured 2026-12-17).\n"]})
+    path = tmp_path / notebook_paths()[0].name
+    path.write_text(json.dumps(nb))
+    found = static_comparisons(path)
+    assert len(found) == 2 and "'onto'" in found[0] and "'better'" in found[1], found

@@ -13,7 +13,7 @@ import numpy as np
 from ..atomic import atomic_path, write_text
 from ..paths import REPO
 from .departures import departures as package_departures
-from .protocol import ALL_METHODS, COLUMNS, TABLE1
+from .protocol import ALL_METHODS, COLUMNS, LOWER_IS_BETTER, TABLE1
 
 BUDGET_METRICS = ("avg_err", "r_precision", "foot_skating")
 
@@ -102,7 +102,7 @@ def _csv(rows: list[list]) -> str:
 
 
 def write_outputs(results: dict, out: Path):
-    """``results.json``, ``table1.csv``, ``table2.csv``, ``tables.md`` and two plots, each written atomically."""
+    """``results.json``, ``table1.csv``, ``table2.csv``, ``tables.md`` and three plots, each written atomically."""
     out = Path(out)
     write_text(out / "results.json", json.dumps(results, indent=1, default=float))
     cols = [x for k in COLUMNS for x in (k, f"{k}_lo", f"{k}_hi")]
@@ -116,6 +116,8 @@ def write_outputs(results: dict, out: Path):
     write_text(out / "table2.csv", _csv(t2))
     write_text(out / "tables.md", markdown_tables(results))
     plot(results, out)
+    if results["claims"]:
+        plot_claims(results, out)
 
 
 def _color(method: str):
@@ -163,6 +165,60 @@ def plot(results: dict, out: Path):
     ax.set_title("Foot skating against control error (95 % intervals)", fontsize=9)
     fig.tight_layout()
     with atomic_path(out / "skating_vs_error.png") as tmp:
+        fig.savefig(tmp)
+    plt.close(fig)
+
+
+#: each verdict's colour in the forest plot
+VERDICT_COLORS = {"holds": "#2ca02c", "holds (not significant)": "#98df8a", "does not hold (not significant)": "#ff9896",
+                  "reversed": "#d62728", "tie (no difference)": "0.5", "undecidable (one case per cell)": "0.7"}
+METRIC_AXES = {"avg_err": "average error (cm)", "foot_skating": "foot-skating ratio", "r_precision": "R-precision (top 3)",
+               "fid": "FID", "diversity": "diversity", "traj_err_50cm": "trajectory error (50 cm)", "loc_err_50cm": "location error (50 cm)"}
+
+
+def claims_figure(results: dict):
+    """A forest plot of the paper's claims: per claim, the paired difference on "All" turned to the claim's
+    side (positive: the claimed-better method is better), with its bootstrap 95 % interval, coloured by
+    verdict; one panel per metric, since their units differ (errors in cm). Returns the figure."""
+    import matplotlib.pyplot as plt  # optional: only when a figure is drawn
+    claims = results["claims"]
+    if not claims:
+        raise ValueError("results['claims']: expected at least one judged claim, got none")
+    metrics = list(dict.fromkeys(c["metric"] for c in claims))
+    heights = [sum(c["metric"] == m for c in claims) for m in metrics]
+    fig, axes = plt.subplots(len(metrics), 1, figsize=(10, 0.3 * len(claims) + 0.8 * len(metrics) + 0.6), dpi=100,
+                             gridspec_kw={"height_ratios": heights}, squeeze=False)
+    for ax, metric in zip(axes[:, 0], metrics):
+        cs = [c for c in claims if c["metric"] == metric]
+        scale = (-1 if metric in LOWER_IS_BETTER else 1) * (100 if metric == "avg_err" else 1)
+        for y, c in enumerate(cs[::-1]):
+            v, (lo, hi) = scale * c["difference"]["value"], sorted(scale * x for x in c["difference"]["ci95"])
+            ax.errorbar(v, y, xerr=[[v - lo], [hi - v]], fmt="o", capsize=3, color=VERDICT_COLORS.get(c["verdict"], "k"),
+                        label=c["verdict"])
+        ax.axvline(0, color="0.3", lw=0.8)
+        ax.set_yticks(range(len(cs)), [c["claim"] for c in cs[::-1]], fontsize=7)
+        ax.set_ylim(-0.6, len(cs) - 0.4)
+        ax.set_xlabel(f"advantage as claimed: {METRIC_AXES.get(metric, metric)}", fontsize=8)
+    seen = {}
+    for ax in axes[:, 0]:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(label, handle)
+    order = [v for v in VERDICT_COLORS if v in seen]
+    fig.legend([seen[v] for v in order], order, loc="upper center", ncol=len(order), fontsize=7, frameon=False,
+               bbox_to_anchor=(0.5, 0.97))
+    fig.suptitle(f"The paper's claims on \"All\" ({results['profile']['name']} profile): right of 0 is the claimed direction",
+                 fontsize=9, y=0.995)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    return fig
+
+
+def plot_claims(results: dict, out: Path):
+    """``claims_forest.png``: :func:`claims_figure`, written atomically."""
+    import matplotlib  # optional: only when a figure is drawn
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # optional: only when a figure is drawn
+    fig = claims_figure(results)
+    with atomic_path(Path(out) / "claims_forest.png") as tmp:
         fig.savefig(tmp)
     plt.close(fig)
 
@@ -317,7 +373,9 @@ def results_page(results: dict, budget: dict | None = None) -> str:
     """RESULTS.md: the provenance, every table (:func:`markdown_tables`), the budget curve and the plots."""
     where = f"results/{results['profile']['name']}"
     plots = (f"\n## Plots\n\n![Average error against keyframe density]({where}/error_vs_density.png)\n\n"
-             f"![Foot skating against control error]({where}/skating_vs_error.png)\n")
+             f"![Foot skating against control error]({where}/skating_vs_error.png)\n"
+             + (f"\n![The paper's claims: paired differences with 95 % intervals]({where}/claims_forest.png)\n"
+                if results["claims"] else ""))
     return ("# Results\n\n<!-- generated by `humous reproduce --profile full --update-readme`; do not edit -->\n\n"
             + _provenance(results) + "".join("\n\n" + n for n in (start_note(results), budget_note(results, budget)) if n) + "\n\n"
             + markdown_tables(results) + "\n".join(_budget_section(budget, table=True)) + "\n" + plots)

@@ -1,8 +1,8 @@
 """Visualisation: a pythreejs 3D player (``player``), matplotlib figures for static output (``static``) and
 video files (``video``)."""
-from .static import plot_frame_strip, plot_trajectory
+from .static import plot_against_hint, plot_by_density, plot_frame_strip, plot_trajectory
 
-__all__ = ["plot_frame_strip", "plot_trajectory", "save_animation", "show_motion"]
+__all__ = ["plot_against_hint", "plot_by_density", "plot_frame_strip", "plot_trajectory", "save_animation", "show_motion"]
 
 
 def show_motion(*args, **kwargs):

@@ -131,3 +131,90 @@ def plot_trajectory(joints, ax=None, joints_to_plot=(0, 10, 11), title=None, hin
     if title:
         ax.set_title(title)
     return ax
+
+
+def plot_against_hint(motions: dict, hints, axes=None, title=None):
+    """Each motion's constrained joints against the hint, as two panels: top-down (x-z) paths with a grey
+    segment from every hint point to where the joint is at that frame, and each joint's height against
+    the frame. ``motions``: ``{label: joints (N, 22, 3)}`` (one clip, padding cut, lengths may differ);
+    ``hints``: ``(positions (N, 22, 3), mask (N, 22))`` or a one-motion ``Hint``, at the longest clip's N.
+    The legend gives each motion's mean distance at the hint (cm), the figure's own average error.
+    Returns the two axes."""
+    import matplotlib.pyplot as plt  # optional: only when a figure is drawn
+
+    if not isinstance(motions, dict) or not motions:
+        raise ValueError(f"motions: expected a non-empty dict of label -> joints (N, 22, 3), got {short_repr(motions)}")
+    clips = {str(k): _check(v, f"motions[{k!r}]") for k, v in motions.items()}
+    n = max(len(c) for c in clips.values())
+    pos, mask = check_hints(hints, (n, 22, 3))
+    controlled = np.flatnonzero(mask.any(0))
+    if not len(controlled):
+        raise ValueError("hints: expected at least one constrained entry, got an empty mask")
+    made = axes is None
+    if made:
+        _, axes = plt.subplots(1, 2, figsize=(10, 3.6), gridspec_kw={"width_ratios": [1, 1.6]})
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for c, (label, j) in enumerate(clips.items()):
+        on = mask[:len(j)]
+        frames, joint_ids = np.nonzero(on)
+        err = np.linalg.norm(j[frames, joint_ids] - pos[frames, joint_ids], axis=-1)
+        colour = colors[c % len(colors)]
+        for k in controlled:
+            axes[0].plot(j[:, k, 0], j[:, k, 2], color=colour, lw=1.2, label=f"{label}: {err.mean() * 100:.1f} cm" if k == controlled[0] else None)
+            axes[1].plot(np.arange(len(j)), j[:, k, 1], color=colour, lw=1.2)
+        for f, k in zip(frames, joint_ids):
+            axes[0].plot([pos[f, k, 0], j[f, k, 0]], [pos[f, k, 2], j[f, k, 2]], color="0.6", lw=0.6, zorder=1)
+    f, k = np.nonzero(mask)
+    for ax, (x, y) in zip(axes, ((pos[f, k, 0], pos[f, k, 2]), (f, pos[f, k, 1]))):
+        ax.scatter(x, y, marker="x", color="deeppink", s=30, zorder=3, label="hint" if ax is axes[0] else None)
+    names = ", ".join(JOINT_NAMES[i] for i in controlled)
+    axes[0].set_aspect("equal", adjustable="datalim")
+    axes[0].set_xlabel("x (m)"); axes[0].set_ylabel("z (m)"); axes[0].set_title(f"top down: {names}", fontsize=9)
+    axes[1].set_xlabel("frame"); axes[1].set_ylabel("height y (m)"); axes[1].set_title("height against frame", fontsize=9)
+    axes[0].legend(fontsize=7, title="distance at the hint", title_fontsize=7)
+    if title:
+        axes[0].figure.suptitle(title, fontsize=10)
+    if made:
+        axes[0].figure.tight_layout()
+    return axes
+
+
+def plot_by_density(series: dict, band: str | None = None, ax=None, ylabel: str = "average error (m)", title=None):
+    """A metric against keyframe density, one line per method with its 95 % interval as error bars;
+    ``band``: the label of a reference series (e.g. the text-only model) drawn as a shaded band instead, so
+    a method below it beats the reference at that density. ``series``: ``{label: {density: (value, lo, hi)}}``
+    (densities 1, 2, 5 are keyframes, 25 and 100 per cent of the frames). Returns the axes."""
+    import matplotlib.pyplot as plt  # optional: only when a figure is drawn
+
+    if not isinstance(series, dict) or not series:
+        raise ValueError(f"series: expected a non-empty dict of label -> {{density: (value, lo, hi)}}, got {short_repr(series)}")
+    if band is not None and band not in series:
+        raise ValueError(f"band: expected one of the series' labels {sorted(series)}, got {band!r}")
+    densities = sorted({int(d) for s in series.values() for d in s})
+    for label, s in series.items():
+        for d, v in s.items():
+            a = real_array(v, f"series[{label!r}][{d!r}]", "(value, lo, hi)")
+            if a.shape != (3,) or not np.isfinite(a).all() or not a[1] <= a[0] <= a[2]:
+                raise ValueError(f"series[{label!r}][{d!r}]: expected finite (value, lo, hi) with lo <= value <= hi, got {short_repr(v)}")
+    made = ax is None
+    if made:
+        _, ax = plt.subplots(figsize=(6, 3.6))
+    x_of = {d: i for i, d in enumerate(densities)}
+    for label, s in series.items():
+        ds = sorted(s, key=int)
+        x = [x_of[int(d)] for d in ds]
+        v, lo, hi = (np.array([s[d][i] for d in ds], dtype=float) for i in range(3))
+        if label == band:
+            ax.fill_between(x, lo, hi, color="0.85", label=f"{label} (95 % interval)")
+            ax.plot(x, v, color="0.45", ls="--", lw=1)
+        else:
+            ax.errorbar(np.array(x) + 0.06 * (list(series).index(label) - len(series) / 2), v, yerr=[v - lo, hi - v],
+                        marker="o", capsize=3, label=label)
+    ax.set_xticks(range(len(densities)), [f"{d} kf" if d < 25 else f"{d} %" for d in densities])
+    ax.set_xlabel("keyframe density"); ax.set_ylabel(ylabel)
+    ax.legend(fontsize=7)
+    if title:
+        ax.set_title(title, fontsize=10)
+    if made:
+        ax.figure.tight_layout()
+    return ax
