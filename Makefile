@@ -45,7 +45,7 @@ browser-deps:
 	  else echo "note: /usr/bin/chromium missing and not root: the browser test will be skipped"; fi; fi
 
 test: $(STAMP) browser-deps
-	TQDM_DISABLE=1 MPLBACKEND=Agg $(BIN)/python -m pytest -q -ra
+	TQDM_DISABLE=1 MPLBACKEND=Agg $(BIN)/python -m pytest -q -ra --durations=25
 
 # the paper's Tables 1 and 2 into results/$(PROFILE)/ (full: about 4 hours on 2 cores, see docs/experiments.md; resumable)
 reproduce: $(STAMP)

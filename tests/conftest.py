@@ -31,24 +31,50 @@ def notebook_paths():
     return paths(NOTEBOOKS)
 
 
-def execute_smoke(nb: Path) -> Path:
-    """Run a notebook with its smoke parameters into build/test-notebooks/ (kept as a test artifact)."""
+def execute_smoke(nb: Path, out_dir: Path = EXECUTED, params_of: Path | None = None) -> Path:
+    """Run a notebook with its smoke parameters (those of ``params_of``, default ``nb`` itself) into
+    ``out_dir`` (build/test-notebooks/, kept as a test artifact)."""
     import papermill as pm
     import yaml
 
-    params = yaml.safe_load((NOTEBOOKS / "params" / f"{nb.stem}.smoke.yaml").read_text())
-    EXECUTED.mkdir(parents=True, exist_ok=True)
-    out = EXECUTED / nb.name
-    os.environ.setdefault("TQDM_DISABLE", "1")
+    stem = (params_of or nb).stem
+    params = yaml.safe_load((NOTEBOOKS / "params" / f"{stem}.smoke.yaml").read_text())
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out = out_dir / nb.name
     pm.execute_notebook(str(nb), str(out), parameters=params, kernel_name="python3", cwd=str(NOTEBOOKS),
                         progress_bar=False, execution_timeout=600)
     return out
 
 
+def kernels_at_once() -> int:
+    """How many notebooks run at once: one single-thread kernel per core, at most 4. On these small models
+    two one-thread kernels get more done per second than one kernel with both threads."""
+    return max(1, min(len(os.sched_getaffinity(0)), 4))
+
+
+def execute_all(notebooks: list[Path], out_dir: Path = EXECUTED, params_of=None) -> dict[str, Path]:
+    """:func:`execute_smoke` of every notebook, :func:`kernels_at_once` at a time, longest first (by the
+    recorded full-profile times), each kernel with one torch thread; ``{stem: executed copy}``."""
+    import json
+    from concurrent.futures import ThreadPoolExecutor
+
+    recorded = json.loads((NOTEBOOKS / "params" / "timings.json").read_text())["full"]["seconds"]
+    order = sorted(notebooks, key=lambda nb: -recorded.get(nb.name, 0.0))
+    saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "TQDM_DISABLE")}
+    os.environ.update(OMP_NUM_THREADS="1", TQDM_DISABLE="1")   # what each kernel inherits when it starts
+    try:
+        with ThreadPoolExecutor(kernels_at_once()) as pool:
+            done = dict(zip(order, pool.map(lambda nb: execute_smoke(nb, out_dir, params_of and params_of(nb)), order)))
+    finally:
+        for k, v in saved.items():
+            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
+    return {nb.stem: done[nb] for nb in notebooks}
+
+
 @pytest.fixture(scope="session")
 def executed_notebooks():
     """Smoke runs of every notebook, executed once per test session."""
-    return {nb.stem: execute_smoke(nb) for nb in notebook_paths()}
+    return execute_all(notebook_paths())
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -3,11 +3,9 @@ import json
 import re
 
 import nbformat
-import papermill as pm
 import pytest
-import yaml
 
-from conftest import NOTEBOOKS, notebook_paths
+from conftest import notebook_paths
 
 pytest.importorskip("nbgrader")
 from humous_lite.workshop.handout import MARKER, write_handouts  # noqa: E402
@@ -51,17 +49,23 @@ def handout(tmp_path_factory):
     return write_handouts(tmp_path_factory.mktemp("handout") / "h")
 
 
+@pytest.fixture(scope="module")
+def executed_student_copies(handout, tmp_path_factory):
+    """Smoke runs of every student copy, with the parameters of the notebook it was made from."""
+    from conftest import execute_all
+    by_name = {nb.name: nb for nb in notebook_paths()}
+    return execute_all(list(handout["student"]), tmp_path_factory.mktemp("student-runs"),
+                       params_of=lambda copy: by_name[copy.name])
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("nb", notebook_paths(), ids=lambda p: p.stem)
-def test_every_student_copy_runs_and_says_not_attempted(nb, handout, tmp_path):
+def test_every_student_copy_runs_and_says_not_attempted(nb, executed_student_copies):
     """CI's other half: the instructor copies are the notebooks themselves (test_notebooks runs them and
     checks that every self-check passes); the student copies must run too, and say "Not attempted yet"."""
-    student = next(p for p in handout["student"] if p.name == nb.name)
-    params = yaml.safe_load((NOTEBOOKS / "params" / f"{nb.stem}.smoke.yaml").read_text())
-    out = tmp_path / "run.ipynb"
-    pm.execute_notebook(str(student), str(out), parameters=params, kernel_name="python3", cwd=str(NOTEBOOKS),
-                        progress_bar=False, execution_timeout=600)
-    cells = nbformat.read(str(out), as_version=4).cells
+    cells = nbformat.read(str(executed_student_copies[nb.stem]), as_version=4).cells
+    errors = [o for c in cells for o in c.get("outputs", []) if o.get("output_type") == "error"]
+    assert not errors, errors[:1]
     checks = [c for c in cells if c.cell_type == "code" and c.source.startswith("# Self-check")]
     assert checks, f"{nb.name}: no self-check cell"
     for c in checks:

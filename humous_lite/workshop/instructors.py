@@ -38,7 +38,7 @@ PLAN = [
     (10, "break", ""),
     (20, "03", "Run All at the start (it trains two branches live), explain while it runs"),
     (20, "04", "hands-on"),
-    (10, "05", "demo from the offline page in `build/html/`; the exercise needs no generation"),
+    (10, "05", "demo from the offline page in `build/html/`; the exercise needs the plan and a few seconds of refinement (run the cells from its setup on)"),
     (10, "06", "demo: the stored tables, the paper's claims and where they do not hold"),
     (15, "07", "Run All at the start, then read"),
     (20, SLACK, "for the laptop that stalls, questions, and the exercises not finished; or appendix A"),
