@@ -171,7 +171,7 @@ def evaluation_chunk(args) -> dict:
     groups = chunks(cases, profile.chunk)
     idx = groups[len(groups) // 2]
     t = time.perf_counter()
-    joints, seconds = generate_chunk("ours", [cases["caption"][i] for i in idx], cases["length"][idx], cases["hint"][idx],
+    joints, seconds, _ = generate_chunk("ours", [cases["caption"][i] for i in idx], cases["length"][idx], cases["hint"][idx],
                                      profile.refine, [cases["seed"][i] for i in idx], device=args.device)
     refining = sum(METHODS[m][1] == "refine" for m in profile.methods)
     return {"profile": profile.name, "method": "ours", "cases": len(idx), "frames": int(cases["length"][idx].max()),

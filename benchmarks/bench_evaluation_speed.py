@@ -151,7 +151,7 @@ def compile_chunk() -> dict:
     for name, flag in (("eager", False), ("compiled", True)):
         methods._model.cache_clear()  # each from a fresh load: the compiled run pays its compilation here
         t = time.perf_counter()
-        joints[name], _ = generate_chunk(*args, compile=flag)
+        joints[name] = generate_chunk(*args, compile=flag)[0]
         out[f"{name}_seconds"] = round(time.perf_counter() - t, 1)
     out["speedup"] = round(out["eager_seconds"] / out["compiled_seconds"], 3)
     out["max_abs_difference_m"] = float(abs(joints["eager"] - joints["compiled"]).max())

@@ -198,8 +198,10 @@ def _notebooks(args):
     print(f"evaluation results (Tables 1 and 2, plots): {results}"
           + ("" if (results / "tables.md").is_file() else "  (not there yet: run `humous reproduce --profile full`)"))
     if record_timings(done, timed, args.profile, complete=not args.only):
-        # the README's table and the notebook headers show the record: keep them in step with it
-        changed = update_headers() + ([Path("README.md")] if update_readme_times() else [])
+        # the README's table, the notebook headers and the instructors' plan show the record: keep them in step with it
+        from .workshop import instructors  # lazy: see the module docstring
+        changed = (update_headers() + ([Path("README.md")] if update_readme_times() else [])
+                   + ([instructors.PAGE] if instructors.update() else []))
         if changed:
             print("recorded times written into", ", ".join(p.name for p in changed))
     if args.profile == "full":

@@ -31,18 +31,22 @@ def notebook_paths():
     return paths(NOTEBOOKS)
 
 
-def execute_smoke(nb: Path, out_dir: Path = EXECUTED, params_of: Path | None = None) -> Path:
+def execute_smoke(nb: Path, out_dir: Path = EXECUTED, params_of: Path | None = None, threads: int | None = None) -> Path:
     """Run a notebook with its smoke parameters (those of ``params_of``, default ``nb`` itself) into
-    ``out_dir`` (build/test-notebooks/, kept as a test artifact)."""
-    import papermill as pm
-    import yaml
+    ``out_dir`` (build/test-notebooks/, kept as a test artifact), in a papermill process of its own
+    (``threads``: torch threads of its kernel, default the machine's), so that runs side by side share
+    neither a working directory nor an environment. A failing cell raises, with papermill's message."""
+    import subprocess
 
-    stem = (params_of or nb).stem
-    params = yaml.safe_load((NOTEBOOKS / "params" / f"{stem}.smoke.yaml").read_text())
+    params = NOTEBOOKS / "params" / f"{(params_of or nb).stem}.smoke.yaml"
     out_dir.mkdir(parents=True, exist_ok=True)
     out = out_dir / nb.name
-    pm.execute_notebook(str(nb), str(out), parameters=params, kernel_name="python3", cwd=str(NOTEBOOKS),
-                        progress_bar=False, execution_timeout=600)
+    env = {**os.environ, "TQDM_DISABLE": "1", **({"OMP_NUM_THREADS": str(threads)} if threads else {})}
+    run = subprocess.run([sys.executable, "-m", "papermill", str(nb), str(out), "-f", str(params), "-k", "python3",
+                          "--cwd", str(NOTEBOOKS), "--no-progress-bar", "--execution-timeout", "600"],
+                         env=env, capture_output=True, text=True)
+    if run.returncode != 0:
+        raise RuntimeError(f"{nb.name} failed in the smoke profile (executed copy: {out}):\n{run.stderr[-4000:]}")
     return out
 
 
@@ -60,14 +64,10 @@ def execute_all(notebooks: list[Path], out_dir: Path = EXECUTED, params_of=None)
 
     recorded = json.loads((NOTEBOOKS / "params" / "timings.json").read_text())["full"]["seconds"]
     order = sorted(notebooks, key=lambda nb: -recorded.get(nb.name, 0.0))
-    saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "TQDM_DISABLE")}
-    os.environ.update(OMP_NUM_THREADS="1", TQDM_DISABLE="1")   # what each kernel inherits when it starts
-    try:
-        with ThreadPoolExecutor(kernels_at_once()) as pool:
-            done = dict(zip(order, pool.map(lambda nb: execute_smoke(nb, out_dir, params_of and params_of(nb)), order)))
-    finally:
-        for k, v in saved.items():
-            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
+    at_once = kernels_at_once()
+    with ThreadPoolExecutor(at_once) as pool:
+        runs = pool.map(lambda nb: execute_smoke(nb, out_dir, params_of and params_of(nb), 1 if at_once > 1 else None), order)
+        done = dict(zip(order, runs))
     return {nb.stem: done[nb] for nb in notebooks}
 
 

@@ -212,9 +212,11 @@ def smoke(tmp_path_factory):
 @pytest.mark.slow
 def test_smoke_run_writes_every_output(smoke):
     out, res = smoke
-    for name in ("results.json", "table1.csv", "table2.csv", "tables.md", "error_vs_density.png", "skating_vs_error.png"):
+    for name in ("results.json", "table1.csv", "table2.csv", "tables.md", "error_vs_density.png", "skating_vs_error.png",
+                 "claims_forest.png"):
         assert (out / name).stat().st_size > 100, name
     stored = json.loads((out / "results.json").read_text())
+    assert stored["clock"] == ("cpu" if torch.get_num_threads() == 1 else "wall")   # the serial run's one clock
     assert set(stored["table1"]) == {"ours", "ours_paper_loss", "omnicontrol_lite", "dno_lite", "real"}
     assert set(stored["table1"]["ours"]) == {"pelvis", "All", "all_at_once"}
     assert stored["table1"]["ours"]["All"] == stored["table1"]["ours"]["pelvis"] | {"n": 2}  # one single joint here
@@ -341,19 +343,29 @@ def test_evaluate_refuses_bad_data_before_making_its_folder(tmp_path, data, matc
     assert not out.exists()
 
 
-def test_a_chunk_on_the_cpu_counts_its_own_cpu_time_not_the_wall(monkeypatch):
-    """Another job sharing the cores (here: a chunk that waits) does not add to a chunk's seconds."""
+def test_a_chunk_on_one_cpu_thread_counts_its_own_cpu_time_not_the_wall(monkeypatch):
+    """One torch thread: a chunk counts the CPU time it spent (a busy loop) and not the time it waited (a
+    sleep, what another job sharing the cores looks like); with two threads it is timed by the wall clock."""
     import time
     from humous_lite.evaluation import generation
 
-    def waits(method, captions, lengths, hint, config, **kw):
+    def works_then_waits(method, captions, lengths, hint, config, **kw):
+        t = time.perf_counter()
+        while time.perf_counter() - t < 0.3:
+            pass
         time.sleep(0.5)
         return torch.zeros(len(captions), int(lengths.max()), 22, 3)
-    monkeypatch.setattr(generation, "generate", waits)
-    lengths = torch.tensor([8, 6])
-    joints, seconds = generation.generate_chunk("ours", ["a", "b"], lengths, torch.zeros(2, 8, 22, 3), None, [0, 1])
-    assert joints.shape == (2, 8, 22, 3) and 0 <= seconds < 0.2
-    assert generation.clock_of("cpu") == "cpu" and generation.clock_of("cuda:0") == "wall"
+    monkeypatch.setattr(generation, "generate", works_then_waits)
+    lengths, hint = torch.tensor([8, 6]), torch.zeros(2, 8, 22, 3)
+    before = torch.get_num_threads()
+    try:
+        joints, seconds, clock = generation.generate_chunk("ours", ["a", "b"], lengths, hint, None, [0, 1], threads=1)
+        assert joints.shape == (2, 8, 22, 3) and clock == "cpu" and 0.25 <= seconds < 0.6, seconds
+        _, seconds, clock = generation.generate_chunk("ours", ["a", "b"], lengths, hint, None, [0, 1], threads=2)
+        assert clock == "wall" and seconds >= 0.8, seconds
+    finally:
+        torch.set_num_threads(before)
+    assert generation.clock_of("cpu", 1) == "cpu" and generation.clock_of("cuda:0", 1) == "wall"
 
 
 def test_the_provenance_names_the_clock_the_chunks_were_timed_with():

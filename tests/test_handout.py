@@ -63,9 +63,7 @@ def executed_student_copies(handout, tmp_path_factory):
 def test_every_student_copy_runs_and_says_not_attempted(nb, executed_student_copies):
     """CI's other half: the instructor copies are the notebooks themselves (test_notebooks runs them and
     checks that every self-check passes); the student copies must run too, and say "Not attempted yet"."""
-    cells = nbformat.read(str(executed_student_copies[nb.stem]), as_version=4).cells
-    errors = [o for c in cells for o in c.get("outputs", []) if o.get("output_type") == "error"]
-    assert not errors, errors[:1]
+    cells = nbformat.read(str(executed_student_copies[nb.stem]), as_version=4).cells   # a failing cell raised there
     checks = [c for c in cells if c.cell_type == "code" and c.source.startswith("# Self-check")]
     assert checks, f"{nb.name}: no self-check cell"
     for c in checks:

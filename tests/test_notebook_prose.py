@@ -68,7 +68,8 @@ def test_the_prose_check_can_fail(tmp_path):
 #: a comparison a run decides: in a promise or a Summary it must be rendered from the run (a code cell's
 #: ``display(Markdown(f"..."))``) or stand in a paragraph marked as stored figures with their date
 COMPARATIVE = re.compile(r"\b(better|worse|lower|higher|beats?|wins?|loses?|closer|farther|outperforms?|improves?|"
-                         r"improved|reduces|removes?|halves|more accurate|less accurate|onto|stays?|stayed|falls?|rises?)\b", re.I)
+                         r"improved|reduces|removes?|halves|more accurate|less accurate|onto|stays?|stayed|falls?|rises?|"
+                         r"shrinks?|grows?|fewer|faster|slower|increases|drops|than)\b", re.I)
 
 #: comparisons no run changes, with why
 FACTS = {
@@ -105,12 +106,14 @@ def test_no_static_comparison_in_a_promise_or_summary(nb):
 
 
 def test_the_comparison_check_can_fail(tmp_path):
-    nb = json.loads(notebook_paths()[0].read_text())
-    nb["cells"][0]["source"] = ["# T\n\n**Promise:** you will see the branch pull motions onto the targets.\n"]
-    nb["cells"].append({"cell_type": "markdown", "id": "s", "metadata": {}, "source": [
-        "## Summary\n\n* The cycle branch follows the hints better.\n* The forward process shrinks the motion and adds noise.\n"
-        "* It was lower (stored figures, full profile, measured 2026-12-17).\n"]})
-    path = tmp_path / notebook_paths()[0].name
+    def md(i, text):
+        return {"cell_type": "markdown", "id": f"c{i}", "metadata": {}, "source": [text]}
+    nb = {"cells": [md(0, "# T\n\n**Promise:** you will see the branch pull motions onto the targets.\n"),
+                    md(1, "## Summary\n\n* The cycle branch follows the hints better.\n"
+                          "* The forward process shrinks the motion and adds noise.\n"
+                          "* Ours skates less than DNO.\n"
+                          "* It was lower (stored figures, full profile, measured 2026-12-17).\n")]}
+    path = tmp_path / "x.ipynb"
     path.write_text(json.dumps(nb))
     found = static_comparisons(path)
-    assert len(found) == 2 and "'onto'" in found[0] and "'better'" in found[1], found
+    assert len(found) == 3 and "'onto'" in found[0] and "'better'" in found[1] and "'than'" in found[2], found

@@ -8,6 +8,7 @@ import pytest
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from humous_lite.evaluation.protocol import LOWER_IS_BETTER  # noqa: E402
 from humous_lite.evaluation.reports import VERDICT_COLORS, claims_figure, plot_claims  # noqa: E402
 from humous_lite.paths import REPO  # noqa: E402
 from humous_lite.viz import plot_against_hint, plot_by_density  # noqa: E402
@@ -49,10 +50,19 @@ def test_the_hint_figure_refuses_bad_motions(bad, match):
         plot_against_hint(bad, (pos, mask))
 
 
-def test_the_hint_figure_refuses_an_empty_hint():
+def test_the_hint_figure_refuses_an_empty_or_missing_hint():
     j, pos, mask = _walk()
     with pytest.raises(ValueError, match="hints: expected at least one constrained entry"):
         plot_against_hint({"a": j}, (pos, np.zeros_like(mask)))
+    with pytest.raises(ValueError, match=r"hints: expected \(positions \(60, 22, 3\), mask \(60, 22\)\) or a one-motion Hint, got None"):
+        plot_against_hint({"a": j}, None)
+
+
+def test_a_clip_that_ends_before_every_hint_says_so():
+    j, pos, mask = _walk()
+    axes = plot_against_hint({"whole": j, "cut": j[:4]}, (pos, mask))
+    assert [t.get_text() for t in axes[0].get_legend().get_texts()][1] == "cut: no hint within its 4 frames"
+    plt.close("all")
 
 
 def test_the_density_figure_draws_the_band_and_every_series():
@@ -66,19 +76,25 @@ def test_the_density_figure_draws_the_band_and_every_series():
         plot_by_density(s, band="txt")
     with pytest.raises(ValueError, match=r"series\['spatial'\]\[1\]: expected finite \(value, lo, hi\) with lo <= value <= hi"):
         plot_by_density({"spatial": {1: (0.3, 0.35, 0.4)}})
+    with pytest.raises(ValueError, match=r"series\['spatial'\]: expected densities among \(1, 2, 5, 25, 100\), got 2.5"):
+        plot_by_density({"spatial": {2.5: (0.3, 0.2, 0.4)}})
 
 
 def test_the_forest_plot_has_a_row_per_claim_on_the_claimed_side(tmp_path):
-    results = json.loads((REPO / "results" / "full" / "results.json").read_text())
+    path = REPO / "results" / "full" / "results.json"
+    if not path.is_file():
+        pytest.skip("no stored full results")
+    results = json.loads(path.read_text())
     fig = claims_figure(results)
-    rows = sum(len(ax.get_yticklabels()) for ax in fig.axes)
-    assert rows == len(results["claims"]) > 0
-    first = results["claims"][0]                     # avg_err, lower is better: drawn as worse - better, in cm
-    ax = next(a for a in fig.axes if first["claim"] in [t.get_text() for t in a.get_yticklabels()])
-    y = [t.get_text() for t in ax.get_yticklabels()].index(first["claim"])
-    x = next(float(l.get_xdata()[0]) for l in ax.lines if len(l.get_xdata()) == 1 and l.get_ydata()[0] == y)
-    assert x == pytest.approx(-100 * first["difference"]["value"])
-    assert (x > 0) == (first["verdict"] in ("holds", "holds (not significant)"))
+    assert sum(len(ax.get_yticklabels()) for ax in fig.axes) == len(results["claims"]) > 0
+    for claim in results["claims"]:    # difference is better - worse: drawn on the claim's side, errors in cm
+        ax = next(a for a in fig.axes if claim["claim"] in [t.get_text() for t in a.get_yticklabels()])
+        y = [t.get_text() for t in ax.get_yticklabels()].index(claim["claim"])
+        x = next(float(l.get_xdata()[0]) for l in ax.lines if len(l.get_xdata()) == 1 and l.get_ydata()[0] == y)
+        sign = -1 if claim["metric"] in LOWER_IS_BETTER else 1
+        assert x == pytest.approx(sign * (100 if claim["metric"] == "avg_err" else 1) * claim["difference"]["value"])
+        if claim["verdict"] in ("holds", "holds (not significant)", "does not hold (not significant)", "reversed"):
+            assert (x > 0) == claim["verdict"].startswith("holds"), claim
     assert set(c["verdict"] for c in results["claims"]) <= set(VERDICT_COLORS)
     plt.close(fig)
     plot_claims(results, tmp_path)

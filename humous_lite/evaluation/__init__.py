@@ -28,7 +28,7 @@ from .cluster import check_device
 from .methods import METHODS, read_checkpoints, user_model
 from ..data.spec import check_data, resolve_data
 from ..metrics import frechet_distance, multimodal_distance, r_precision_per_sample  # noqa: F401 (re-exported)
-from .generation import GENERATING_CODE, PACKAGE, clock_of, code_version, cost_estimate, generate_all, pending  # noqa: F401
+from .generation import GENERATING_CODE, PACKAGE, code_version, cost_estimate, generate_all, pending  # noqa: F401
 from .protocol import (ALL_METHODS, CLAIMS, COLUMNS, DENSITIES, EXTRA, JOINT_SETTINGS, LEARNING,  # noqa: F401
                        LOWER_IS_BETTER, PAPER_TABLES, PROFILES, TABLE1, TABLE2, Profile, cells, chunks, departures,
                        load_cases)
@@ -198,7 +198,7 @@ def evaluate(profile: str | Profile = "full", out=None, data: str | None = None,
         "run_by": _run_by(client),
         "device": device, "compile": compile, "checkpoints": _provenance(names, user),
         "date": time.strftime("%Y-%m-%d"), "departures": departures(profile),
-        "generation_seconds": {m: round(v, 1) for m, v in gen["seconds"].items()}, "clock": clock_of(device),
+        "generation_seconds": {m: round(v, 1) for m, v in gen["seconds"].items()}, "clock": gen["clock"],
         "chunks": {"total": len(profile.methods) * len(chunks(cases, profile.chunk)), "made_now": len(todo)},
         "table1": {m: table1_rows(per[m]) for m in t1},
         "table2": {m: row(per[m], one, density, group=joint) for m in t2},

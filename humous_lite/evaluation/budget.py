@@ -28,7 +28,7 @@ from .methods import METHODS
 from ..machine import machine
 from .statistics import bootstrap_ci
 from ..checks import as_int
-from .generation import clock_of, code_version, generate_all
+from .generation import code_version, generate_all
 from .protocol import PROFILES, Profile, load_cases
 from .reports import BUDGET_METRICS as METRICS, LABELS, _color
 from .statistics import per_sample_metrics
@@ -107,13 +107,14 @@ def run_budget(out, data: str | None = None, samples_per_cell: int = 1, iteratio
         single = np.array(cases["joint"]) != "all"
         row = {"method": method, "budget": budget, "unit": "iterations" if METHODS[method][1] == "refine" else "DDIM steps",
                "warmup": profile.refine.warmup if METHODS[method][1] == "refine" else None,
-               "cases": len(cases["caption"]), "worker_seconds_per_motion": gen["seconds"][method] / len(cases["caption"])}
+               "cases": len(cases["caption"]), "worker_seconds_per_motion": gen["seconds"][method] / len(cases["caption"]),
+               "clock": gen["clock"]}
         for k in METRICS:
             row[k], row[k + "_ci95"] = bootstrap_ci(per[k][single])
         rows.append(row)
     summary = {"command": command or "humous budget", "date": datetime.date.today().isoformat(),
                "code_version": code_version(), "data": data, "samples_per_cell": samples_per_cell,
-               "base_profile": base.name, "workers": _workers(client), "clock": clock_of("cpu"), "points": rows, "machine": machine()}
+               "base_profile": base.name, "workers": _workers(client), "points": rows, "machine": machine()}
     write_text(out / "budget.json", json.dumps(summary, indent=1))
     plot_budget(summary, out / "budget.png")
     return summary

@@ -27,15 +27,16 @@ GENERATING_CODE = ("sampling/refine.py", "evaluation/methods.py", "diffusion.py"
                    "sampling/setup.py", "representation_abs.py", "checks.py")
 
 
-#: what a chunk's seconds count: "cpu", the generating process's CPU time (every thread's; on one-thread
-#: workers the worker-seconds of a machine they have to themselves), or "wall" on an accelerator, whose
-#: kernels run outside the process's CPU time
+#: what a chunk's seconds count: "cpu", the CPU time of the thread that generated it, when torch runs in
+#: that one thread on the CPU (another task of the same worker, or another job sharing the cores, does not
+#: count), else "wall": several torch threads (their CPU time would sum, spin-waits included) or an
+#: accelerator (its kernels run outside any CPU thread)
 CLOCKS = ("cpu", "wall")
 
 
-def clock_of(device) -> str:
-    """The clock a chunk generated on ``device`` is timed with (one of :data:`CLOCKS`)."""
-    return "cpu" if str(device) == "cpu" else "wall"
+def clock_of(device, threads: int) -> str:
+    """The clock a chunk generated on ``device`` with ``threads`` torch threads is timed with (:data:`CLOCKS`)."""
+    return "cpu" if torch.device(device).type == "cpu" and threads == 1 else "wall"
 
 
 def code_version(root: Path | None = None) -> str:
@@ -102,9 +103,9 @@ def cost_estimate(profile: Profile, cases: dict, todo: list | None = None, worke
 
 def generate_chunk(method: str, captions: list[str], lengths: torch.Tensor, hint, refine_config, seeds: list[int],
                    threads: int | None = None, device="cpu", checkpoint: UserCheckpoint | None = None,
-                   compile: bool = False) -> tuple[np.ndarray, float]:
-    """One (method, chunk): the joints ``(B, max(lengths), 22, 3)`` as float32 and the seconds they took:
-    on the CPU, this process's CPU time (:data:`CLOCKS`), so another job sharing the cores does not count.
+                   compile: bool = False) -> tuple[np.ndarray, float, str]:
+    """One (method, chunk): the joints ``(B, max(lengths), 22, 3)`` as float32, the seconds they took and
+    the clock that timed them (:func:`clock_of`: one torch thread on the CPU counts that thread's CPU time).
 
     A task on its own: everything it needs is in its arguments and the result comes back to the caller,
     which stores it, so a Dask worker on another machine can run it without a shared file system
@@ -116,17 +117,18 @@ def generate_chunk(method: str, captions: list[str], lengths: torch.Tensor, hint
     if str(device) != "cpu":
         check_device(device)
     m = int(lengths.max())
-    clock = time.process_time if clock_of(device) == "cpu" else time.perf_counter
-    t0 = clock()
+    clock = clock_of(device, torch.get_num_threads())
+    timer = time.thread_time if clock == "cpu" else time.perf_counter
+    t0 = timer()
     j = generate(method, captions, lengths, hint[:, :m], refine_config, seed=seeds, device=device,
                  checkpoint=checkpoint, compile=compile)
     j = j[:, :m].cpu().numpy().astype(np.float32)
-    return j, clock() - t0
+    return j, timer() - t0, clock
 
 
-def _store(path: Path, key: str, joints: np.ndarray, seconds: float) -> None:
+def _store(path: Path, key: str, joints: np.ndarray, seconds: float, clock: str) -> None:
     with atomic_path(path) as tmp:
-        np.savez_compressed(tmp, joints=joints, fingerprint=np.array(key), seconds=np.array(seconds))
+        np.savez_compressed(tmp, joints=joints, fingerprint=np.array(key), seconds=np.array(seconds), clock=np.array(clock))
 
 
 def _user_file(checkpoints: dict | None, method: str) -> UserCheckpoint | None:
@@ -154,7 +156,8 @@ def pending(profile: Profile, cases: dict, out: Path, data: str, checkpoints: di
 
 def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: bool = True, client=None,
                  device="cpu", checkpoints: dict | None = None, compile: bool = False) -> dict:
-    """Joints ``(B, N, 22, 3)`` of every method for every case, and seconds per method.
+    """Joints ``(B, N, 22, 3)`` of every method for every case, seconds per method and the clock that timed
+    them (one of :data:`CLOCKS`, or "mixed" when the chunks were timed with different clocks).
 
     Each (method, chunk) is generated once and stored under ``out/partial`` with a fingerprint of the
     profile, the method and the cases; a stored chunk with the right fingerprint is reused (resume).
@@ -194,7 +197,7 @@ def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: 
             _store(*futures[f], *f.result())  # a failed task raises here, with the worker's traceback
             bar.update()
     bar.close()
-    joints, seconds = {}, {}
+    joints, seconds, clocks = {}, {}, set()
     for method in profile.methods:
         joints[method] = torch.zeros(len(cases["caption"]), n, 22, 3)
         seconds[method] = 0.0
@@ -203,4 +206,5 @@ def generate_all(profile: Profile, cases: dict, out: Path, data: str, progress: 
             m = int(stored["joints"].shape[1])
             joints[method][idx, :m] = torch.from_numpy(stored["joints"])
             seconds[method] += float(stored["seconds"])
-    return {"joints": joints, "seconds": seconds}
+            clocks.add(str(stored["clock"]) if "clock" in stored.files else "wall")   # chunks stored before the key: wall
+    return {"joints": joints, "seconds": seconds, "clock": clocks.pop() if len(clocks) == 1 else "mixed"}

@@ -193,7 +193,7 @@ def claims_figure(results: dict):
         scale = (-1 if metric in LOWER_IS_BETTER else 1) * (100 if metric == "avg_err" else 1)
         for y, c in enumerate(cs[::-1]):
             v, (lo, hi) = scale * c["difference"]["value"], sorted(scale * x for x in c["difference"]["ci95"])
-            ax.errorbar(v, y, xerr=[[v - lo], [hi - v]], fmt="o", capsize=3, color=VERDICT_COLORS.get(c["verdict"], "k"),
+            ax.errorbar(v, y, xerr=[[max(0.0, v - lo)], [max(0.0, hi - v)]], fmt="o", capsize=3, color=VERDICT_COLORS.get(c["verdict"], "k"),
                         label=c["verdict"])
         ax.axvline(0, color="0.3", lw=0.8)
         ax.set_yticks(range(len(cs)), [c["claim"] for c in cs[::-1]], fontsize=7)

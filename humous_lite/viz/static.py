@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..checks import as_int, finite_number
+from ..data.hints import DENSITIES
 from ..export import short_repr, check_metres, real_array
 from ..representation import facing_direction
 from ..rotations import yaw_matrix
@@ -146,6 +147,8 @@ def plot_against_hint(motions: dict, hints, axes=None, title=None):
         raise ValueError(f"motions: expected a non-empty dict of label -> joints (N, 22, 3), got {short_repr(motions)}")
     clips = {str(k): _check(v, f"motions[{k!r}]") for k, v in motions.items()}
     n = max(len(c) for c in clips.values())
+    if hints is None:
+        raise ValueError(f"hints: expected (positions ({n}, 22, 3), mask ({n}, 22)) or a one-motion Hint, got None")
     pos, mask = check_hints(hints, (n, 22, 3))
     controlled = np.flatnonzero(mask.any(0))
     if not len(controlled):
@@ -160,7 +163,8 @@ def plot_against_hint(motions: dict, hints, axes=None, title=None):
         err = np.linalg.norm(j[frames, joint_ids] - pos[frames, joint_ids], axis=-1)
         colour = colors[c % len(colors)]
         for k in controlled:
-            axes[0].plot(j[:, k, 0], j[:, k, 2], color=colour, lw=1.2, label=f"{label}: {err.mean() * 100:.1f} cm" if k == controlled[0] else None)
+            distance = f"{err.mean() * 100:.1f} cm" if len(err) else f"no hint within its {len(j)} frames"
+            axes[0].plot(j[:, k, 0], j[:, k, 2], color=colour, lw=1.2, label=f"{label}: {distance}" if k == controlled[0] else None)
             axes[1].plot(np.arange(len(j)), j[:, k, 1], color=colour, lw=1.2)
         for f, k in zip(frames, joint_ids):
             axes[0].plot([pos[f, k, 0], j[f, k, 0]], [pos[f, k, 2], j[f, k, 2]], color="0.6", lw=0.6, zorder=1)
@@ -190,12 +194,16 @@ def plot_by_density(series: dict, band: str | None = None, ax=None, ylabel: str 
         raise ValueError(f"series: expected a non-empty dict of label -> {{density: (value, lo, hi)}}, got {short_repr(series)}")
     if band is not None and band not in series:
         raise ValueError(f"band: expected one of the series' labels {sorted(series)}, got {band!r}")
-    densities = sorted({int(d) for s in series.values() for d in s})
     for label, s in series.items():
+        if not isinstance(s, dict) or not s:
+            raise ValueError(f"series[{label!r}]: expected a non-empty dict of density -> (value, lo, hi), got {short_repr(s)}")
         for d, v in s.items():
+            if isinstance(d, bool) or not isinstance(d, (int, np.integer, str)) or str(d) not in {str(x) for x in DENSITIES}:
+                raise ValueError(f"series[{label!r}]: expected densities among {DENSITIES}, got {d!r}")
             a = real_array(v, f"series[{label!r}][{d!r}]", "(value, lo, hi)")
             if a.shape != (3,) or not np.isfinite(a).all() or not a[1] <= a[0] <= a[2]:
                 raise ValueError(f"series[{label!r}][{d!r}]: expected finite (value, lo, hi) with lo <= value <= hi, got {short_repr(v)}")
+    densities = sorted({int(d) for s in series.values() for d in s})
     made = ax is None
     if made:
         _, ax = plt.subplots(figsize=(6, 3.6))
