@@ -350,8 +350,8 @@ def test_a_chunk_on_one_cpu_thread_counts_its_own_cpu_time_not_the_wall(monkeypa
     from humous_lite.evaluation import generation
 
     def works_then_waits(method, captions, lengths, hint, config, **kw):
-        t = time.perf_counter()
-        while time.perf_counter() - t < 0.3:
+        t = time.thread_time()
+        while time.thread_time() - t < 0.3:   # 0.3 s of this thread's CPU, however busy the cores are
             pass
         time.sleep(0.5)
         return torch.zeros(len(captions), int(lengths.max()), 22, 3)
@@ -360,7 +360,7 @@ def test_a_chunk_on_one_cpu_thread_counts_its_own_cpu_time_not_the_wall(monkeypa
     before = torch.get_num_threads()
     try:
         joints, seconds, clock = generation.generate_chunk("ours", ["a", "b"], lengths, hint, None, [0, 1], threads=1)
-        assert joints.shape == (2, 8, 22, 3) and clock == "cpu" and 0.25 <= seconds < 0.6, seconds
+        assert joints.shape == (2, 8, 22, 3) and clock == "cpu" and 0.3 <= seconds < 0.6, seconds
         _, seconds, clock = generation.generate_chunk("ours", ["a", "b"], lengths, hint, None, [0, 1], threads=2)
         assert clock == "wall" and seconds >= 0.8, seconds
     finally:
