@@ -36,20 +36,30 @@ def user_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def runs(user_dir, tmp_path_factory):
-    """The smoke profile with the shipped checkpoints and with the user's copies, on one thread (so that
-    both reduce in the same order)."""
+    """The smoke profile with the shipped checkpoints and with the user's copies, each `humous reproduce` in a
+    process of its own on one thread (so that both reduce in the same order), side by side; then the user's
+    run again in this process, which must resume."""
+    import subprocess
+    import sys
+    before = _snapshot(user_dir)
+    shipped_out, user_out = tmp_path_factory.mktemp("shipped"), tmp_path_factory.mktemp("user")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "TQDM_DISABLE": "1"}
+    base = [sys.executable, "-m", "humous_lite.cli", "reproduce", "--profile", "smoke", "--out"]
+    procs = [subprocess.Popen(base + [str(shipped_out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True),
+             subprocess.Popen(base + [str(user_out), "--checkpoints", str(user_dir)], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True)]
+    for proc in procs:
+        out, _ = proc.communicate()
+        assert proc.returncode == 0, out[-3000:]
+    shipped, user = (json.loads((o / "results.json").read_text()) for o in (shipped_out, user_out))
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        before = _snapshot(user_dir)
-        shipped_out, user_out = tmp_path_factory.mktemp("shipped"), tmp_path_factory.mktemp("user")
-        shipped = ev.evaluate("smoke", out=shipped_out, progress=False)
-        user = ev.evaluate("smoke", out=user_out, progress=False, checkpoints=str(user_dir))
         again = ev.evaluate("smoke", out=user_out, progress=False, checkpoints=str(user_dir))
-        return {"before": before, "after": _snapshot(user_dir), "shipped": (shipped_out, shipped),
-                "user": (user_out, user), "again": again}
     finally:
         torch.set_num_threads(threads)
+    return {"before": before, "after": _snapshot(user_dir), "shipped": (shipped_out, shipped),
+            "user": (user_out, user), "again": again}
 
 
 # ---------------------------------------------------------------------------------------------- the device
