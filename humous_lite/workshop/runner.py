@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 from ..paths import REPO
+from .progress_text import settle_progress_text
 
 NOTEBOOKS = REPO / "notebooks"
 
@@ -60,5 +61,7 @@ def run_notebooks(profile: str, out: Path, only: str | None = None, timeout: int
         except Exception as e:  # a cell timeout or a dead kernel: record it and go on to the next notebook
             error = f"{type(e).__name__}: {e}".strip()
             print(f"  FAILED: {error}", flush=True)
+        if target.is_file():
+            settle_progress_text(target)   # the text copy of each progress bar shows where it ended, not 0 %
         done.append({"notebook": target, "seconds": time.time() - t0, "error": error})
     return done
