@@ -11,8 +11,8 @@
    the dense target is the 22 joint positions: the reward measures all of them, while the spatial branch
    is shown only the six controllable joints it was trained on (``refine(..., target=...)``).
 3. *Splice.* The result is s^1[:-Q], transition 1, s^2[Q:-Q], transition 2, ... Over each Q-frame overlap
-   the transition is cross-faded linearly with the segment it replaces, so that the joins are exactly
-   continuous even where the refinement misses its dense target by a few centimetres.
+   the transition is cross-faded linearly with the segment it replaces, so that where the refinement misses
+   its dense target no frame jumps by more than 1/(Q+1) of the miss.
 """
 from __future__ import annotations
 
