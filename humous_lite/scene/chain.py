@@ -12,7 +12,7 @@
    is shown only the six controllable joints it was trained on (``refine(..., target=...)``).
 3. *Splice.* The result is s^1[:-Q], transition 1, s^2[Q:-Q], transition 2, ... Over each Q-frame overlap
    the transition is cross-faded linearly with the segment it replaces, so that where the refinement misses
-   its dense target no frame jumps by more than 1/(Q+1) of the miss.
+   its dense target a frame jumps by about 1/(Q+1) of the miss, on top of the motion's own step.
 """
 from __future__ import annotations
 
