@@ -84,6 +84,27 @@ def test_the_bootstrap_is_widened_for_small_cells_to_the_analytic_standard_error
     assert 0.0 <= lo <= 0.2 <= hi <= 1.0   # widened, yet inside the metric's range
 
 
+@pytest.mark.parametrize("grouped", [False, True])
+def test_the_bootstrap_means_at_once_are_the_means_one_resample_at_a_time(grouped):
+    """The bootstrap takes every resample's row mean at once; each equals, to the last bit, the row mean of that
+    resample alone (unequal cells, cells of over 8 cases where numpy sums pairwise, rows in shuffled order)."""
+    from humous_lite.evaluation.statistics import _draws, _row_mean, _row_means
+    rng = np.random.default_rng(3)
+    sizes = {("pelvis", 1): 3, ("pelvis", 25): 17, ("head", 1): 9, ("head", 25): 40, ("head", 100): 5}
+    cells = [cell for cell, n in sizes.items() for _ in range(n)]
+    order = rng.permutation(len(cells))
+    joint, density = np.array([c[0] for c in cells])[order], np.array([c[1] for c in cells])[order]
+    rows = np.sort(rng.choice(len(cells), 60, replace=False))
+    group = joint if grouped else None
+    draws = _draws(rows, density, np.random.default_rng(0), group, 50)
+    assert draws.shape == (50, 60) and len(np.unique(draws)) > 30
+    for values in (rng.random(len(cells)), (rng.random(len(cells)) < 0.3).astype(float)):
+        at_once = _row_means(values, draws, rows, density, group)
+        one_by_one = np.array([_row_mean(values, r, density, group) for r in draws])
+        np.testing.assert_array_equal(at_once, one_by_one)
+        assert np.std(at_once) > 0
+
+
 def test_verdicts():
     assert ev.verdict({"value": -0.02, "ci95": [-0.03, -0.01]}, lower_is_better=True) == "holds"
     assert ev.verdict({"value": -0.02, "ci95": [-0.03, 0.01]}, lower_is_better=True) == "holds (not significant)"

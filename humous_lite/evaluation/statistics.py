@@ -46,11 +46,44 @@ def _statistic(metric: str, per: dict, rows: np.ndarray, density: np.ndarray, gr
     return diversity(per["embedding"][rows], pairs=300, seed=0) if len(rows) > 1 else float("nan")
 
 
-def _resample(rows: np.ndarray, density: np.ndarray, rng, group: np.ndarray | None = None) -> np.ndarray:
-    """The row's cases drawn with replacement within each stratum of its average: each density, or each
-    (joint, density) cell with ``group``."""
+def _bootstrap(metric: str, per: dict, draws: np.ndarray, rows: np.ndarray, density: np.ndarray,
+               group: np.ndarray | None) -> np.ndarray:
+    """:func:`_statistic` of every resample in ``draws``: the means at once, diversity one resample at a time."""
+    if metric == "diversity":
+        return np.array([_statistic(metric, per, r, density, group) for r in draws])
+    return _row_means(per[metric], draws, rows, density, group)
+
+
+def _draws(rows: np.ndarray, density: np.ndarray, rng, group: np.ndarray | None, boot: int) -> np.ndarray:
+    """``boot`` resamples of the row, stacked (boot, len(rows)): its cases drawn with replacement within each
+    stratum of its average (each density, or each (joint, density) cell with ``group``), the strata one
+    after another in :func:`_blocks`' order."""
+    blocks = _blocks(rows, density, group)
+    return np.stack([np.concatenate([rng.choice(cases, len(cases)) for _, cases in blocks]) for _ in range(boot)])
+
+
+def _blocks(rows: np.ndarray, density: np.ndarray, group: np.ndarray | None = None) -> list[tuple]:
+    """The row's strata in sorted key order, each as ((joint or None, density), its cases)."""
     key = _strata(rows, density, group)
-    return np.concatenate([rng.choice(rows[key == k], (key == k).sum()) for k in np.unique(key)])
+    return [((None if group is None else group[rows][key == k][0], density[rows][key == k][0]), rows[key == k])
+            for k in np.unique(key)]
+
+
+def _row_means(values: np.ndarray, draws: np.ndarray, rows: np.ndarray, density: np.ndarray,
+               group: np.ndarray | None) -> np.ndarray:
+    """:func:`_row_mean` of every resample in ``draws`` (boot, n) at once: a resample holds each stratum's
+    cases as one block of columns, so a cell's mean is a block's row mean, summed in the same order."""
+    at, start = {}, 0
+    for cell, cases in _blocks(rows, density, group):
+        at[cell], start = slice(start, start + len(cases)), start + len(cases)
+    picked = values[draws]
+
+    def density_means(g) -> np.ndarray:
+        ds = np.unique([d for (h, d) in at if h == g])
+        return np.stack([picked[:, at[(g, d)]].mean(axis=1) for d in ds], axis=1).mean(axis=1)
+    if group is None:
+        return density_means(None)
+    return np.stack([density_means(g) for g in np.unique(group[rows])], axis=1).mean(axis=1)
 
 
 def _strata(rows: np.ndarray, density: np.ndarray, group: np.ndarray | None = None) -> np.ndarray:
@@ -97,14 +130,14 @@ def summarize(per: dict, rows: np.ndarray, density: np.ndarray, boot: int = 1000
     value and bootstrap 95 % interval, the row's own cases resampled within their strata (the interval
     widened by :func:`small_strata_factor`)."""
     rng = np.random.default_rng(seed)
-    draws = [_resample(rows, density, rng, group) for _ in range(boot)]
+    draws = _draws(rows, density, rng, group, boot)
     ok = resolvable(rows, density, group)
     factor = small_strata_factor(rows, density, group)
     out = {}
     for metric in COLUMNS + EXTRA:
         value = _statistic(metric, per, rows, density, group)
         out[metric] = {"value": value, "resolvable": ok,
-                       "ci95": _interval([_statistic(metric, per, r, density, group) for r in draws], value, factor,
+                       "ci95": _interval(_bootstrap(metric, per, draws, rows, density, group), value, factor,
                                          RANGE.get(metric, (0.0, 1.0)))}
     out["n"] = int(len(rows))
     out["interval_factor"] = factor
@@ -123,7 +156,7 @@ def paired_difference(per_a: dict, per_b: dict, metric: str, rows: np.ndarray, d
     rng = np.random.default_rng(seed)
     diff = per_a[metric] - per_b[metric]
     value = _row_mean(diff, rows, density, group)
-    samples = [_row_mean(diff, r, density, group) for r in (_resample(rows, density, rng, group) for _ in range(boot))]
+    samples = _row_means(diff, _draws(rows, density, rng, group, boot), rows, density, group)
     ok = resolvable(rows, density, group)
     factor = small_strata_factor(rows, density, group)
     lo, hi = RANGE.get(metric, (0.0, 1.0))
