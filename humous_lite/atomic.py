@@ -319,13 +319,14 @@ def _release(fd: int, path: Path):
 
 
 @contextmanager
-def lock(target, what: str = "path"):
+def lock(target, what: str = "path", wait: float = 0.0):
     """Hold the lock of ``target`` for this user while the body writes it; a second writer (process or
-    thread) gets a :class:`BusyError` at once instead of silently replacing the first one's work."""
+    thread) gets a :class:`BusyError` at once (or after ``wait`` seconds of waiting for the first one)
+    instead of silently replacing the first one's work."""
     target = Path(target).expanduser().resolve()
     path = _lock_path(str(target))
-    fd = _acquire(path, 0.0, BusyError(f"{what}: {target} is being written by another humous_lite writer; wait for "
-                                       "it to finish or choose another target"))
+    fd = _acquire(path, wait, BusyError(f"{what}: {target} is being written by another humous_lite writer; wait for "
+                                        "it to finish or choose another target"))
     try:
         yield target
     finally:

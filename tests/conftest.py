@@ -42,12 +42,21 @@ def execute_smoke(nb: Path, out_dir: Path = EXECUTED, params_of: Path | None = N
     out_dir.mkdir(parents=True, exist_ok=True)
     out = out_dir / nb.name
     env = {**os.environ, "TQDM_DISABLE": "1", **({"OMP_NUM_THREADS": str(threads)} if threads else {})}
-    run = subprocess.run([sys.executable, "-m", "papermill", str(nb), str(out), "-f", str(params), "-k", "python3",
-                          "--cwd", str(NOTEBOOKS), "--no-progress-bar", "--execution-timeout", "600"],
-                         env=env, capture_output=True, text=True)
-    if run.returncode != 0:
-        raise RuntimeError(f"{nb.name} failed in the smoke profile (executed copy: {out}):\n{run.stderr[-4000:]}")
+    proc = subprocess.Popen([sys.executable, "-m", "papermill", str(nb), str(out), "-f", str(params), "-k", "python3",
+                             "--cwd", str(NOTEBOOKS), "--no-progress-bar", "--execution-timeout", "600"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    _RUNNING.add(proc)
+    try:
+        _, err = proc.communicate()
+    finally:
+        _RUNNING.discard(proc)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{nb.name} failed in the smoke profile (executed copy: {out}):\n{err[-4000:]}")
     return out
+
+
+#: papermill processes running now (a session that ends early stops them)
+_RUNNING: set = set()
 
 
 def kernels_at_once() -> int:
@@ -56,25 +65,83 @@ def kernels_at_once() -> int:
     return max(1, min(len(os.sched_getaffinity(0)), 4))
 
 
-def execute_all(notebooks: list[Path], out_dir: Path = EXECUTED, params_of=None) -> dict[str, Path]:
-    """:func:`execute_smoke` of every notebook, :func:`kernels_at_once` at a time, longest first (by the
-    recorded full-profile times), each kernel with one torch thread; ``{stem: executed copy}``."""
+def submit_all(pool, notebooks: list[Path], out_dir: Path = EXECUTED, params_of=None) -> dict:
+    """:func:`execute_smoke` of every notebook submitted to ``pool`` (one of :func:`kernels_at_once`
+    workers), longest first (by the recorded full-profile times), each kernel with one torch thread when
+    several run at once; ``{stem: future}``."""
     import json
-    from concurrent.futures import ThreadPoolExecutor
 
     recorded = json.loads((NOTEBOOKS / "params" / "timings.json").read_text())["full"]["seconds"]
+    threads = 1 if kernels_at_once() > 1 else None
     order = sorted(notebooks, key=lambda nb: -recorded.get(nb.name, 0.0))
-    at_once = kernels_at_once()
-    with ThreadPoolExecutor(at_once) as pool:
-        runs = pool.map(lambda nb: execute_smoke(nb, out_dir, params_of and params_of(nb), 1 if at_once > 1 else None), order)
-        done = dict(zip(order, runs))
-    return {nb.stem: done[nb] for nb in notebooks}
+    runs = {nb: pool.submit(execute_smoke, nb, out_dir, params_of and params_of(nb), threads) for nb in order}
+    return {nb.stem: runs[nb] for nb in notebooks}
+
+
+#: the fixtures whose notebook runs start with the session, in the background (the tests that use them run last)
+NOTEBOOK_FIXTURES = ("executed_notebooks", "executed_student_copies")
+
+
+def pytest_collection_modifyitems(config, items):
+    """The modules that use the executed notebooks run last, so that the rest of the suite runs while the
+    notebooks execute (:func:`notebook_runs`); their own order is kept."""
+    module = lambda item: getattr(getattr(item, "module", None), "__name__", None)
+    late = {module(item) for item in items if set(NOTEBOOK_FIXTURES) & set(getattr(item, "fixturenames", ()))}
+    items[:] = [i for i in items if module(i) not in late] + [i for i in items if module(i) in late]
+
+
+@pytest.fixture(scope="session", autouse=True)
+def notebook_runs(request, private_state_dir, tmp_path_factory):
+    """The smoke runs of every notebook (and of every student copy, when a collected test needs them),
+    started on the session's first test and executed beside the rest of the suite, :func:`kernels_at_once`
+    papermill kernels at a time; a session that ends before they do stops them. The suite's own process
+    then runs torch on one thread: beside the kernels, a second thread would only spin-wait for a core."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    needed = {name for item in request.session.items for name in getattr(item, "fixturenames", ()) if name in NOTEBOOK_FIXTURES}
+    runs = {}
+    if not needed:
+        yield runs
+        return
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    pool = ThreadPoolExecutor(kernels_at_once())
+    if "executed_notebooks" in needed:
+        runs["instructor"] = submit_all(pool, notebook_paths())
+    if "executed_student_copies" in needed:
+        from humous_lite.workshop.handout import write_handouts
+        runs["handout"] = write_handouts(tmp_path_factory.mktemp("handout") / "h")
+        by_name = {nb.name: nb for nb in notebook_paths()}
+        runs["student"] = submit_all(pool, list(runs["handout"]["student"]), tmp_path_factory.mktemp("student-runs"),
+                                     params_of=lambda copy: by_name[copy.name])
+    yield runs
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in list(_RUNNING):
+        proc.kill()
+    pool.shutdown(wait=True)
+    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="session")
-def executed_notebooks():
-    """Smoke runs of every notebook, executed once per test session."""
-    return execute_all(notebook_paths())
+def executed_notebooks(notebook_runs):
+    """Smoke runs of every notebook, executed once per test session (started in the background)."""
+    return {stem: run.result() for stem, run in notebook_runs["instructor"].items()}
+
+
+@pytest.fixture(scope="session")
+def handout(notebook_runs, tmp_path_factory):
+    """The student and instructor copies of every notebook (``humous handout``), written once per session."""
+    if "handout" not in notebook_runs:
+        from humous_lite.workshop.handout import write_handouts
+        notebook_runs["handout"] = write_handouts(tmp_path_factory.mktemp("handout") / "h")
+    return notebook_runs["handout"]
+
+
+@pytest.fixture(scope="session")
+def executed_student_copies(notebook_runs):
+    """Smoke runs of every student copy, with the parameters of the notebook it was made from (started in
+    the background)."""
+    return {stem: run.result() for stem, run in notebook_runs["student"].items()}
 
 
 @pytest.fixture(scope="session", autouse=True)

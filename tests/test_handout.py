@@ -44,20 +44,6 @@ def test_student_copies_hold_no_solution_line(tmp_path):
             assert (copy.parent / "params" / f"{src.stem}.smoke.yaml").is_file()
 
 
-@pytest.fixture(scope="module")
-def handout(tmp_path_factory):
-    return write_handouts(tmp_path_factory.mktemp("handout") / "h")
-
-
-@pytest.fixture(scope="module")
-def executed_student_copies(handout, tmp_path_factory):
-    """Smoke runs of every student copy, with the parameters of the notebook it was made from."""
-    from conftest import execute_all
-    by_name = {nb.name: nb for nb in notebook_paths()}
-    return execute_all(list(handout["student"]), tmp_path_factory.mktemp("student-runs"),
-                       params_of=lambda copy: by_name[copy.name])
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("nb", notebook_paths(), ids=lambda p: p.stem)
 def test_every_student_copy_runs_and_says_not_attempted(nb, executed_student_copies):

@@ -155,3 +155,34 @@ def test_mirror_copies():
     for a, b in zip(m.captions, mm.captions):
         assert a.text.replace(side, other) == b.text
     assert foot_skating_ratio(mm.joints) < 0.02
+
+
+def test_two_processes_asking_for_one_dataset_build_it_once(tmp_path, monkeypatch):
+    """resolve_data of the same "synthetic:N:S" from two threads at once (two notebooks, or a test beside a
+    notebook): the second waits for the first builder and then reads its folder; nobody builds it twice
+    or fails on the first one's lock."""
+    import threading
+    import time
+
+    import humous_lite.data.spec as spec
+    built, real = [], spec.build_dataset
+
+    def slow_build(root, n, **kw):
+        built.append(root)
+        time.sleep(0.5)            # long enough for the other thread to arrive while this one builds
+        return real(root, n, progress=False, **kw)
+    monkeypatch.setattr(spec, "build_dataset", slow_build)
+    roots, errors = [], []
+
+    def ask():
+        try:
+            roots.append(spec.resolve_data("synthetic:6:3", cache_root=tmp_path))
+        except Exception as e:  # noqa: BLE001  (reported below)
+            errors.append(e)
+    threads = [threading.Thread(target=ask) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert errors == [] and len(roots) == 2 and roots[0] == roots[1]
+    assert len(built) == 1 and (roots[0] / "all.txt").is_file()

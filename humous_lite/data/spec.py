@@ -9,6 +9,7 @@ import os
 import re
 from pathlib import Path
 
+from ..atomic import lock
 from ..paths import REPO
 from ..representation import FEATURE_DIM
 from .humanml3d import DatasetFormatError, load_features, load_mean_std, read_split
@@ -79,6 +80,10 @@ def check_training_folder(spec, name: str = "data") -> Path | str:
     return root
 
 
+#: how long a process waits for another one building the same synthetic dataset (minutes on a laptop)
+BUILD_WAIT_SECONDS = 1800.0
+
+
 def resolve_data(spec, cache_root: Path | None = None, name: str = "data") -> Path:
     """A HumanML3D folder for ``spec``; "synthetic:N:S" is generated once into ``data/`` of the checkout."""
     check_data(spec, name)
@@ -87,6 +92,10 @@ def resolve_data(spec, cache_root: Path | None = None, name: str = "data") -> Pa
         n, seed = synthetic
         root = (cache_root or REPO / "data") / f"synthetic-v{GENERATOR_VERSION}-n{n}-s{seed}"
         if not (root / "all.txt").is_file():
-            build_dataset(root, n, seed=seed, overwrite=True)
+            # one builder at a time: a second process (another notebook, a test beside one) waits for the
+            # first and then finds the folder built, instead of building it again or failing on its lock
+            with lock(root.with_name(root.name + ".build"), name, wait=BUILD_WAIT_SECONDS):
+                if not (root / "all.txt").is_file():
+                    build_dataset(root, n, seed=seed, overwrite=True)
         return root
     return Path(_text(spec, name)).expanduser()
