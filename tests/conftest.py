@@ -1,5 +1,6 @@
 import os
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -31,21 +32,27 @@ def notebook_paths():
     return paths(NOTEBOOKS)
 
 
-def execute_smoke(nb: Path, out_dir: Path = EXECUTED, params_of: Path | None = None, threads: int | None = None) -> Path:
+def execute_smoke(nb: Path, out_dir: Path = EXECUTED, params_of: Path | None = None, threads: int | None = None,
+                  env: dict | None = None) -> Path:
     """Run a notebook with its smoke parameters (those of ``params_of``, default ``nb`` itself) into
     ``out_dir`` (build/test-notebooks/, kept as a test artifact), in a papermill process of its own
-    (``threads``: torch threads of its kernel, default the machine's), so that runs side by side share
-    neither a working directory nor an environment. A failing cell raises, with papermill's message."""
+    (``threads``: torch threads of its kernel, default the machine's; ``env``: its environment, default
+    this process's now), so that runs side by side share neither a working directory nor an environment.
+    A failing cell raises, with papermill's message."""
     import subprocess
 
     params = NOTEBOOKS / "params" / f"{(params_of or nb).stem}.smoke.yaml"
     out_dir.mkdir(parents=True, exist_ok=True)
     out = out_dir / nb.name
-    env = {**os.environ, "TQDM_DISABLE": "1", **({"OMP_NUM_THREADS": str(threads)} if threads else {})}
-    proc = subprocess.Popen([sys.executable, "-m", "papermill", str(nb), str(out), "-f", str(params), "-k", "python3",
-                             "--cwd", str(NOTEBOOKS), "--no-progress-bar", "--execution-timeout", "600"],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    _RUNNING.add(proc)
+    env = {**(dict(os.environ) if env is None else env), "TQDM_DISABLE": "1",
+           **({"OMP_NUM_THREADS": str(threads)} if threads else {})}
+    with _STARTING:
+        if _STOPPED.is_set():
+            raise RuntimeError(f"{nb.name}: not run, the test session has ended")
+        proc = subprocess.Popen([sys.executable, "-m", "papermill", str(nb), str(out), "-f", str(params), "-k", "python3",
+                                 "--cwd", str(NOTEBOOKS), "--no-progress-bar", "--execution-timeout", "600"],
+                                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        _RUNNING.add(proc)
     try:
         _, err = proc.communicate()
     finally:
@@ -55,8 +62,10 @@ def execute_smoke(nb: Path, out_dir: Path = EXECUTED, params_of: Path | None = N
     return out
 
 
-#: papermill processes running now (a session that ends early stops them)
+#: papermill processes running now, started under ``_STARTING`` unless ``_STOPPED`` (a session that ends
+#: early stops them, and no run starts after that)
 _RUNNING: set = set()
+_STARTING, _STOPPED = threading.Lock(), threading.Event()
 
 
 def kernels_at_once() -> int:
@@ -65,16 +74,16 @@ def kernels_at_once() -> int:
     return max(1, min(len(os.sched_getaffinity(0)), 4))
 
 
-def submit_all(pool, notebooks: list[Path], out_dir: Path = EXECUTED, params_of=None) -> dict:
-    """:func:`execute_smoke` of every notebook submitted to ``pool`` (one of :func:`kernels_at_once`
-    workers), longest first (by the recorded full-profile times), each kernel with one torch thread when
-    several run at once; ``{stem: future}``."""
+def submit_all(pool, notebooks: list[Path], out_dir: Path = EXECUTED, params_of=None, env: dict | None = None) -> dict:
+    """:func:`execute_smoke` of every notebook submitted to ``pool``, longest first (by the recorded
+    full-profile times), each kernel with one torch thread when :func:`kernels_at_once` is above one, all
+    in the environment ``env``; ``{stem: future}``."""
     import json
 
     recorded = json.loads((NOTEBOOKS / "params" / "timings.json").read_text())["full"]["seconds"]
     threads = 1 if kernels_at_once() > 1 else None
     order = sorted(notebooks, key=lambda nb: -recorded.get(nb.name, 0.0))
-    runs = {nb: pool.submit(execute_smoke, nb, out_dir, params_of and params_of(nb), threads) for nb in order}
+    runs = {nb: pool.submit(execute_smoke, nb, out_dir, params_of and params_of(nb), threads, env) for nb in order}
     return {nb.stem: runs[nb] for nb in notebooks}
 
 
@@ -104,28 +113,46 @@ def notebook_runs(request, private_state_dir, tmp_path_factory):
         yield runs
         return
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)
+    env = dict(os.environ)   # now, with the session's private state folder: later tests may change os.environ
     pool = ThreadPoolExecutor(kernels_at_once())
-    if "executed_notebooks" in needed:
-        runs["instructor"] = submit_all(pool, notebook_paths())
-    if "executed_student_copies" in needed:
-        from humous_lite.workshop.handout import write_handouts
-        runs["handout"] = write_handouts(tmp_path_factory.mktemp("handout") / "h")
-        by_name = {nb.name: nb for nb in notebook_paths()}
-        runs["student"] = submit_all(pool, list(runs["handout"]["student"]), tmp_path_factory.mktemp("student-runs"),
-                                     params_of=lambda copy: by_name[copy.name])
-    yield runs
-    pool.shutdown(wait=False, cancel_futures=True)
-    for proc in list(_RUNNING):
-        proc.kill()
-    pool.shutdown(wait=True)
-    torch.set_num_threads(threads)
+    _STOPPED.clear()
+    try:
+        torch.set_num_threads(1)
+        try:
+            if "executed_notebooks" in needed:
+                runs["instructor"] = submit_all(pool, notebook_paths(), env=env)
+            if "executed_student_copies" in needed:
+                from humous_lite.workshop.handout import write_handouts
+                runs["handout"] = write_handouts(tmp_path_factory.mktemp("handout") / "h")
+                by_name = {nb.name: nb for nb in notebook_paths()}
+                runs["student"] = submit_all(pool, list(runs["handout"]["student"]), tmp_path_factory.mktemp("student-runs"),
+                                             params_of=lambda copy: by_name[copy.name], env=env)
+        except Exception as e:  # noqa: BLE001  raised by the fixtures that need the runs, not by every test
+            runs["failed"] = e
+        yield runs
+    finally:
+        with _STARTING:
+            _STOPPED.set()
+            for proc in list(_RUNNING):
+                proc.kill()
+        pool.shutdown(wait=True, cancel_futures=True)
+        torch.set_num_threads(threads)
+
+
+def _results(runs: dict, kind: str) -> dict:
+    """``{stem: executed copy}`` of the background runs ``kind`` (:func:`notebook_runs`), waiting for them."""
+    if "failed" in runs:
+        raise RuntimeError("the notebooks' smoke runs could not start") from runs["failed"]
+    if kind not in runs:
+        raise RuntimeError(f"no {kind} runs were started: request the fixture as a test argument, so that "
+                           "notebook_runs sees it at collection")
+    return {stem: run.result() for stem, run in runs[kind].items()}
 
 
 @pytest.fixture(scope="session")
 def executed_notebooks(notebook_runs):
     """Smoke runs of every notebook, executed once per test session (started in the background)."""
-    return {stem: run.result() for stem, run in notebook_runs["instructor"].items()}
+    return _results(notebook_runs, "instructor")
 
 
 @pytest.fixture(scope="session")
@@ -141,7 +168,7 @@ def handout(notebook_runs, tmp_path_factory):
 def executed_student_copies(notebook_runs):
     """Smoke runs of every student copy, with the parameters of the notebook it was made from (started in
     the background)."""
-    return {stem: run.result() for stem, run in notebook_runs["student"].items()}
+    return _results(notebook_runs, "student")
 
 
 @pytest.fixture(scope="session", autouse=True)

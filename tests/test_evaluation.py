@@ -87,7 +87,8 @@ def test_the_bootstrap_is_widened_for_small_cells_to_the_analytic_standard_error
 @pytest.mark.parametrize("grouped", [False, True])
 def test_the_bootstrap_means_at_once_are_the_means_one_resample_at_a_time(grouped):
     """The bootstrap takes every resample's row mean at once; each equals, to the last bit, the row mean of that
-    resample alone (unequal cells, cells of over 8 cases where numpy sums pairwise, rows in shuffled order)."""
+    resample alone (unequal cells, cells of over 8 cases where numpy sums pairwise, rows in shuffled order,
+    float32 values); no resamples give no means."""
     from humous_lite.evaluation.statistics import _draws, _row_mean, _row_means
     rng = np.random.default_rng(3)
     sizes = {("pelvis", 1): 3, ("pelvis", 25): 17, ("head", 1): 9, ("head", 25): 40, ("head", 100): 5}
@@ -98,11 +99,14 @@ def test_the_bootstrap_means_at_once_are_the_means_one_resample_at_a_time(groupe
     group = joint if grouped else None
     draws = _draws(rows, density, np.random.default_rng(0), group, 50)
     assert draws.shape == (50, 60) and len(np.unique(draws)) > 30
-    for values in (rng.random(len(cells)), (rng.random(len(cells)) < 0.3).astype(float)):
+    for values in (rng.random(len(cells)), (rng.random(len(cells)) < 0.3).astype(float),
+                   rng.random(len(cells)).astype(np.float32)):
         at_once = _row_means(values, draws, rows, density, group)
         one_by_one = np.array([_row_mean(values, r, density, group) for r in draws])
         np.testing.assert_array_equal(at_once, one_by_one)
         assert np.std(at_once) > 0
+    none = _draws(rows, density, np.random.default_rng(0), group, 0)
+    assert none.shape == (0, 60) and _row_means(values, none, rows, density, group).shape == (0,)
 
 
 def test_verdicts():

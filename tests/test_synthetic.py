@@ -1,5 +1,6 @@
 """Synthetic data: ground-truth quality, captions, determinism, and the committed stub."""
 import json
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -157,19 +158,19 @@ def test_mirror_copies():
     assert foot_skating_ratio(mm.joints) < 0.02
 
 
-def test_two_processes_asking_for_one_dataset_build_it_once(tmp_path, monkeypatch):
-    """resolve_data of the same "synthetic:N:S" from two threads at once (two notebooks, or a test beside a
-    notebook): the second waits for the first builder and then reads its folder; nobody builds it twice
-    or fails on the first one's lock."""
+def test_two_askers_for_one_dataset_build_it_once(tmp_path, monkeypatch):
+    """resolve_data of the same "synthetic:N:S" from two threads (as from two notebooks, or a test beside a
+    notebook): the second asks while the first is building, waits for it and then reads its folder; nobody
+    builds it twice or fails on the first one's lock."""
     import threading
-    import time
 
     import humous_lite.data.spec as spec
-    built, real = [], spec.build_dataset
+    built, real, building = [], spec.build_dataset, threading.Event()
 
     def slow_build(root, n, **kw):
         built.append(root)
-        time.sleep(0.5)            # long enough for the other thread to arrive while this one builds
+        building.set()
+        time.sleep(1.0)            # the second asker arrives while this one builds
         return real(root, n, progress=False, **kw)
     monkeypatch.setattr(spec, "build_dataset", slow_build)
     roots, errors = [], []
@@ -179,10 +180,22 @@ def test_two_processes_asking_for_one_dataset_build_it_once(tmp_path, monkeypatc
             roots.append(spec.resolve_data("synthetic:6:3", cache_root=tmp_path))
         except Exception as e:  # noqa: BLE001  (reported below)
             errors.append(e)
-    threads = [threading.Thread(target=ask) for _ in range(2)]
-    for t in threads:
-        t.start()
-    for t in threads:
+    first, second = threading.Thread(target=ask), threading.Thread(target=ask)
+    first.start()
+    assert building.wait(60)
+    second.start()
+    for t in (first, second):
         t.join(timeout=120)
     assert errors == [] and len(roots) == 2 and roots[0] == roots[1]
     assert len(built) == 1 and (roots[0] / "all.txt").is_file()
+
+
+def test_an_asker_that_waits_too_long_is_told_who_holds_the_dataset(tmp_path, monkeypatch):
+    import humous_lite.data.spec as spec
+    from humous_lite.atomic import BusyError, lock
+    monkeypatch.setattr(spec, "BUILD_WAIT_SECONDS", 0.2)
+    root = tmp_path / f"synthetic-v{spec.GENERATOR_VERSION}-n6-s3"
+    with lock(root.with_name(root.name + ".build")):
+        with pytest.raises(BusyError, match=r"^data: 'synthetic:6:3' is still being built into .* by another process"):
+            spec.resolve_data("synthetic:6:3", cache_root=tmp_path)
+    assert not root.exists()

@@ -9,7 +9,7 @@ import os
 import re
 from pathlib import Path
 
-from ..atomic import lock
+from ..atomic import BusyError, lock
 from ..paths import REPO
 from ..representation import FEATURE_DIM
 from .humanml3d import DatasetFormatError, load_features, load_mean_std, read_split
@@ -94,8 +94,12 @@ def resolve_data(spec, cache_root: Path | None = None, name: str = "data") -> Pa
         if not (root / "all.txt").is_file():
             # one builder at a time: a second process (another notebook, a test beside one) waits for the
             # first and then finds the folder built, instead of building it again or failing on its lock
-            with lock(root.with_name(root.name + ".build"), name, wait=BUILD_WAIT_SECONDS):
-                if not (root / "all.txt").is_file():
-                    build_dataset(root, n, seed=seed, overwrite=True)
+            try:
+                with lock(root.with_name(root.name + ".build"), name, wait=BUILD_WAIT_SECONDS):
+                    if not (root / "all.txt").is_file():
+                        build_dataset(root, n, seed=seed, overwrite=True)
+            except BusyError:
+                raise BusyError(f"{name}: {spec!r} is still being built into {root} by another process after "
+                                f"{BUILD_WAIT_SECONDS / 60:.0f} minutes of waiting; run again when it has finished") from None
         return root
     return Path(_text(spec, name)).expanduser()

@@ -59,6 +59,8 @@ def _draws(rows: np.ndarray, density: np.ndarray, rng, group: np.ndarray | None,
     stratum of its average (each density, or each (joint, density) cell with ``group``), the strata one
     after another in :func:`_blocks`' order."""
     blocks = _blocks(rows, density, group)
+    if boot == 0:
+        return np.empty((0, len(rows)), dtype=np.asarray(rows).dtype)
     return np.stack([np.concatenate([rng.choice(cases, len(cases)) for _, cases in blocks]) for _ in range(boot)])
 
 
@@ -80,7 +82,8 @@ def _row_means(values: np.ndarray, draws: np.ndarray, rows: np.ndarray, density:
 
     def density_means(g) -> np.ndarray:
         ds = np.unique([d for (h, d) in at if h == g])
-        return np.stack([picked[:, at[(g, d)]].mean(axis=1) for d in ds], axis=1).mean(axis=1)
+        means = np.stack([picked[:, at[(g, d)]].mean(axis=1) for d in ds], axis=1).mean(axis=1)
+        return means.astype(float)   # the joints' average in float64, as the one-at-a-time mean takes it
     if group is None:
         return density_means(None)
     return np.stack([density_means(g) for g in np.unique(group[rows])], axis=1).mean(axis=1)
