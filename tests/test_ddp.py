@@ -29,6 +29,14 @@ WORKER = textwrap.dedent('''
     from humous_lite.train import TrainConfig, train, ddp
     ranks, device = ddp.init_from_env("cpu")
     quiet, cfg, out = MDMConfig(**json.loads(sys.argv[1])), TrainConfig(**json.loads(sys.argv[2])), sys.argv[3]
+    if os.environ.get("SLOW_SAVE"):  # rank 0 takes a second to write: the other rank must wait for it
+        import time
+        import humous_lite.train as loop
+        save = loop.save_checkpoint
+        def slow(*args, **kwargs):
+            time.sleep(float(os.environ["SLOW_SAVE"]))
+            return save(*args, **kwargs)
+        loop.save_checkpoint = slow
     crash = int(os.environ.get("CRASH_AT", "0"))
     if crash:  # rank 1 dies at step ``crash``, inside the run
         import humous_lite.train as loop
@@ -56,11 +64,20 @@ def _torchrun(tmp_path, nproc: int, env: dict | None = None) -> subprocess.Compl
                           env={**os.environ, "OMP_NUM_THREADS": "1", "TQDM_DISABLE": "1", **(env or {})})
 
 
+def _rank_errors(stderr: str) -> str:
+    """Each rank's own error lines, then the end of the launcher's report (which alone names only the rank
+    that saw its peer die)."""
+    mine = [line for line in stderr.splitlines() if line.lstrip().startswith("[rank") and "Error" in line]
+    return "\n".join(mine[-20:] + ["..."]) + stderr[-2000:]
+
+
 @pytest.mark.slow
 def test_two_processes_train_as_one_and_resume_exactly(tmp_path):
+    """Also, with rank 0 slow to write: the resume in the same script reads the checkpoint only once it is on
+    disk (train returns on every rank after rank 0's write)."""
     one = train(TrainConfig(**CFG), QUIET, progress=False)
-    done = _torchrun(tmp_path, 2)
-    assert done.returncode == 0, done.stderr[-3000:]
+    done = _torchrun(tmp_path, 2, env={"SLOW_SAVE": "1"})
+    assert done.returncode == 0, _rank_errors(done.stderr)
     two = load_checkpoint(tmp_path / "straight.pt")
     assert two["step"] == one["step"] == 20
     losses = torch.tensor([h["loss"] for h in two["history"]])

@@ -525,6 +525,7 @@ def train(config: TrainConfig = TrainConfig(), model_config: MDMConfig = MDMConf
     payload = _payload(run)
     if out is not None and ranks.main:
         save_checkpoint(out, payload)
+    ddp.wait_for_everyone(ranks)   # the checkpoint is on disk when train returns, on every rank
     return payload
 
 

@@ -5,7 +5,8 @@ so the draws and the generator's state are the same on every rank and for every 
 samples ``[r B/W, (r+1) B/W)``. A loss normalised by a count over the batch (frames, gated samples) is
 divided by the global count, so that the mean of the ranks' gradients, which is what one all-reduce of
 the gradients gives (DDP's rule), is the gradient of the one-process loss. Backend: gloo on CPU, nccl on
-CUDA. Only rank 0 writes checkpoints (atomically), so a rank that dies leaves the last complete one.
+CUDA. Only rank 0 writes checkpoints (atomically), so a rank that dies leaves the last complete one;
+every rank waits for the last write before ``train`` returns.
 """
 from __future__ import annotations
 
@@ -99,6 +100,13 @@ def sum_over_ranks(x: torch.Tensor, ranks: Ranks) -> torch.Tensor:
     x = x.clone()
     dist.all_reduce(x, op=dist.ReduceOp.SUM)
     return x
+
+
+def wait_for_everyone(ranks: Ranks):
+    """Return on every rank only when all have arrived (accelerate's name): after rank 0 writes a
+    checkpoint, no rank goes on to read it (a resume in the same script) before it is on disk."""
+    if ranks.world > 1:
+        dist.barrier()
 
 
 def close():
